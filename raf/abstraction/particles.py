@@ -1,0 +1,163 @@
+"""Stage 1 for dynamic assets: the unified particle set and the visual cache.
+
+Every dynamic asset becomes a contiguous slice of one :class:`ParticleSet` (host arrays in
+SI units, uploaded by the solver that owns them) plus, for 3DGS assets, a
+:class:`GaussianCache` holding what recoupling needs: the rest Gaussians, their rest
+covariances, and a binding of every Gaussian to the particles that drive it.
+
+Binding (our choice where the paper leaves room): Gaussian j is driven by its K nearest
+particles k at rest, with normalised weights w_jk ~ 1/(|X_j - X_k|^2 + (dx/2)^2), through
+the first-order expansion of the deformation map about each particle (supplement S3):
+    x'_j = sum_k w_jk (x'_k + F'_k (X_j - X_k)),     F'_j = sum_k w_jk F'_k.
+It is exact for any affine motion, reproduces the rest state, drives every Gaussian
+(none dropped, none frozen) and decouples the Gaussian count from the simulation
+resolution, which the accuracy preset sets through dx.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from raf.abstraction.opacity_field import GridSpec, opacity_field
+from raf.abstraction.sampling import poisson_disk_in_cells
+from raf.assets.gaussians import GaussianData
+from raf.errors import AssetError
+
+
+@dataclass
+class Material:
+    model: str
+    density: float
+    E: float
+    nu: float
+    yield_stress: float = 0.0
+
+    @property
+    def mu(self) -> float:
+        return self.E / (2.0 * (1.0 + self.nu))
+
+    @property
+    def lam(self) -> float:
+        return self.E * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
+
+    @property
+    def wave_speed(self) -> float:
+        """P-wave speed sqrt((lambda + 2 mu) / rho), the fastest elastic signal (CFL)."""
+        return float(np.sqrt((self.lam + 2.0 * self.mu) / self.density))
+
+
+@dataclass
+class GaussianCache:
+    """Visual cache of one 3DGS asset (Gaussians already in world coordinates at rest)."""
+
+    gaussians: GaussianData
+    cov_rest: np.ndarray  # (G,3,3)
+    bind_idx: np.ndarray  # (G,K) global particle indices
+    bind_w: np.ndarray  # (G,K) weights summing to 1
+    particle_cov_rest: np.ndarray  # (N_asset,3,3): nearest Gaussian's or isotropic
+
+
+@dataclass
+class AssetParticles:
+    name: str
+    kind: str
+    solver: str
+    material: Material
+    start: int
+    count: int
+    spacing: float  # (V_p)^(1/3), m
+    cache: GaussianCache | None = None
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.start + self.count)
+
+
+@dataclass
+class ParticleSet:
+    """Structure of arrays over all dynamic particles (host side, float64 until upload)."""
+
+    x: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    v: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    mass: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    volume: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    asset_id: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    assets: list[AssetParticles] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def add(self, name, kind, solver, material: Material, x, v0, volume_total, cache_fn=None) -> AssetParticles:
+        n = len(x)
+        vol = np.full(n, volume_total / n)
+        start = len(self)
+        a = AssetParticles(name, kind, solver, material, start, n, float(vol[0] ** (1 / 3)))
+        self.x = np.concatenate([self.x, x])
+        self.v = np.concatenate([self.v, np.tile(np.asarray(v0, np.float64), (n, 1))])
+        self.volume = np.concatenate([self.volume, vol])
+        self.mass = np.concatenate([self.mass, vol * material.density])
+        self.asset_id = np.concatenate([self.asset_id, np.full(n, len(self.assets), np.int32)])
+        self.assets.append(a)
+        if cache_fn is not None:
+            a.cache = cache_fn(a)
+        return a
+
+    def by_solver(self, solver: str) -> np.ndarray:
+        return np.concatenate([np.arange(a.start, a.start + a.count) for a in self.assets if a.solver == solver] or [np.zeros(0, int)])
+
+
+def interior_cells(gaussians: GaussianData, dx: float, threshold: float, fill: bool, device: str):
+    """Occupied cells (d > threshold), plus cells they enclose when ``fill``. Returns (mask, grid)."""
+    lo = gaussians.means.min(0)
+    hi = gaussians.means.max(0)
+    grid = GridSpec.around(lo, hi, dx, pad_cells=3)
+    d = opacity_field(gaussians.means, gaussians.covariances(), gaussians.opacities, grid, device)
+    mask = d > threshold
+    if fill:
+        # a 3DGS capture is a shell of surface Gaussians: fill what the shell encloses
+        mask = ndimage.binary_fill_holes(mask)
+    return mask, grid, d
+
+
+def particles_from_gaussians(gaussians: GaussianData, dx: float, r_min: float, threshold: float,
+                             fill: bool, seed: int, device: str, where: str):
+    """Poisson-disk particles in the asset's interior cells; returns (x, V_total)."""
+    mask, grid, d = interior_cells(gaussians, dx, threshold, fill, device)
+    n_cells = int(mask.sum())
+    if n_cells == 0:
+        raise AssetError(f"{where}: no grid cell of spacing {dx} m has opacity above the threshold "
+                         f"{threshold} (max d(x) = {d.max():.3g}); lower opacity_threshold or dx")
+    x = poisson_disk_in_cells(mask, grid.origin, dx, r_min, seed=seed)
+    return x, n_cells * dx**3
+
+
+def particles_in_box(size, dx: float, r_min: float, seed: int):
+    """Poisson-disk particles filling an axis-aligned box centred at the origin."""
+    size = np.asarray(size, np.float64)
+    shape = tuple(int(s) for s in np.maximum(np.round(size / dx), 1))
+    mask = np.ones(shape, bool)
+    origin = -0.5 * np.asarray(shape) * dx
+    x = poisson_disk_in_cells(mask, origin, dx, r_min, seed=seed)
+    return x, float(np.prod(shape) * dx**3)
+
+
+def bind_gaussians(gaussians: GaussianData, particle_x: np.ndarray, particle_offset: int, k: int,
+                   dx: float, rest_covariance: str, spacing: float) -> GaussianCache:
+    tree = cKDTree(particle_x)
+    k = min(k, len(particle_x))
+    dist, idx = tree.query(gaussians.means.astype(np.float64), k=k)
+    dist, idx = dist.reshape(len(gaussians), k), idx.reshape(len(gaussians), k)
+    w = 1.0 / (dist**2 + (0.5 * dx) ** 2)
+    w /= w.sum(1, keepdims=True)
+    cov = gaussians.covariances()
+    if rest_covariance == "nearest":
+        _, gi = cKDTree(gaussians.means.astype(np.float64)).query(particle_x, k=1)
+        pcov = cov[gi]
+    else:
+        r_p = (3.0 / (4.0 * np.pi)) ** (1 / 3) * spacing  # radius of a sphere of volume V_p
+        pcov = np.tile(np.eye(3) * r_p**2, (len(particle_x), 1, 1))
+    return GaussianCache(gaussians, cov, (idx + particle_offset).astype(np.int32), w.astype(np.float32), pcov)

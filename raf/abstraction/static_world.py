@@ -1,0 +1,159 @@
+"""Stage 1 for static sources: one watertight collision mesh M_static, queried on the device.
+
+Sources (primitives, mesh files, 3DGS captures) are each made watertight (trimesh repairs
+what it can; otherwise a StaticWorldError names the source), then merged by a boolean union
+(manifold3d) so that overlapping sources still give one closed surface with a consistent
+inside. Queries use ``wp.Mesh``: closest point and the sign from the angle-weighted
+pseudo-normal (inside < 0), on CPU and CUDA alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+import warp as wp
+from scipy import ndimage
+
+from raf.abstraction.opacity_field import GridSpec, opacity_field
+from raf.assets.gaussians import GaussianData, euler_xyz_deg_to_matrix, transform_gaussians
+from raf.errors import AssetError, StaticWorldError
+
+FAR = 1.0e6  # signed distance reported where no surface lies within the query radius
+
+
+def make_watertight(mesh: trimesh.Trimesh, where: str) -> trimesh.Trimesh:
+    mesh = mesh.copy()
+    mesh.merge_vertices()
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if not mesh.is_watertight:
+        trimesh.repair.fill_holes(mesh)
+    if not mesh.is_watertight:
+        raise StaticWorldError(
+            f"{where}: mesh is not watertight after repair ({len(mesh.faces)} faces, "
+            f"{int((trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)).size)} open edges); "
+            "a static collision mesh must be closed so inside/outside is defined")
+    trimesh.repair.fix_normals(mesh)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, device: str, where: str) -> trimesh.Trimesh:
+    """Iso-surface d(x) = threshold of the opacity field of a capture, closed and filled."""
+    grid = GridSpec.around(g.means.min(0), g.means.max(0), dx, pad_cells=3)
+    d = opacity_field(g.means, g.covariances(), g.opacities, grid, device)
+    occ = d > threshold
+    if not occ.any():
+        raise AssetError(f"{where}: opacity field never exceeds {threshold} at dx={dx}; no surface to extract")
+    # cells enclosed by the captured shell are solid: lift them above the iso-level so the
+    # surface has no inner sheet (the grid padding keeps the outer boundary below it)
+    filled = ndimage.binary_fill_holes(occ) & ~occ
+    d = np.where(filled, 2.0 * threshold + d, d).astype(np.float32)
+    lower = grid.origin + 0.5 * dx
+    upper = lower + (np.asarray(grid.shape) - 1) * dx
+    from warp.geometry import IsoSurfaceMarchingCubes
+
+    verts, faces = IsoSurfaceMarchingCubes.extract(
+        wp.array(d, dtype=float, device=device), float(threshold),
+        lower=wp.vec3(*lower.astype(np.float32)), upper=wp.vec3(*upper.astype(np.float32)))
+    mesh = trimesh.Trimesh(verts.numpy().astype(np.float64), faces.numpy().reshape(-1, 3), process=True)
+    # keep the largest closed pieces only: floaters of a capture become tiny separate shells
+    parts = mesh.split(only_watertight=False)
+    if len(parts) > 1:
+        vols = np.array([abs(p.volume) if p.is_watertight else 0.0 for p in parts])
+        keep = [p for p, v in zip(parts, vols) if v >= 0.01 * vols.max()]
+        mesh = trimesh.util.concatenate(keep)
+    return make_watertight(mesh, where)
+
+
+def _transform_matrix(tcfg) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = euler_xyz_deg_to_matrix(tcfg.rotation_deg) * float(tcfg.scale)
+    m[:3, 3] = tcfg.position
+    return m
+
+
+def source_mesh(name: str, s, device: str, seed: int) -> trimesh.Trimesh:
+    where = f"scene.static.{name}"
+    if s.kind == "box":
+        mesh = trimesh.creation.box(extents=list(s.size))
+    elif s.kind == "cylinder":
+        mesh = trimesh.creation.cylinder(radius=s.radius, height=s.height, sections=64)
+    elif s.kind == "mesh":
+        from raf.config import resolve_path
+
+        path = resolve_path(s.path)
+        try:
+            loaded = trimesh.load(str(path), force="mesh")
+        except Exception as exc:
+            raise AssetError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from exc
+        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+            raise AssetError(f"{path}: holds no triangles")
+        mesh, where = loaded, f"{where} ({path})"
+    elif s.kind == "gaussians":
+        from raf.assets.synthetic import load_gaussian_source
+
+        g = load_gaussian_source(s.path, seed=seed)
+        t = s.transform
+        g = transform_gaussians(g, euler_xyz_deg_to_matrix(t.rotation_deg), t.position, t.scale)
+        return extract_mesh_from_gaussians(g, s.extraction_dx, s.opacity_threshold, device, f"{where} ({s.path})")
+    else:  # validate() rejects unknown kinds before this point
+        raise StaticWorldError(f"{where}.kind: unknown static source kind '{s.kind}'")
+    mesh = make_watertight(mesh, where)
+    mesh.apply_transform(_transform_matrix(s.transform))
+    return mesh
+
+
+def compose_static_mesh(sources: dict, device: str, seed: int = 0) -> trimesh.Trimesh | None:
+    """All static sources of a scene merged into one watertight mesh (None if there are none)."""
+    meshes = [source_mesh(name, s, device, seed) for name, s in sources.items()]
+    if not meshes:
+        return None
+    if len(meshes) == 1:
+        return meshes[0]
+    merged = trimesh.boolean.union(meshes, engine="manifold")
+    return make_watertight(merged, "union of scene.static sources")
+
+
+@wp.kernel
+def _query_mesh(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_dist: float,
+                sdf: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3), closest: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    p = points[i]
+    q = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
+    if q.result:
+        c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        d = wp.length(p - c)
+        n = wp.mesh_eval_face_normal(mesh, q.face)
+        if d > 1.0e-9:
+            n = wp.normalize(p - c) * wp.sign(q.sign)  # outward direction at this point
+        sdf[i] = d * wp.sign(q.sign)
+        normal[i] = n
+        closest[i] = c
+    else:
+        sdf[i] = FAR
+        normal[i] = wp.vec3(0.0, 0.0, 1.0)
+        closest[i] = p
+
+
+class StaticWorld:
+    """M_static on the device, with signed distance / normal / closest-point queries."""
+
+    def __init__(self, mesh: trimesh.Trimesh, device: str):
+        self.mesh = mesh
+        self.device = device
+        self.points = wp.array(np.asarray(mesh.vertices, np.float32), dtype=wp.vec3, device=device)
+        self.indices = wp.array(np.asarray(mesh.faces, np.int32).reshape(-1), dtype=int, device=device)
+        self.wp_mesh = wp.Mesh(points=self.points, indices=self.indices)
+
+    def query(self, points, max_dist: float = 10.0):
+        """Signed distance (inside < 0), outward unit normal, closest point; numpy in, numpy out."""
+        pts = wp.array(np.asarray(points, np.float32).reshape(-1, 3), dtype=wp.vec3, device=self.device)
+        n = pts.shape[0]
+        sdf = wp.zeros(n, dtype=float, device=self.device)
+        nrm = wp.zeros(n, dtype=wp.vec3, device=self.device)
+        cp = wp.zeros(n, dtype=wp.vec3, device=self.device)
+        if n:
+            wp.launch(_query_mesh, dim=n, inputs=[self.wp_mesh.id, pts, float(max_dist), sdf, nrm, cp], device=self.device)
+        return sdf.numpy(), nrm.numpy(), cp.numpy()

@@ -1,0 +1,111 @@
+"""Synthetic 3DGS assets made from meshes, so RAF ships its default scene without outside files.
+
+A trained 3DGS capture is mostly flat, opaque Gaussians on the surface plus a few larger,
+fainter ones inside. :func:`gaussians_from_mesh` imitates that: surface Gaussians are
+flattened along the surface normal (thin axis = local z, rotated onto the normal),
+interior Gaussians are isotropic and faint, colours come from a per-asset paint function,
+and a small random view-dependent part (SH degree >= 1) exercises SH rotation.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import trimesh
+
+from raf.assets.gaussians import SH_C0, GaussianData, matrix_to_quat_wxyz
+
+
+def _frames_from_normals(n: np.ndarray) -> np.ndarray:
+    """Rotation matrices whose third column is the unit normal n."""
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    t1 = np.cross(helper, n)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2, n], axis=2)
+
+
+def gaussians_from_mesh(
+    mesh: trimesh.Trimesh,
+    n_surface: int,
+    n_interior: int,
+    paint: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    sh_degree: int = 1,
+    seed: int = 0,
+) -> GaussianData:
+    """Gaussians on and inside a watertight mesh. ``paint(points, normals) -> rgb in [0,1]``."""
+    rng = np.random.default_rng(seed)
+    surf, face = trimesh.sample.sample_surface(mesh, n_surface, seed=seed)
+    normals = mesh.face_normals[face]
+    s = 1.3 * np.sqrt(mesh.area / (np.pi * n_surface))  # discs of this radius cover the surface
+    scales = np.column_stack([np.full(n_surface, s), np.full(n_surface, s), np.full(n_surface, 0.15 * s)])
+    scales *= rng.uniform(0.8, 1.2, size=(n_surface, 1))
+    rot = _frames_from_normals(normals)
+    opac = rng.uniform(0.85, 0.99, n_surface)
+
+    inner = np.zeros((0, 3))
+    if n_interior > 0:
+        lo, hi = mesh.bounds
+        cand = rng.uniform(lo, hi, size=(n_interior * 4, 3))
+        inner = cand[mesh.contains(cand)][:n_interior]
+    ni = len(inner)
+    si = (mesh.volume / max(ni, 1)) ** (1 / 3) * 0.6
+    means = np.concatenate([surf, inner])
+    all_scales = np.concatenate([scales, np.full((ni, 3), si)])
+    quats = np.concatenate([matrix_to_quat_wxyz(rot), np.tile([1.0, 0, 0, 0], (ni, 1))])
+    opacities = np.concatenate([opac, rng.uniform(0.2, 0.4, ni)])
+    all_normals = np.concatenate([normals, np.zeros((ni, 3))])
+    rgb = np.clip(paint(means, all_normals), 0.0, 1.0)
+    sh_dc = (rgb - 0.5) / SH_C0
+    k = (sh_degree + 1) ** 2 - 1
+    sh_rest = rng.normal(scale=0.05, size=(len(means), k, 3))
+    return GaussianData.from_activated(means, all_scales, quats, opacities, sh_dc, sh_rest)
+
+
+def donut(seed: int = 0, n_surface: int = 12000, n_interior: int = 1500) -> GaussianData:
+    """A glazed donut: torus of outer diameter 0.20 m and height 0.06 m (about the size of the
+    real capture in ../shared/assets/donut), dough below, pink icing with sprinkles on top.
+    Its lowest point is at z = 0, centred on the z axis."""
+    mesh = trimesh.creation.torus(major_radius=0.07, minor_radius=0.03, major_sections=64, minor_sections=32)
+    mesh.apply_translation([0, 0, 0.03])
+    rng = np.random.default_rng(seed + 1)
+
+    def paint(p, n):
+        dough = np.array([0.78, 0.55, 0.30])
+        icing = np.array([0.93, 0.45, 0.62])
+        top = (p[:, 2] > 0.036) & (n[:, 2] > -0.2)
+        c = np.where(top[:, None], icing, dough) * rng.uniform(0.9, 1.05, (len(p), 1))
+        sprinkle = top & (rng.random(len(p)) < 0.04)
+        palette = np.array([[1, 1, 1], [0.2, 0.6, 1.0], [1.0, 0.9, 0.2], [0.3, 0.9, 0.4]])
+        c[sprinkle] = palette[rng.integers(0, 4, sprinkle.sum())]
+        return c
+
+    return gaussians_from_mesh(mesh, n_surface, n_interior, paint, sh_degree=1, seed=seed)
+
+
+def sphere(seed: int = 0, radius: float = 0.05, n_surface: int = 3000, n_interior: int = 400) -> GaussianData:
+    """A grey ball of the given radius centred at the origin (small test asset)."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    return gaussians_from_mesh(mesh, n_surface, n_interior, lambda p, n: np.full((len(p), 3), 0.6), sh_degree=1, seed=seed)
+
+
+def tabletop(seed: int = 0) -> GaussianData:
+    """A 'captured' wooden slab 0.6 x 0.6 x 0.04 m with its top at z = 0, as a static-world capture."""
+    mesh = trimesh.creation.box(extents=[0.6, 0.6, 0.04])
+    mesh.apply_translation([0, 0, -0.02])
+    return gaussians_from_mesh(mesh, 20000, 0, lambda p, n: np.tile([0.55, 0.38, 0.22], (len(p), 1)), sh_degree=0, seed=seed)
+
+
+SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop}
+
+
+def load_gaussian_source(source: str, seed: int = 0) -> GaussianData:
+    """``synthetic:<name>`` or a path to an INRIA .ply."""
+    if source.startswith("synthetic:"):
+        return SYNTHETIC[source.split(":", 1)[1]](seed=seed)
+    from raf.assets.gaussians import read_gaussian_ply
+    from raf.config import resolve_path
+
+    return read_gaussian_ply(resolve_path(source))

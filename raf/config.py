@@ -1,0 +1,202 @@
+"""Structured configs: the schema every Hydra config of RAF is checked against.
+
+Hydra merges ``conf/`` into these dataclasses, so an unknown key (a typo) or a value of
+the wrong type fails at composition, before any work starts. :func:`validate` then checks
+what a type cannot say (known model names, files that exist, a domain that holds the scene)
+and names the offending key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List
+
+from omegaconf import MISSING
+
+from raf.errors import ConfigError
+
+MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
+DYNAMIC_KINDS = ("gaussians", "box")
+STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
+SOLVERS = ("mpm",)
+
+
+def _v3(x=0.0, y=0.0, z=0.0):
+    return field(default_factory=lambda: [x, y, z])
+
+
+@dataclass
+class MaterialConfig:
+    model: str = "fixed_corotated"  # one of MPM_MODELS
+    density: float = 1000.0  # kg/m^3
+    youngs_modulus: float = 1.0e5  # Pa
+    poisson_ratio: float = 0.3
+    yield_stress: float = 0.0  # Pa, von_mises only (Kirchhoff stress norm at yield)
+
+
+@dataclass
+class TransformConfig:
+    position: List[float] = _v3()  # m, applied after rotation and scale
+    rotation_deg: List[float] = _v3()  # extrinsic x, then y, then z rotation
+    scale: float = 1.0
+
+
+@dataclass
+class DynamicAssetConfig:
+    kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block of material (no visual cache)
+    source: str = ""  # gaussians: a .ply path or "synthetic:<name>"
+    size: List[float] = _v3(0.1, 0.1, 0.1)  # box extents, m
+    transform: TransformConfig = field(default_factory=TransformConfig)
+    velocity: List[float] = _v3()  # initial velocity, m/s
+    solver: str = "mpm"
+    material: MaterialConfig = field(default_factory=MaterialConfig)
+    opacity_threshold: float = 0.3  # sigma_th: a cell is occupied if d(x_cell) > sigma_th
+    fill_interior: bool = True  # also fill cells enclosed by occupied ones (3DGS is surface-heavy)
+    rest_covariance: str = "nearest"  # particles' Sigma_rest: nearest Gaussian's, or isotropic
+    binding_neighbors: int = 8  # particles that drive each Gaussian in recoupling
+
+
+@dataclass
+class StaticSourceConfig:
+    kind: str = "box"  # one of STATIC_KINDS
+    size: List[float] = _v3(1.0, 1.0, 0.1)  # box extents, m
+    radius: float = 0.1  # cylinder
+    height: float = 0.01  # cylinder
+    path: str = ""  # mesh file, or 3DGS capture (.ply or "synthetic:<name>")
+    transform: TransformConfig = field(default_factory=TransformConfig)
+    opacity_threshold: float = 0.3  # gaussians: iso-level of the opacity field
+    extraction_dx: float = 0.01  # gaussians: opacity-field grid spacing for the iso-surface, m
+
+
+@dataclass
+class ContactConfig:
+    restitution: float = 0.0  # e in the impulse rule
+    friction: float = 0.5  # Coulomb mu
+    softness_dx: float = 0.5  # epsilon of the contact blend w(d) = min(exp(-d/eps), 1), in grid cells
+
+
+@dataclass
+class SceneConfig:
+    name: str = MISSING
+    description: str = ""
+    duration: float = 1.0  # simulated seconds
+    fps: float = 30.0  # output frames per second (one kernel step per frame)
+    gravity: List[float] = _v3(0.0, 0.0, -9.81)
+    domain_lower: List[float] = _v3(-0.5, -0.5, 0.0)
+    domain_upper: List[float] = _v3(0.5, 0.5, 1.0)
+    ground_plane_z: float = 0.0  # the ideal plane used when the static mesh is ablated
+    dynamic: Dict[str, DynamicAssetConfig] = field(default_factory=dict)
+    static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
+    contact: ContactConfig = field(default_factory=ContactConfig)
+
+
+@dataclass
+class AblationConfig:
+    name: str = "none"
+    static_mesh: bool = True  # False: replace M_static by an ideal ground plane
+    recoupling: bool = True  # False: show/export the simulation particles as isotropic splats
+
+
+@dataclass
+class AccuracyConfig:
+    name: str = "default"
+    dx: float = 0.01  # MPM grid spacing and opacity-field spacing, m
+    r_min_dx: float = 0.5  # Poisson-disk minimum distance, in grid cells
+    cfl: float = 0.4  # dt <= cfl * dx / (c_elastic + |v|max)
+    max_substeps_per_step: int = 2000  # a step needing more is reported as a blow-up
+
+
+@dataclass
+class OutputConfig:
+    rerun: bool = True
+    export_ply: bool = True
+    log_particles: bool = True  # physics particles as a toggleable Points3D entity
+    eval_gaussians: int = 4096  # Gaussians per asset kept in the trajectory for covariance scoring
+    particle_splat_scale: float = 0.5  # no_recoupling: splat radius as a fraction of the particle spacing
+
+
+@dataclass
+class RafConfig:
+    scene: SceneConfig = MISSING
+    ablation: AblationConfig = MISSING
+    accuracy: AccuracyConfig = MISSING
+    output: OutputConfig = field(default_factory=OutputConfig)
+    device: str = "cpu"  # "cpu" or "cuda:0"
+    seed: int = 0
+
+
+def register_configs() -> None:
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="raf_schema", node=RafConfig)
+
+
+def resolve_path(p: str) -> Path:
+    """Paths in configs are relative to the directory raf-sim was started from."""
+    return Path(p).expanduser().resolve()
+
+
+def validate(cfg) -> None:
+    """Checks a type cannot express. Raises ConfigError naming the key."""
+    import warp as wp
+
+    dev = str(cfg.device)
+    if not (dev == "cpu" or dev.startswith("cuda")):
+        raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
+    if dev.startswith("cuda"):
+        wp.init()
+        if dev not in [str(d) for d in wp.get_cuda_devices()] and not (dev == "cuda" and wp.get_cuda_device_count()):
+            raise ConfigError(f"device: '{dev}' is not available on this machine (CUDA devices: "
+                              f"{[str(d) for d in wp.get_cuda_devices()] or 'none'})")
+    sc = cfg.scene
+    lo, hi = list(sc.domain_lower), list(sc.domain_upper)
+    if len(lo) != 3 or len(hi) != 3 or any(h <= l for l, h in zip(lo, hi)):
+        raise ConfigError(f"scene.domain_lower/upper: {lo} / {hi} is not a box (need 3 values each, upper > lower)")
+    if sc.duration <= 0 or sc.fps <= 0:
+        raise ConfigError(f"scene.duration and scene.fps must be > 0 (got {sc.duration}, {sc.fps})")
+    acc = cfg.accuracy
+    if acc.dx <= 0 or acc.cfl <= 0 or acc.cfl > 1 or acc.r_min_dx <= 0:
+        raise ConfigError(f"accuracy: need dx > 0, 0 < cfl <= 1, r_min_dx > 0 (got dx={acc.dx}, cfl={acc.cfl}, r_min_dx={acc.r_min_dx})")
+    cells = [int(round((h - l) / acc.dx)) for l, h in zip(lo, hi)]
+    if min(cells) < 8:
+        raise ConfigError(f"accuracy.dx={acc.dx} gives only {cells} cells over the scene domain; need >= 8 per axis")
+    for name, a in sc.dynamic.items():
+        key = f"scene.dynamic.{name}"
+        if a.kind not in DYNAMIC_KINDS:
+            raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
+        if a.solver not in SOLVERS:
+            raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
+        m = a.material
+        if m.model not in MPM_MODELS:
+            raise ConfigError(f"{key}.material.model: unknown material '{m.model}'; expected one of {list(MPM_MODELS)}")
+        if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5):
+            raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5")
+        if m.model == "von_mises" and m.yield_stress <= 0:
+            raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
+        if a.kind == "gaussians":
+            _check_source(f"{key}.source", a.source)
+        if a.rest_covariance not in ("nearest", "isotropic"):
+            raise ConfigError(f"{key}.rest_covariance: '{a.rest_covariance}'; expected 'nearest' or 'isotropic'")
+        if a.binding_neighbors < 1:
+            raise ConfigError(f"{key}.binding_neighbors must be >= 1")
+    for name, s in sc.static.items():
+        key = f"scene.static.{name}"
+        if s.kind not in STATIC_KINDS:
+            raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
+        if s.kind in ("mesh", "gaussians"):
+            _check_source(f"{key}.path", s.path)
+
+
+def _check_source(key: str, src: str) -> None:
+    from raf.assets.synthetic import SYNTHETIC
+
+    if not src:
+        raise ConfigError(f"{key}: empty; expected a file path or 'synthetic:<name>'")
+    if src.startswith("synthetic:"):
+        if src.split(":", 1)[1] not in SYNTHETIC:
+            raise ConfigError(f"{key}: unknown synthetic asset '{src}'; expected one of "
+                              f"{['synthetic:' + k for k in SYNTHETIC]}")
+    elif not resolve_path(src).is_file():
+        raise ConfigError(f"{key}: file '{src}' not found (resolved to {resolve_path(src)})")
