@@ -1,0 +1,378 @@
+"""MLS-MPM with APIC transfers and quadratic B-splines (Hu et al. 2018; paper supplement S4.2).
+
+One substep of size dt:
+  P2G   m_i  = sum_p w_ip m_p
+        (mv)_i = sum_p w_ip [ m_p v_p + (m_p C_p - dt V_p (4/dx^2) tau_p) (x_i - x_p) ]
+        with the Kirchhoff stress tau_p = P(F_p) F_p^T (MLS force fused into the affine term)
+  grid  v_i = (mv)_i / m_i + dt g, then the static-collider impulse rule, then domain walls
+  G2P   v_p = sum_i w_ip v_i,  C_p = (4/dx^2) sum_i w_ip v_i (x_i - x_p)^T,  x_p += dt v_p
+        F_p <- (I + dt C_p) F_p, then the plastic return mapping (SVD).
+Elastic models: fixed-corotated, neo-Hookean; plastic: von Mises on Hencky strain (StVK-Hencky
+elasticity). Only the models present in a scene are compiled into its kernels (``wp.static``
+on closure flags), and the collider and plasticity paths exist only when used.
+
+Collision (supplement S6.1, applied at grid nodes against a static collider, v_r = 0): with
+signed distance d and outward normal n cached per node once at start-up, a node moving
+inward (v_n < 0) and within the contact band gets
+  v_n* = -e v_n,  v_t* = v_t max(0, 1 - mu |v_n| / |v_t|),  v = w(d) v* + (1 - w(d)) v,
+  w(d) = min(exp(-d / max(eta, eps)), 1).
+Every velocity change at a node, m_i (v_after - v_before), is added to the impulse ledger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
+LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
+WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
+
+
+@wp.func
+def _polar_svd(f: wp.mat33):
+    u = wp.mat33()
+    s = wp.vec3()
+    v = wp.mat33()
+    wp.svd3(f, u, s, v)
+    return u, s, v
+
+
+def _make_kernels(models: frozenset, collider: bool):
+    has_fc = "fixed_corotated" in models
+    has_nh = "neo_hookean" in models
+    has_vm = "von_mises" in models
+    single = len(models) == 1
+
+    @wp.func
+    def kirchhoff(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
+        tau = wp.mat33(0.0)
+        j = wp.determinant(f)
+        eye = wp.identity(n=3, dtype=float)
+        if wp.static(has_fc):
+            if wp.static(single) or model == 0:
+                u, s, v = _polar_svd(f)
+                r = u * wp.transpose(v)
+                tau = 2.0 * mu * (f - r) * wp.transpose(f) + lam * (j - 1.0) * j * eye
+        if wp.static(has_nh):
+            if wp.static(single) or model == 1:
+                tau = mu * (f * wp.transpose(f) - eye) + lam * wp.log(wp.max(j, 1.0e-6)) * eye
+        if wp.static(has_vm):
+            if wp.static(single) or model == 2:
+                u, s, v = _polar_svd(f)
+                e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
+                tr = e[0] + e[1] + e[2]
+                t = 2.0 * mu * e + lam * tr * wp.vec3(1.0)
+                tau = u * wp.diag(t) * wp.transpose(u)
+        return tau
+
+    @wp.kernel(module="unique")
+    def p2g(
+        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+        origin: wp.vec3, inv_dx: float, dt: float,
+        grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
+    ):
+        p = wp.tid()
+        xp = (x[p] - origin) * inv_dx
+        base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
+        fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
+        w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
+        w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
+        w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
+        m = mass[p]
+        tau = kirchhoff(f[p], mu[p], lam[p], model[p])
+        dx = 1.0 / inv_dx
+        affine = -dt * vol[p] * 4.0 * inv_dx * inv_dx * tau + m * c[p]
+        mv = m * v[p]
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    wi = w0[0]
+                    if i == 1:
+                        wi = w1[0]
+                    elif i == 2:
+                        wi = w2[0]
+                    wj = w0[1]
+                    if j == 1:
+                        wj = w1[1]
+                    elif j == 2:
+                        wj = w2[1]
+                    wk = w0[2]
+                    if k == 1:
+                        wk = w1[2]
+                    elif k == 2:
+                        wk = w2[2]
+                    weight = wi * wj * wk
+                    dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
+                    wp.atomic_add(grid_mv, base[0] + i, base[1] + j, base[2] + k, weight * (mv + affine * dpos))
+                    wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, weight * m)
+
+    @wp.kernel(module="unique")
+    def grid_update(
+        grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3), grid_v: wp.array3d(dtype=wp.vec3),
+        gravity: wp.vec3, dt: float,
+        node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3),
+        restitution: float, friction: float, softness: float, band: float,
+        ledger: wp.array(dtype=wp.vec3),
+    ):
+        i, j, k = wp.tid()
+        m = grid_m[i, j, k]
+        vel = wp.vec3(0.0)
+        if m > 0.0:
+            vel = grid_mv[i, j, k] / m + dt * gravity
+            if wp.static(collider):
+                d = node_sdf[i, j, k]
+                if d < band:
+                    n = node_n[i, j, k]
+                    vn = wp.dot(vel, n)
+                    if vn < 0.0:
+                        vt = vel - vn * n
+                        vt_len = wp.length(vt)
+                        vt_new = wp.vec3(0.0)
+                        if vt_len > 1.0e-12:
+                            vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+                        v_star = vt_new - restitution * vn * n
+                        wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
+                        v_new = wgt * v_star + (1.0 - wgt) * vel
+                        wp.atomic_add(ledger, 0, m * (v_new - vel))
+                        vel = v_new
+            # domain walls: free-slip boxes that keep the stencil inside the grid
+            nx = grid_m.shape[0]
+            ny = grid_m.shape[1]
+            nz = grid_m.shape[2]
+            before = vel
+            if i < WALL_CELLS and vel[0] < 0.0:
+                vel = wp.vec3(0.0, vel[1], vel[2])
+            if i >= nx - WALL_CELLS and vel[0] > 0.0:
+                vel = wp.vec3(0.0, vel[1], vel[2])
+            if j < WALL_CELLS and vel[1] < 0.0:
+                vel = wp.vec3(vel[0], 0.0, vel[2])
+            if j >= ny - WALL_CELLS and vel[1] > 0.0:
+                vel = wp.vec3(vel[0], 0.0, vel[2])
+            if k < WALL_CELLS and vel[2] < 0.0:
+                vel = wp.vec3(vel[0], vel[1], 0.0)
+            if k >= nz - WALL_CELLS and vel[2] > 0.0:
+                vel = wp.vec3(vel[0], vel[1], 0.0)
+            if wp.length_sq(vel - before) > 0.0:
+                wp.atomic_add(ledger, 1, m * (vel - before))
+        grid_v[i, j, k] = vel
+
+    @wp.kernel(module="unique")
+    def g2p(
+        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+        f: wp.array(dtype=wp.mat33), f_total: wp.array(dtype=wp.mat33),
+        mu: wp.array(dtype=float), yield_stress: wp.array(dtype=float), model: wp.array(dtype=int),
+        mass: wp.array(dtype=float),
+        origin: wp.vec3, inv_dx: float, dt: float, grid_v: wp.array3d(dtype=wp.vec3),
+        node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3), friction: float,
+        lo_clamp: wp.vec3, hi_clamp: wp.vec3, escaped: wp.array(dtype=int), ledger: wp.array(dtype=wp.vec3),
+    ):
+        p = wp.tid()
+        xp = (x[p] - origin) * inv_dx
+        base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
+        fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
+        w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
+        w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
+        w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
+        dx = 1.0 / inv_dx
+        new_v = wp.vec3(0.0)
+        new_c = wp.mat33(0.0)
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    wi = w0[0]
+                    if i == 1:
+                        wi = w1[0]
+                    elif i == 2:
+                        wi = w2[0]
+                    wj = w0[1]
+                    if j == 1:
+                        wj = w1[1]
+                    elif j == 2:
+                        wj = w2[1]
+                    wk = w0[2]
+                    if k == 1:
+                        wk = w1[2]
+                    elif k == 2:
+                        wk = w2[2]
+                    weight = wi * wj * wk
+                    dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
+                    gv = grid_v[base[0] + i, base[1] + j, base[2] + k]
+                    new_v += weight * gv
+                    new_c += (4.0 * inv_dx * inv_dx * weight) * wp.outer(gv, dpos)
+        xn = x[p] + dt * new_v
+        if wp.static(collider):
+            # particle-level safety net: a particle that still ends inside the collider (a fast
+            # impact on a feature thinner than the stencil) is put back on the surface and loses
+            # its inward normal velocity (Coulomb friction on the rest). At rest the grid rule
+            # holds particles ~0.7 dx off the surface, so this rarely acts.
+            q = (xn - origin) * inv_dx
+            b = wp.vec3i(int(q[0]), int(q[1]), int(q[2]))
+            t = q - wp.vec3(float(b[0]), float(b[1]), float(b[2]))
+            d = float(0.0)
+            nn = wp.vec3(0.0)
+            for a in range(2):
+                for bb in range(2):
+                    for e in range(2):
+                        wa = wp.where(a == 1, t[0], 1.0 - t[0])
+                        wb = wp.where(bb == 1, t[1], 1.0 - t[1])
+                        we = wp.where(e == 1, t[2], 1.0 - t[2])
+                        d += wa * wb * we * node_sdf[b[0] + a, b[1] + bb, b[2] + e]
+                        nn += wa * wb * we * node_n[b[0] + a, b[1] + bb, b[2] + e]
+            if d < 0.0 and wp.length_sq(nn) > 1.0e-12:
+                nn = wp.normalize(nn)
+                xn = xn - d * nn
+                vn = wp.dot(new_v, nn)
+                if vn < 0.0:
+                    vt = new_v - vn * nn
+                    vt_len = wp.length(vt)
+                    vt_new = wp.vec3(0.0)
+                    if vt_len > 1.0e-12:
+                        vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+                    wp.atomic_add(ledger, 0, mass[p] * (vt_new - new_v))
+                    new_v = vt_new
+        v[p] = new_v
+        c[p] = new_c
+        xc = wp.min(wp.max(xn, lo_clamp), hi_clamp)
+        if wp.length_sq(xc - xn) > 0.0:
+            wp.atomic_add(escaped, 0, 1)
+        x[p] = xc
+        step = wp.identity(n=3, dtype=float) + dt * new_c
+        fe = step * f[p]
+        if wp.static(has_vm):
+            f_total[p] = step * f_total[p]
+            if wp.static(single) or model[p] == 2:
+                # von Mises return mapping on the Hencky strain: project the deviatoric part
+                # back onto the yield surface |tau_dev| = yield (radial return, SVD frame)
+                u, s, vv = _polar_svd(fe)
+                e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
+                tr = (e[0] + e[1] + e[2]) / 3.0
+                dev = e - wp.vec3(tr)
+                dn = wp.length(dev)
+                dgamma = dn - yield_stress[p] / (2.0 * mu[p])
+                if dgamma > 0.0 and dn > 1.0e-12:
+                    e = e - (dgamma / dn) * dev
+                    fe = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
+        f[p] = fe
+
+    return p2g, grid_update, g2p
+
+
+_KERNELS: dict = {}
+
+
+def mpm_kernels(models: frozenset, collider: bool):
+    key = (models, collider)
+    if key not in _KERNELS:
+        _KERNELS[key] = _make_kernels(models, collider)
+    return _KERNELS[key]
+
+
+@dataclass
+class Collider:
+    """A static collider as seen by MPM: signed distance and outward normal at grid nodes."""
+
+    kind: str  # "static_mesh" or "ground_plane"
+    node_sdf: np.ndarray
+    node_normal: np.ndarray
+
+
+class MPMSolver:
+    """Owns the MPM particle and grid arrays of one scene on one device."""
+
+    name = "mpm"
+
+    def __init__(self, x, v, mass, volume, materials, domain_lower, domain_upper, dx: float,
+                 gravity, contact, collider: Collider | None, device: str):
+        self.device = device
+        self.dx = float(dx)
+        self.inv_dx = 1.0 / self.dx
+        self.origin = np.asarray(domain_lower, np.float64)
+        self.shape = tuple(int(round((u - l) / dx)) + 1 for l, u in zip(domain_lower, domain_upper))
+        self.gravity = np.asarray(gravity, np.float64)
+        self.contact = contact
+        self.collider = collider
+        n = len(x)
+        self.n = n
+        self.models = frozenset(m.model for m in materials)
+        self.plastic = "von_mises" in self.models
+        mu = np.array([m.mu for m in materials]); lam = np.array([m.lam for m in materials])
+        ys = np.array([m.yield_stress for m in materials])
+        mid = np.array([MODEL_IDS[m.model] for m in materials], np.int32)
+        dev = device
+        f32 = lambda a: np.ascontiguousarray(a, np.float32)
+        self.x = wp.array(f32(x), dtype=wp.vec3, device=dev)
+        self.v = wp.array(f32(v), dtype=wp.vec3, device=dev)
+        self.C = wp.zeros(n, dtype=wp.mat33, device=dev)
+        eye = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
+        self.F = wp.array(eye, dtype=wp.mat33, device=dev)
+        # total deformation for visuals only where plasticity makes it differ from F_elastic
+        self.F_total = wp.array(eye, dtype=wp.mat33, device=dev) if self.plastic else wp.zeros(1, dtype=wp.mat33, device=dev)
+        self.mass = wp.array(f32(mass), dtype=float, device=dev)
+        self.vol = wp.array(f32(volume), dtype=float, device=dev)
+        self.mu = wp.array(f32(mu), dtype=float, device=dev)
+        self.lam = wp.array(f32(lam), dtype=float, device=dev)
+        self.model = wp.array(mid, dtype=int, device=dev)
+        self.yield_stress = wp.array(f32(ys), dtype=float, device=dev)
+        self.grid_m = wp.zeros(self.shape, dtype=float, device=dev)
+        self.grid_mv = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
+        self.grid_v = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
+        if collider is not None:
+            self.node_sdf = wp.array(f32(collider.node_sdf), dtype=float, device=dev)
+            self.node_n = wp.array(f32(collider.node_normal), dtype=wp.vec3, device=dev)
+        else:
+            self.node_sdf = wp.zeros((1, 1, 1), dtype=float, device=dev)
+            self.node_n = wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
+        self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)
+        self.escaped = wp.zeros(1, dtype=int, device=dev)
+        self.p2g, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None)
+        self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
+        self.wave_speed = max(m.wave_speed for m in materials)
+        # particles are kept where their whole stencil lies inside the wall band
+        self.lo_clamp = self.origin + (WALL_CELLS - 1) * self.dx
+        self.hi_clamp = self.origin + (np.asarray(self.shape) - WALL_CELLS) * self.dx
+
+    # ---- grid geometry -------------------------------------------------------------------
+    @staticmethod
+    def node_positions(domain_lower, domain_upper, dx: float) -> np.ndarray:
+        shape = tuple(int(round((u - l) / dx)) + 1 for l, u in zip(domain_lower, domain_upper))
+        idx = np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), -1)
+        return np.asarray(domain_lower, np.float64) + idx * dx
+
+    def stable_dt(self, cfl: float, vmax: float) -> float:
+        return cfl * self.dx / (self.wave_speed + vmax)
+
+    # ---- stepping ----------------------------------------------------------------------
+    def substep(self, dt: float) -> None:
+        dev = self.device
+        self.grid_m.zero_()
+        self.grid_mv.zero_()
+        o = wp.vec3(*self.origin.astype(np.float32))
+        wp.launch(self.p2g, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu,
+                                                self.lam, self.model, o, self.inv_dx, dt, self.grid_m, self.grid_mv], device=dev)
+        c = self.contact
+        soft = c.softness_dx * self.dx
+        band = max(3.0 * soft, 0.0)
+        wp.launch(self.grid_update, dim=self.shape,
+                  inputs=[self.grid_m, self.grid_mv, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
+                          self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],
+                  device=dev)
+        wp.launch(self.g2p, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.F_total, self.mu, self.yield_stress,
+                                                self.model, self.mass, o, self.inv_dx, dt, self.grid_v,
+                                                self.node_sdf, self.node_n, float(c.friction),
+                                                wp.vec3(*self.lo_clamp.astype(np.float32)),
+                                                wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
+                  device=dev)
+
+    # ---- narrow interface for the kernel, recoupling and metrics ---------------------------
+    def visual_F(self) -> wp.array:
+        """Deformation gradient that maps material to world (total F, = F_elastic without plasticity)."""
+        return self.F_total if self.plastic else self.F
+
+    def ledger_numpy(self) -> dict:
+        led = self.ledger.numpy().astype(np.float64)
+        return {k: led[i] for k, i in LEDGER_SLOTS.items()}
