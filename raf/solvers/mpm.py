@@ -262,6 +262,16 @@ def _make_kernels(models: frozenset, collider: bool):
     return p2g, grid_update, g2p
 
 
+@wp.kernel
+def _fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
+    # per-substep impulses are small sums in float32; the run total is kept in float64 so the
+    # momentum balance does not drown in the rounding of millions of accumulated additions
+    i = wp.tid()
+    s = step[i]
+    total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
+    step[i] = wp.vec3(0.0)
+
+
 _KERNELS: dict = {}
 
 
@@ -327,7 +337,8 @@ class MPMSolver:
         else:
             self.node_sdf = wp.zeros((1, 1, 1), dtype=float, device=dev)
             self.node_n = wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
-        self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)
+        self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
+        self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
         self.p2g, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None)
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
@@ -367,6 +378,7 @@ class MPMSolver:
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
                                                 wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
                   device=dev)
+        wp.launch(_fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
 
     # ---- narrow interface for the kernel, recoupling and metrics ---------------------------
     def visual_F(self) -> wp.array:
@@ -374,5 +386,5 @@ class MPMSolver:
         return self.F_total if self.plastic else self.F
 
     def ledger_numpy(self) -> dict:
-        led = self.ledger.numpy().astype(np.float64)
+        led = self.ledger_total.numpy().astype(np.float64)
         return {k: led[i] for k, i in LEDGER_SLOTS.items()}

@@ -1,0 +1,4 @@
+# The full framework.
+name: none
+static_mesh: true
+recoupling: true

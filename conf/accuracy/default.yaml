@@ -1,0 +1,6 @@
+# Default: the gs_drop scene runs in well under a minute on one CPU core.
+name: default
+dx: 0.01
+r_min_dx: 0.5
+cfl: 0.4
+max_substeps_per_step: 2000

@@ -1,0 +1,6 @@
+# Reference solution for accuracy studies (GPU recommended).
+name: reference
+dx: 0.0025
+r_min_dx: 0.5
+cfl: 0.2
+max_substeps_per_step: 20000

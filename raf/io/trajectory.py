@@ -1,0 +1,71 @@
+"""The trajectory file a run leaves for the scorer (``trajectory.npz`` + ``static_mesh.ply``).
+
+It holds everything the metrics need and nothing they could not be recomputed from:
+rest particle positions, masses, asset ids and spacings; per output frame the particles'
+positions and velocities, the cumulative external impulses by source; and, for up to
+``output.eval_gaussians`` Gaussians per 3DGS asset (a fixed random subset), their rest
+centre and covariance and the covariance actually displayed at their place in each frame.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from raf.io.atomic import atomic_path
+
+FILE = "trajectory.npz"
+MESH_FILE = "static_mesh.ply"
+
+
+@dataclass
+class Trajectory:
+    meta: dict
+    x_rest: np.ndarray
+    mass: np.ndarray
+    asset_id: np.ndarray
+    spacing: np.ndarray  # per asset
+    times: list = field(default_factory=list)
+    x: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    impulses: list = field(default_factory=list)  # per frame: (S,3) cumulative, order = meta["impulse_sources"]
+    eval_asset: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    eval_rest_centre: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    eval_rest_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    eval_cov: list = field(default_factory=list)  # per frame (E,3,3)
+
+    def record(self, t: float, x, v, impulses: dict, eval_cov=None) -> None:
+        src = self.meta["impulse_sources"]
+        self.times.append(float(t))
+        self.x.append(np.asarray(x, np.float32))
+        self.v.append(np.asarray(v, np.float32))
+        self.impulses.append(np.array([impulses[s] for s in src], np.float64).reshape(len(src), 3))
+        if eval_cov is not None:
+            self.eval_cov.append(np.asarray(eval_cov, np.float32))
+
+    def save(self, run_dir: Path) -> None:
+        with atomic_path(Path(run_dir) / FILE) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(
+                    fh, meta=np.array(json.dumps(self.meta)), x_rest=self.x_rest, mass=self.mass,
+                    asset_id=self.asset_id, spacing=self.spacing, times=np.array(self.times),
+                    x=np.array(self.x), v=np.array(self.v), impulses=np.array(self.impulses),
+                    eval_asset=self.eval_asset, eval_rest_centre=self.eval_rest_centre,
+                    eval_rest_cov=self.eval_rest_cov,
+                    eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3), np.float32))
+
+    @classmethod
+    def load(cls, run_dir: Path) -> "Trajectory":
+        path = Path(run_dir) / FILE
+        if not path.is_file():
+            from raf.errors import RafError
+
+            raise RafError(f"{path}: no trajectory file (is {run_dir} a raf-sim run directory?)")
+        d = np.load(path, allow_pickle=False)
+        t = cls(json.loads(str(d["meta"])), d["x_rest"], d["mass"], d["asset_id"], d["spacing"],
+                list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
+                d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], list(d["eval_cov"]))
+        return t

@@ -1,0 +1,241 @@
+"""The unified kernel: builds what a scene calls for, then steps it.
+
+``World.build`` runs Stage 1 (particles, visual caches, M_static) and constructs only the
+solvers, colliders and effects that the scene's assets and the ablation need: no MPM grid
+without MPM particles, no SDF cache without a collider. ``World.step`` advances one kernel
+step (one output frame of 1/fps s) in CFL-limited substeps, in the paper's fixed solver
+order (rigid/articulated -> MPM -> SPH -> PBD; only MPM exists so far), and checks the
+state for blow-up before anything of that step can be written out.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+import warp as wp
+
+from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
+                                       particles_in_box)
+from raf.abstraction.static_world import StaticWorld, compose_static_mesh
+from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
+from raf.assets.synthetic import load_gaussian_source
+from raf.errors import ConfigError, SimulationBlowUp
+from raf.recoupling.gaussians import GaussianRecoupler
+from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
+
+
+@dataclass
+class StageTimer:
+    totals: dict = field(default_factory=dict)
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.totals[stage] = self.totals.get(stage, 0.0) + seconds
+
+    class _Ctx:
+        def __init__(self, timer, stage):
+            self.timer, self.stage = timer, stage
+
+        def __enter__(self):
+            self.t0 = time.perf_counter()
+
+        def __exit__(self, *exc):
+            self.timer.add(self.stage, time.perf_counter() - self.t0)
+
+    def __call__(self, stage: str):
+        return StageTimer._Ctx(self, stage)
+
+
+class World:
+    def __init__(self):
+        self.particles = ParticleSet()
+        self.static_mesh: trimesh.Trimesh | None = None  # the scene's real M_static (metrics use it)
+        self.static_world: StaticWorld | None = None
+        self.collider_kind: str | None = None
+        self.solvers: dict = {}
+        self.recouplers: dict[str, GaussianRecoupler] = {}
+        self.effects: list[str] = []
+        self.couplings: list[str] = []
+        self.timer = StageTimer()
+        self.step_index = 0
+        self.time = 0.0
+        self.substeps = 0
+        self.gravity_impulse = np.zeros(3)
+
+    # ------------------------------------------------------------------------------------
+    @classmethod
+    def build(cls, cfg, log=print) -> "World":
+        w = cls()
+        w.cfg = cfg
+        dev = str(cfg.device)
+        w.device = dev
+        sc, acc = cfg.scene, cfg.accuracy
+        w.dx = float(acc.dx)
+        w.frame_dt = 1.0 / float(sc.fps)
+        w.n_steps = int(math.ceil(sc.duration * sc.fps - 1e-9))
+        w.gravity = np.asarray(sc.gravity, np.float64)
+        with w.timer("abstraction"):
+            w._build_particles(cfg, log)
+            w._build_static(cfg, log)
+        w._check_domain(cfg)
+        with w.timer("abstraction"):
+            w._build_solvers(cfg, log)
+        return w
+
+    def _build_particles(self, cfg, log):
+        sc, acc = cfg.scene, cfg.accuracy
+        r_min = acc.r_min_dx * acc.dx
+        for i, (name, a) in enumerate(sc.dynamic.items()):
+            m = a.material
+            mat = Material(m.model, m.density, m.youngs_modulus, m.poisson_ratio, m.yield_stress)
+            rot = euler_xyz_deg_to_matrix(a.transform.rotation_deg)
+            pos = np.asarray(a.transform.position, np.float64)
+            if a.kind == "gaussians":
+                g = load_gaussian_source(a.source, seed=cfg.seed)
+                g = transform_gaussians(g, rot, pos, a.transform.scale)
+                x, vtot = particles_from_gaussians(g, acc.dx, r_min, a.opacity_threshold, a.fill_interior,
+                                                   cfg.seed + i, self.device, f"scene.dynamic.{name}.source ({a.source})")
+
+                def cache_fn(asset, g=g, a=a, x=x):
+                    return bind_gaussians(g, x, asset.start, a.binding_neighbors, acc.dx, a.rest_covariance, asset.spacing)
+            else:  # box
+                x, vtot = particles_in_box(np.asarray(a.size) * a.transform.scale, acc.dx, r_min, cfg.seed + i)
+                x = x @ rot.T + pos
+                cache_fn = None
+            if len(x) == 0:
+                raise ConfigError(f"scene.dynamic.{name}: abstraction produced no particles at dx={acc.dx}")
+            asset = self.particles.add(name, a.kind, a.solver, mat, x, a.velocity, vtot, cache_fn)
+            log(f"[abstraction] {name}: {asset.count} particles (V_total = {vtot:.4g} m^3, spacing {asset.spacing * 1e3:.2f} mm)"
+                + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else ""))
+
+    def _build_static(self, cfg, log):
+        sc = cfg.scene
+        self.static_mesh = compose_static_mesh(sc.static, self.device, cfg.seed)
+        if self.static_mesh is not None:
+            self.static_world = StaticWorld(self.static_mesh, self.device)
+            log(f"[abstraction] M_static: {len(self.static_mesh.faces)} triangles, watertight, "
+                f"volume {self.static_mesh.volume:.4g} m^3")
+
+    def _check_domain(self, cfg):
+        """A scene whose particles would start outside the simulation grid fails here, early."""
+        if len(self.particles) == 0:
+            return
+        lo = np.asarray(cfg.scene.domain_lower) + WALL_CELLS * self.dx
+        hi = np.asarray(cfg.scene.domain_upper) - WALL_CELLS * self.dx
+        for a in self.particles.assets:
+            x = self.particles.x[a.slice]
+            if np.any(x < lo) or np.any(x > hi):
+                raise ConfigError(
+                    f"scene.dynamic.{a.name}: particles span {x.min(0).round(4).tolist()} .. {x.max(0).round(4).tolist()}, "
+                    f"outside the grid interior {lo.round(4).tolist()} .. {hi.round(4).tolist()} "
+                    f"(scene.domain_lower/upper minus {WALL_CELLS} wall cells); enlarge the domain or move the asset")
+
+    def _collider(self, cfg, nodes: np.ndarray):
+        if cfg.ablation.static_mesh:
+            if self.static_world is None:
+                return None
+            sdf, nrm, _ = self.static_world.query(nodes.reshape(-1, 3), max_dist=float(np.ptp(nodes.reshape(-1, 3), 0).max() * 2))
+            self.collider_kind = "static_mesh"
+            return Collider("static_mesh", sdf.reshape(nodes.shape[:3]), nrm.reshape(nodes.shape))
+        z0 = float(cfg.scene.ground_plane_z)
+        self.collider_kind = "ground_plane"
+        return Collider("ground_plane", nodes[..., 2] - z0, np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
+
+    def _build_solvers(self, cfg, log):
+        sc = cfg.scene
+        ps = self.particles
+        mpm_idx = ps.by_solver("mpm")
+        if len(mpm_idx):
+            if not np.array_equal(mpm_idx, np.arange(len(ps))):
+                raise ConfigError("all dynamic assets must use solver 'mpm' (the only solver built so far)")
+            nodes = MPMSolver.node_positions(sc.domain_lower, sc.domain_upper, self.dx)
+            collider = self._collider(cfg, nodes)
+            materials = [a.material for a in ps.assets for _ in range(a.count)]
+            self.solvers["mpm"] = MPMSolver(ps.x, ps.v, ps.mass, ps.volume, materials, sc.domain_lower, sc.domain_upper,
+                                            self.dx, self.gravity, sc.contact, collider, self.device)
+            mpm = self.solvers["mpm"]
+            log(f"[kernel] mpm: {mpm.n} particles, grid {mpm.shape} at dx = {self.dx} m, models {sorted(mpm.models)}, "
+                f"collider {self.collider_kind or 'none'}")
+            self.effects = ["gravity", "domain_walls"]
+            if collider is not None:
+                self.effects += [f"{self.collider_kind}_collision", "friction"] if sc.contact.friction > 0 else [f"{self.collider_kind}_collision"]
+                if sc.contact.restitution > 0:
+                    self.effects.append("restitution")
+            if mpm.plastic:
+                self.effects.append("plasticity")
+        for a in ps.assets:
+            if a.cache is not None:
+                self.recouplers[a.name] = GaussianRecoupler(a.cache, ps.x, self.device)
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def solver_names(self) -> list[str]:
+        return list(self.solvers)
+
+    def step(self) -> None:
+        """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state."""
+        mpm = self.solvers.get("mpm")
+        acc = self.cfg.accuracy
+        if mpm is None:
+            self.gravity_impulse += 0.0
+        else:
+            with self.timer("mpm"):
+                v = mpm.v.numpy()
+                vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
+                # bound the speed reached during this step by what gravity can add to it
+                vmax += float(np.linalg.norm(self.gravity)) * self.frame_dt
+                n_sub = max(1, int(math.ceil(self.frame_dt / mpm.stable_dt(acc.cfl, vmax))))
+                if n_sub > acc.max_substeps_per_step:
+                    raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                           f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step}); "
+                                           f"peak speed {vmax:.3g} m/s")
+                dt = self.frame_dt / n_sub
+                for _ in range(n_sub):
+                    mpm.substep(dt)
+                    self.gravity_impulse += mpm.total_mass * self.gravity * dt
+                wp.synchronize_device(self.device)
+            self.substeps += n_sub
+            self.last_substeps = n_sub
+        self.step_index += 1
+        self.time = self.step_index * self.frame_dt
+        self._check_state()
+
+    def _check_state(self) -> None:
+        mpm = self.solvers.get("mpm")
+        if mpm is None:
+            return
+        x, v, f = mpm.x.numpy(), mpm.v.numpy(), mpm.F.numpy()
+        bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1) & np.isfinite(f).reshape(len(f), -1).all(1))
+        if bad.any():
+            raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                   f"{int(bad.sum())} of {len(x)} particles have non-finite position, velocity or F")
+        det = np.linalg.det(f.astype(np.float64))
+        if np.any(det <= 0):
+            raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                   f"{int((det <= 0).sum())} particles have det(F) <= 0 (inverted elements)")
+        esc = int(mpm.escaped.numpy()[0])
+        if esc:
+            raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                   f"particles reached the grid boundary {esc} times (they would leave the grid); "
+                                   "enlarge scene.domain_lower/upper")
+
+    # ---- state access for recoupling / outputs -----------------------------------------
+    def particle_state(self):
+        """Host copies (a CPU Warp array's .numpy() is a view that the next step overwrites)."""
+        mpm = self.solvers.get("mpm")
+        if mpm is None:
+            return self.particles.x.astype(np.float32), self.particles.v.astype(np.float32)
+        return mpm.x.numpy().copy(), mpm.v.numpy().copy()
+
+    def ledger(self) -> dict:
+        """Cumulative external impulses (N s) by source, including gravity."""
+        out = {"gravity": self.gravity_impulse.copy()}
+        mpm = self.solvers.get("mpm")
+        if mpm is not None:
+            led = mpm.ledger_numpy()
+            out[self.collider_kind or "static_collider"] = led["static_collider"]
+            out["domain_walls"] = led["domain_walls"]
+        return out

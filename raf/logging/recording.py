@@ -1,0 +1,88 @@
+"""The Rerun recording of a run (``recording.rrd``) and its default blueprint.
+
+Entity layout:
+  /world/static_mesh            Mesh3D (static)
+  /world/assets/<name>/splats   GaussianSplats3D per output frame (what recoupling shows)
+  /world/particles/<name>       Points3D per output frame (physics particles; toggle in the viewer)
+  /metrics/<name>               Scalars per kernel step
+Timelines: ``step`` (kernel step index) and ``sim_time`` (simulated seconds).
+Quaternions are converted from RAF's wxyz to Rerun's xyzw here and nowhere else.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from raf.assets.gaussians import GaussianData
+
+ASSET_COLORS = np.array([[230, 120, 60], [70, 150, 230], [120, 200, 90], [200, 90, 200], [240, 200, 60]], np.uint8)
+
+
+def _blueprint(metric_names: list[str]):
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="scene"),
+            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in metric_names]),
+            column_shares=[3, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+class Recorder:
+    def __init__(self, path: Path, run_name: str, metric_names: list[str], enabled: bool = True):
+        self.enabled = enabled
+        self.path = Path(path)
+        if not enabled:
+            return
+        import rerun as rr
+
+        self.rr = rr
+        self.tmp = self.path.with_name(f".{self.path.name}.partial")
+        self.rec = rr.RecordingStream("raf", recording_id=run_name)
+        self.rec.save(str(self.tmp), default_blueprint=_blueprint(metric_names))
+
+    def static_mesh(self, mesh) -> None:
+        if not self.enabled or mesh is None:
+            return
+        self.rec.log("world/static_mesh", self.rr.Mesh3D(
+            vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
+            vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[170, 170, 180, 255]), static=True)
+
+    def set_step(self, step: int, t: float) -> None:
+        if self.enabled:
+            self.rec.set_time("step", sequence=step)
+            self.rec.set_time("sim_time", duration=t)
+
+    def splats(self, asset: str, g: GaussianData) -> None:
+        if not self.enabled:
+            return
+        q = g.rotations_wxyz
+        rgba = np.concatenate([g.colors, g.opacities[:, None]], 1)
+        self.rec.log(f"world/assets/{asset}/splats", self.rr.GaussianSplats3D(
+            centers=g.means, scales=g.scales.astype(np.float32), quaternions=q[:, [1, 2, 3, 0]].astype(np.float32),
+            colors=(rgba * 255).astype(np.uint8)))
+
+    def particles(self, asset: str, x: np.ndarray, radius: float, asset_index: int) -> None:
+        if not self.enabled:
+            return
+        self.rec.log(f"world/particles/{asset}", self.rr.Points3D(
+            x, radii=np.float32(radius), colors=ASSET_COLORS[asset_index % len(ASSET_COLORS)]))
+
+    def scalars(self, values: dict) -> None:
+        if not self.enabled:
+            return
+        for k, v in values.items():
+            self.rec.log(f"metrics/{k}", self.rr.Scalars(float(v)))
+
+    def close(self) -> None:
+        """Flush and move the recording into place (a failed run keeps its partial file aside)."""
+        if not self.enabled:
+            return
+        self.rec.flush()
+        self.rec.disconnect()
+        self.tmp.replace(self.path)

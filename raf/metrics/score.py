@@ -1,0 +1,159 @@
+"""Scoring: penetration, momentum error and covariance consistency from a saved trajectory.
+
+``raf-sim`` writes ``metrics.json`` by calling :func:`score` on the trajectory it just saved,
+and ``raf-score RUN_DIR`` calls the same function, so both give the same file.
+
+Definitions (../shared/DESIGN.md):
+- penetration: depth = max(0, -d) of every physical particle against the scene's real
+  M_static (also when an ablation simulated without it); max, mean over penetrating
+  particles, fraction penetrating, over all frames; max also in units of the particle
+  spacing (V_p^(1/3)) of the particle's asset.
+- momentum: e(t) = |P(t) - P(0) - J_ext(t)| / (M |g| t), with J_ext the ledger of gravity,
+  collider and wall impulses; ``relative_error`` is the max over frames with t > 0.
+  ``coupling_net``: max per-step |sum of coupling impulses| (0 when no coupling exists).
+- covariance: per evaluated Gaussian, relative Frobenius error between the displayed
+  covariance and F_emp Sigma_rest F_emp^T, with F_emp the weighted least-squares deformation
+  gradient of the K = 16 particles of its asset nearest its rest centre (weights
+  exp(-r^2 / (2 h^2)), h = particle spacing); mean and 95th percentile over Gaussians and
+  frames after the first; SPD fraction of displayed covariances; and the mean of
+  |det(Sigma')/det(Sigma_rest) - J^2| / J^2 with J = det(F_emp).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from raf.io.atomic import write_json
+from raf.io.trajectory import MESH_FILE, Trajectory
+
+K_EMP = 16
+
+
+def penetration(traj: Trajectory, mesh, device: str = "cpu") -> dict:
+    if mesh is None or len(traj.x_rest) == 0:
+        return {"max_m": 0.0, "mean_m": 0.0, "fraction": 0.0, "max_spacing": 0.0, "per_frame_max_m": []}
+    from raf.abstraction.static_world import StaticWorld
+
+    world = StaticWorld(mesh, device)
+    spacing = traj.spacing[traj.asset_id]
+    per_frame, depths_all, rel_max = [], [], 0.0
+    for x in traj.x:
+        sdf, _, _ = world.query(x, max_dist=10.0)
+        depth = np.maximum(0.0, -sdf.astype(np.float64))
+        per_frame.append(float(depth.max()))
+        depths_all.append(depth)
+        rel_max = max(rel_max, float((depth / spacing).max()))
+    d = np.concatenate(depths_all)
+    pen = d > 0
+    return {"max_m": float(d.max()), "mean_m": float(d[pen].mean()) if pen.any() else 0.0,
+            "fraction": float(pen.mean()), "max_spacing": rel_max, "per_frame_max_m": per_frame}
+
+
+def momentum(traj: Trajectory) -> dict:
+    m = traj.mass.astype(np.float64)
+    g = np.linalg.norm(traj.meta["gravity"])
+    mtot = m.sum()
+    p = np.array([(m[:, None] * v.astype(np.float64)).sum(0) for v in traj.v])
+    j = np.array([imp.sum(0) for imp in traj.impulses])
+    t = np.asarray(traj.times)
+    err = np.linalg.norm(p - p[0] - (j - j[0]), axis=1)
+    scale = mtot * g * np.maximum(t - t[0], 1e-12)
+    rel = err[1:] / scale[1:] if len(t) > 1 else np.zeros(0)
+    by_source = {s: (traj.impulses[-1][i] - traj.impulses[0][i]).tolist() for i, s in enumerate(traj.meta["impulse_sources"])}
+    return {"relative_error": float(rel.max()) if len(rel) else 0.0, "coupling_net": float(traj.meta.get("coupling_net", 0.0)),
+            "per_frame_relative_error": rel.tolist(), "external_impulse_N_s": by_source}
+
+
+def _emp_F(xr_nb, x_nb, centre, h):
+    """Weighted LSQ F with x - xbar ~ F (X - Xbar) over neighbours; batched (E,K,3)."""
+    w = np.exp(-np.sum((xr_nb - centre[:, None]) ** 2, 2) / (2 * h[:, None] ** 2))
+    w /= w.sum(1, keepdims=True)
+    xbar_r = np.einsum("ek,eki->ei", w, xr_nb)
+    xbar = np.einsum("ek,eki->ei", w, x_nb)
+    dX = xr_nb - xbar_r[:, None]
+    dx = x_nb - xbar[:, None]
+    a = np.einsum("ek,eki,ekj->eij", w, dx, dX)
+    b = np.einsum("ek,eki,ekj->eij", w, dX, dX)
+    return a @ np.linalg.inv(b)
+
+
+def covariance(traj: Trajectory) -> dict:
+    if len(traj.eval_rest_cov) == 0 or len(traj.times) < 2:
+        return {"relative_error_mean": 0.0, "relative_error_p95": 0.0, "spd_fraction": 1.0, "det_error_mean": 0.0,
+                "evaluated": 0}
+    errs, spd, dets = [], [], []
+    for a in np.unique(traj.eval_asset):
+        sel = traj.eval_asset == a
+        pidx = np.flatnonzero(traj.asset_id == a)
+        tree = cKDTree(traj.x_rest[pidx])
+        centre = traj.eval_rest_centre[sel].astype(np.float64)
+        _, nb = tree.query(centre, k=min(K_EMP, len(pidx)))
+        nb = pidx[nb]
+        h = np.full(len(centre), float(traj.spacing[a]))
+        xr_nb = traj.x_rest[nb].astype(np.float64)
+        s_rest = traj.eval_rest_cov[sel].astype(np.float64)
+        for fi in range(1, len(traj.times)):
+            f = _emp_F(xr_nb, traj.x[fi][nb].astype(np.float64), centre, h)
+            expect = f @ s_rest @ np.swapaxes(f, 1, 2)
+            shown = traj.eval_cov[fi][sel].astype(np.float64)
+            errs.append(np.linalg.norm(shown - expect, axis=(1, 2)) / np.linalg.norm(expect, axis=(1, 2)))
+            spd.append(np.all(np.linalg.eigvalsh(0.5 * (shown + np.swapaxes(shown, 1, 2))) > 0, axis=1))
+            j2 = np.linalg.det(f) ** 2
+            dets.append(np.abs(np.linalg.det(shown) / np.linalg.det(s_rest) - j2) / j2)
+    e = np.concatenate(errs)
+    return {"relative_error_mean": float(e.mean()), "relative_error_p95": float(np.percentile(e, 95)),
+            "spd_fraction": float(np.concatenate(spd).mean()), "det_error_mean": float(np.concatenate(dets).mean()),
+            "evaluated": int(len(traj.eval_asset))}
+
+
+def score(run_dir: Path) -> dict:
+    """metrics.json content for a run directory, from its trajectory and static mesh alone."""
+    import trimesh
+
+    run_dir = Path(run_dir)
+    traj = Trajectory.load(run_dir)
+    mesh_path = run_dir / MESH_FILE
+    mesh = trimesh.load(str(mesh_path), force="mesh", process=False) if mesh_path.is_file() else None
+    meta = traj.meta
+    return {
+        "scene": meta["scene"], "ablation": meta["ablation"], "accuracy": meta["accuracy"], "device": meta["device"],
+        "solvers": meta["solvers"], "couplings": meta["couplings"], "effects": meta["effects"],
+        "particles": int(len(traj.x_rest)), "gaussians": meta.get("gaussians", {}),
+        "penetration": penetration(traj, mesh),
+        "momentum": momentum(traj),
+        "covariance": covariance(traj),
+        "timing": meta["timing"],
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="raf-score", description="Recompute metrics.json of a raf-sim run from its trajectory.")
+    ap.add_argument("run_dirs", nargs="+", type=Path, help="run directories (multirun: pass each job's directory)")
+    ap.add_argument("--print-only", action="store_true", help="print the metrics instead of rewriting metrics.json")
+    args = ap.parse_args(argv)
+    from raf.errors import RafError
+
+    for rd in args.run_dirs:
+        try:
+            m = score(rd)
+        except RafError as exc:
+            print(f"raf-score: error: {exc}", file=sys.stderr)
+            return 1
+        if args.print_only:
+            print(json.dumps(m, indent=2))
+        else:
+            write_json(rd / "metrics.json", m)
+            p, mo, c = m["penetration"], m["momentum"], m["covariance"]
+            print(f"{rd}: penetration max {p['max_m']:.2e} m ({p['max_spacing']:.2f} spacing), "
+                  f"momentum error {mo['relative_error']:.2e}, covariance error mean {c['relative_error_mean']:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,158 @@
+"""One run: compose -> build -> step -> recouple -> log/export -> score, into one run directory.
+
+Files of a run directory (all written atomically; a failed run keeps what finished and adds
+``failure.json``, never a half file or a NaN frame):
+  recording.rrd          Rerun recording with a default blueprint
+  frames/<asset>_<NNNNN>.ply   3DGS frames (INRIA layout) per 3DGS asset per output frame
+  trajectory.npz, static_mesh.ply   what raf-score reads
+  metrics.json           the scorer's output plus timings
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+import trimesh
+import warp as wp
+from omegaconf import OmegaConf
+from scipy.spatial import cKDTree
+
+from raf.assets.gaussians import write_gaussian_ply
+from raf.config import validate
+from raf.errors import RafError, SimulationBlowUp
+from raf.io.atomic import atomic_path, write_json
+from raf.io.trajectory import MESH_FILE, Trajectory
+from raf.kernel.world import World
+from raf.logging.recording import Recorder
+from raf.metrics.score import score
+from raf.recoupling.gaussians import particle_splats
+
+METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
+
+
+def _save_mesh(mesh: trimesh.Trimesh, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        mesh.export(str(tmp), file_type="ply")
+
+
+def run_scene(cfg, run_dir: Path, log=print) -> dict:
+    t_start = time.perf_counter()
+    run_dir = Path(run_dir)
+    wp.config.quiet = True
+    wp.init()
+    validate(cfg)
+    world = World.build(cfg, log=log)
+    timer = world.timer
+    ps = world.particles
+    rng = np.random.default_rng(cfg.seed)
+    out = cfg.output
+
+    # covariance-scoring subset and the no_recoupling display colours, per 3DGS asset
+    eval_sel, splat_rgb = {}, {}
+    for ai, a in enumerate(ps.assets):
+        if a.cache is None:
+            continue
+        n = len(a.cache.gaussians)
+        eval_sel[a.name] = np.sort(rng.choice(n, size=min(n, out.eval_gaussians), replace=False))
+        _, gi = cKDTree(a.cache.gaussians.means).query(ps.x[a.slice], k=1)
+        splat_rgb[a.name] = a.cache.gaussians.colors[gi]
+    eval_asset = np.concatenate([np.full(len(eval_sel[a.name]), ai, np.int32) for ai, a in enumerate(ps.assets) if a.name in eval_sel] or [np.zeros(0, np.int32)])
+    eval_centre = np.concatenate([ps.assets[ai].cache.gaussians.means[eval_sel[ps.assets[ai].name]] for ai in np.unique(eval_asset)] or [np.zeros((0, 3))])
+    eval_cov = np.concatenate([ps.assets[ai].cache.cov_rest[eval_sel[ps.assets[ai].name]] for ai in np.unique(eval_asset)] or [np.zeros((0, 3, 3))])
+
+    sources = list(world.ledger().keys())
+    meta = {
+        "scene": cfg.scene.name, "ablation": cfg.ablation.name, "accuracy": cfg.accuracy.name, "device": world.device,
+        "solvers": world.solver_names, "couplings": world.couplings, "effects": world.effects,
+        "gravity": list(map(float, cfg.scene.gravity)), "dx": world.dx, "fps": float(cfg.scene.fps),
+        "impulse_sources": sources, "coupling_net": 0.0,
+        "assets": [{"name": a.name, "kind": a.kind, "solver": a.solver, "particles": a.count, "spacing_m": a.spacing,
+                    "model": a.material.model} for a in ps.assets],
+        "gaussians": {a.name: len(a.cache.gaussians) for a in ps.assets if a.cache is not None},
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    traj = Trajectory(meta, ps.x.astype(np.float32), ps.mass, ps.asset_id, np.array([a.spacing for a in ps.assets]),
+                      eval_asset=eval_asset, eval_rest_centre=eval_centre, eval_rest_cov=eval_cov)
+
+    if world.static_mesh is not None:
+        _save_mesh(world.static_mesh, run_dir / MESH_FILE)
+    rec = Recorder(run_dir / "recording.rrd", run_dir.name, METRIC_NAMES, enabled=out.rerun)
+    rec.static_mesh(world.static_mesh)
+    frames_dir = run_dir / "frames"
+    digits = max(5, len(str(world.n_steps)))
+    mpm = world.solvers.get("mpm")
+    p0 = None
+
+    def emit(step: int):
+        nonlocal p0
+        x, v = world.particle_state()
+        shown_cov = []
+        displays = {}
+        with timer("recoupling"):
+            for a in ps.assets:
+                rc = world.recouplers.get(a.name)
+                if rc is None:
+                    continue
+                centres, cov, rot = rc.deform(mpm.x, mpm.visual_F())
+                sel = eval_sel[a.name]
+                if cfg.ablation.recoupling:
+                    displays[a.name] = rc.gaussians(centres, cov, rot)
+                    shown_cov.append(cov[sel])
+                else:
+                    r = out.particle_splat_scale * a.spacing
+                    displays[a.name] = particle_splats(x[a.slice], r, splat_rgb[a.name])
+                    # what is displayed where each evaluated Gaussian should be is the splat
+                    # nearest to it; all splats share the isotropic covariance r^2 I
+                    shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
+        with timer("export"):
+            if out.export_ply:
+                for name, g in displays.items():
+                    write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
+        imp = world.ledger()
+        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None)
+        with timer("logging"):
+            rec.set_step(step, world.time)
+            for name, g in displays.items():
+                rec.splats(name, g)
+            if out.log_particles:
+                for ai, a in enumerate(ps.assets):
+                    rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
+            m = ps.mass.astype(np.float64)
+            pm = (m[:, None] * v).sum(0)
+            p0 = pm if p0 is None else p0
+            jsum = sum(imp.values())
+            mg = m.sum() * np.linalg.norm(world.gravity) * max(world.time, 1e-12)
+            pen = 0.0
+            if world.static_world is not None and len(x):
+                sdf, _, _ = world.static_world.query(x, max_dist=10.0)
+                pen = float(max(0.0, -sdf.min()))
+            rec.scalars({"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
+                         "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step else 0.0,
+                         "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)})
+
+    traj_j0 = [sum(world.ledger().values())]
+    failure = None
+    try:
+        emit(0)
+        log(f"[kernel] {world.n_steps} steps of {world.frame_dt:.4g} s ...")
+        for s in range(1, world.n_steps + 1):
+            world.step()
+            emit(s)
+    except SimulationBlowUp as exc:
+        failure = exc
+    wall = time.perf_counter() - t_start
+    meta["timing"] = {"wall_s": wall, "sim_time_s": world.time, "steps": world.step_index, "substeps": world.substeps,
+                      "wall_s_per_sim_s": wall / max(world.time, 1e-12),
+                      "stages_s": {k: round(v, 4) for k, v in timer.totals.items()}}
+    traj.save(run_dir)
+    rec.close()
+    if failure is not None:
+        write_json(run_dir / "failure.json", {"solver": failure.solver, "step": failure.step, "time_s": failure.time_s,
+                                              "detail": failure.detail, "frames_written": world.step_index})
+        raise failure
+    metrics = score(run_dir)
+    write_json(run_dir / "metrics.json", metrics)
+    return metrics
