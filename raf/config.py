@@ -65,7 +65,7 @@ class StaticSourceConfig:
     height: float = 0.01  # cylinder
     path: str = ""  # mesh file, or 3DGS capture (.ply or "synthetic:<name>")
     transform: TransformConfig = field(default_factory=TransformConfig)
-    opacity_threshold: float = 0.3  # gaussians: iso-level of the opacity field
+    opacity_threshold: float = 0.15  # gaussians: iso-level of the opacity field (a capture is a thin shell)
     extraction_dx: float = 0.01  # gaussians: opacity-field grid spacing for the iso-surface, m
 
 

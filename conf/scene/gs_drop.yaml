@@ -7,14 +7,14 @@ duration: 1.0
 fps: 30
 gravity: [0.0, 0.0, -9.81]
 domain_lower: [-0.2, -0.2, -0.04]
-domain_upper: [0.2, 0.2, 0.48]
+domain_upper: [0.2, 0.2, 0.56]
 ground_plane_z: 0.0           # the floor: where the donut lands when M_static is ablated
 dynamic:
   donut:
     kind: gaussians
     source: synthetic:donut   # lowest point at z = 0, centred on the z axis
     transform:
-      position: [0.0, 0.0, 0.34]
+      position: [0.0, 0.0, 0.40]
       rotation_deg: [0.0, 0.0, 0.0]
       scale: 1.0
     velocity: [0.0, 0.0, 0.0]

@@ -100,3 +100,16 @@ def opacity_field(means, covariances, opacities, grid: GridSpec, device: str = "
         device=device,
     )
     return field.numpy()
+
+
+def solid_cells(occupied: np.ndarray) -> np.ndarray:
+    """Occupied cells plus the cells they enclose, by the six-ray test of PhysGaussian's
+    interior filling: an empty cell is inside if rays along +-x, +-y and +-z from it all hit
+    an occupied cell. Unlike a flood fill, a pinhole in a captured shell only spoils the rays
+    through it, not the whole interior."""
+    inside = np.ones(occupied.shape, bool)
+    for axis in range(3):
+        fwd = np.maximum.accumulate(occupied, axis=axis)
+        bwd = np.flip(np.maximum.accumulate(np.flip(occupied, axis), axis=axis), axis)
+        inside &= fwd & bwd
+    return occupied | inside

@@ -19,10 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from raf.abstraction.opacity_field import GridSpec, opacity_field
+from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.abstraction.sampling import poisson_disk_in_cells
 from raf.assets.gaussians import GaussianData
 from raf.errors import AssetError
@@ -119,7 +118,7 @@ def interior_cells(gaussians: GaussianData, dx: float, threshold: float, fill: b
     mask = d > threshold
     if fill:
         # a 3DGS capture is a shell of surface Gaussians: fill what the shell encloses
-        mask = ndimage.binary_fill_holes(mask)
+        mask = solid_cells(mask)
     return mask, grid, d
 
 

@@ -12,9 +12,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 import warp as wp
-from scipy import ndimage
 
-from raf.abstraction.opacity_field import GridSpec, opacity_field
+from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.assets.gaussians import GaussianData, euler_xyz_deg_to_matrix, transform_gaussians
 from raf.errors import AssetError, StaticWorldError
 
@@ -48,7 +47,7 @@ def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, de
         raise AssetError(f"{where}: opacity field never exceeds {threshold} at dx={dx}; no surface to extract")
     # cells enclosed by the captured shell are solid: lift them above the iso-level so the
     # surface has no inner sheet (the grid padding keeps the outer boundary below it)
-    filled = ndimage.binary_fill_holes(occ) & ~occ
+    filled = solid_cells(occ) & ~occ
     d = np.where(filled, 2.0 * threshold + d, d).astype(np.float32)
     lower = grid.origin + 0.5 * dx
     upper = lower + (np.asarray(grid.shape) - 1) * dx

@@ -91,11 +91,11 @@ def sphere(seed: int = 0, radius: float = 0.05, n_surface: int = 3000, n_interio
     return gaussians_from_mesh(mesh, n_surface, n_interior, lambda p, n: np.full((len(p), 3), 0.6), sh_degree=1, seed=seed)
 
 
-def tabletop(seed: int = 0) -> GaussianData:
+def tabletop(seed: int = 0, n_surface: int = 60000) -> GaussianData:
     """A 'captured' wooden slab 0.6 x 0.6 x 0.04 m with its top at z = 0, as a static-world capture."""
     mesh = trimesh.creation.box(extents=[0.6, 0.6, 0.04])
     mesh.apply_translation([0, 0, -0.02])
-    return gaussians_from_mesh(mesh, 20000, 0, lambda p, n: np.tile([0.55, 0.38, 0.22], (len(p), 1)), sh_degree=0, seed=seed)
+    return gaussians_from_mesh(mesh, n_surface, 0, lambda p, n: np.tile([0.55, 0.38, 0.22], (len(p), 1)), sh_degree=0, seed=seed)
 
 
 SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop}

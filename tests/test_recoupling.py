@@ -1,0 +1,75 @@
+"""Stage 3: affine deformations map Gaussians exactly; SH rotation is exact."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from raf.abstraction.particles import bind_gaussians
+from raf.assets.gaussians import covariance_from_scale_rotation, quat_wxyz_to_matrix, scale_rotation_from_covariance
+from raf.assets.synthetic import sphere
+from raf.recoupling.gaussians import GaussianRecoupler
+from raf.recoupling.sh import eval_sh, rotate_sh
+
+
+def _affine_setup(a_mat, b):
+    g = sphere(seed=3)
+    rng = np.random.default_rng(0)
+    xp = rng.uniform(-0.06, 0.06, size=(400, 3))
+    cache = bind_gaussians(g, xp, 0, 8, 0.01, "nearest", 0.005)
+    rc = GaussianRecoupler(cache, xp, "cpu")
+    x_now = xp @ a_mat.T + b
+    f = np.tile(a_mat, (len(xp), 1, 1))
+    centres, cov, rot = rc.deform(wp.array(x_now.astype(np.float32), dtype=wp.vec3), wp.array(f.astype(np.float32), dtype=wp.mat33))
+    return g, cache, centres, cov, rot
+
+
+def test_known_affine_F_maps_gaussians_exactly():
+    # a stretch + shear + rotation, and a translation
+    a_mat = np.array([[1.3, 0.2, 0.0], [-0.1, 0.8, 0.3], [0.05, 0.0, 1.1]])
+    b = np.array([0.1, -0.2, 0.3])
+    g, cache, centres, cov, rot = _affine_setup(a_mat, b)
+    want_c = g.means.astype(np.float64) @ a_mat.T + b
+    want_cov = a_mat @ cache.cov_rest @ a_mat.T
+    # float32 kernel arithmetic on values of order 0.1 m and 1e-5 m^2: relative 1e-5 is float precision
+    assert np.allclose(centres, want_c, atol=2e-6)
+    assert np.allclose(cov, want_cov, rtol=1e-4, atol=1e-12)
+    # the rotation used for SH is polar(A), a proper rotation
+    u, _, vt = np.linalg.svd(a_mat)
+    assert np.allclose(rot, u @ vt, atol=1e-5)
+
+
+def test_rest_state_is_reproduced():
+    g, cache, centres, cov, rot = _affine_setup(np.eye(3), np.zeros(3))
+    assert np.allclose(centres, g.means, atol=1e-7)
+    assert np.allclose(cov, cache.cov_rest, rtol=1e-5, atol=1e-14)
+    assert np.allclose(rot, np.eye(3), atol=1e-6)
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_rotated_sh_in_rotated_direction_equals_original(degree):
+    rng = np.random.default_rng(degree)
+    n, k = 64, (degree + 1) ** 2 - 1
+    r = quat_wxyz_to_matrix(rng.normal(size=(n, 4)))
+    dc, rest = rng.normal(size=(n, 3)), rng.normal(size=(n, k, 3))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    rd = np.einsum("nij,nj->ni", r, d)
+    assert np.allclose(eval_sh(dc, rotate_sh(rest, r), rd), eval_sh(dc, rest, d), atol=1e-10)
+
+
+def test_sh_rotation_composes_and_identity_is_noop():
+    rng = np.random.default_rng(7)
+    rest = rng.normal(size=(10, 15, 3))
+    r1 = quat_wxyz_to_matrix(rng.normal(size=(10, 4)))
+    r2 = quat_wxyz_to_matrix(rng.normal(size=(10, 4)))
+    assert np.allclose(rotate_sh(rest, np.tile(np.eye(3), (10, 1, 1))), rest, atol=1e-12)
+    assert np.allclose(rotate_sh(rotate_sh(rest, r1), r2), rotate_sh(rest, r2 @ r1), atol=1e-10)
+
+
+def test_covariance_scale_rotation_round_trip():
+    rng = np.random.default_rng(1)
+    s = np.exp(rng.normal(-4, 1, (100, 3)))
+    q = rng.normal(size=(100, 4))
+    cov = covariance_from_scale_rotation(s, q)
+    s2, q2 = scale_rotation_from_covariance(cov)
+    assert np.allclose(covariance_from_scale_rotation(s2, q2), cov, rtol=1e-9, atol=1e-18)
