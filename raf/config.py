@@ -73,7 +73,7 @@ class StaticSourceConfig:
 class ContactConfig:
     restitution: float = 0.0  # e in the impulse rule
     friction: float = 0.5  # Coulomb mu
-    softness_dx: float = 0.5  # epsilon of the contact blend w(d) = min(exp(-d/eps), 1), in grid cells
+    softness_dx: float = 0.25  # epsilon of the contact blend w(d) = min(exp(-d/eps), 1), in grid cells
 
 
 @dataclass

@@ -38,4 +38,4 @@ static:
 contact:
   restitution: 0.0
   friction: 0.5
-  softness_dx: 0.5
+  softness_dx: 0.25

@@ -217,12 +217,12 @@ def _make_kernels(models: frozenset, collider: bool):
             nn = wp.vec3(0.0)
             for a in range(2):
                 for bb in range(2):
-                    for e in range(2):
+                    for cc in range(2):
                         wa = wp.where(a == 1, t[0], 1.0 - t[0])
                         wb = wp.where(bb == 1, t[1], 1.0 - t[1])
-                        we = wp.where(e == 1, t[2], 1.0 - t[2])
-                        d += wa * wb * we * node_sdf[b[0] + a, b[1] + bb, b[2] + e]
-                        nn += wa * wb * we * node_n[b[0] + a, b[1] + bb, b[2] + e]
+                        we = wp.where(cc == 1, t[2], 1.0 - t[2])
+                        d += wa * wb * we * node_sdf[b[0] + a, b[1] + bb, b[2] + cc]
+                        nn += wa * wb * we * node_n[b[0] + a, b[1] + bb, b[2] + cc]
             if d < 0.0 and wp.length_sq(nn) > 1.0e-12:
                 nn = wp.normalize(nn)
                 xn = xn - d * nn
@@ -367,7 +367,7 @@ class MPMSolver:
                                                 self.lam, self.model, o, self.inv_dx, dt, self.grid_m, self.grid_mv], device=dev)
         c = self.contact
         soft = c.softness_dx * self.dx
-        band = max(3.0 * soft, 0.0)
+        band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
         wp.launch(self.grid_update, dim=self.shape,
                   inputs=[self.grid_m, self.grid_mv, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
                           self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],

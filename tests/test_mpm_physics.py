@@ -1,0 +1,119 @@
+"""MLS-MPM against analytic solutions and conservation laws (CPU, a few hundred particles)."""
+
+import numpy as np
+import pytest
+
+from raf.kernel.world import World
+
+G = 9.81
+
+
+def build(compose_cfg, *over):
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "accuracy.dx=0.02", *over])
+    return World.build(cfg, log=lambda *_: None), cfg
+
+
+def momentum(world):
+    mpm = world.solvers["mpm"]
+    return (mpm.mass.numpy().astype(np.float64)[:, None] * mpm.v.numpy().astype(np.float64)).sum(0)
+
+
+def test_free_fall_matches_g_t(compose_cfg):
+    w, cfg = build(compose_cfg)
+    mpm = w.solvers["mpm"]
+    x0 = mpm.x.numpy().copy()
+    # 0.08 s: the block bottom (0.11 m) falls 3.1 cm; its lowest stencil nodes stay > 2 softness
+    # lengths above the slab top (0.0275 m), so no contact acts yet
+    dt, n = 1.0e-3, 80
+    for _ in range(n):
+        mpm.substep(dt)
+    t = n * dt
+    v = mpm.v.numpy().astype(np.float64)
+    # a uniform velocity field is reproduced exactly by the B-spline transfers; float32 sums
+    # of 27 weights round at ~1e-7 relative
+    assert np.allclose(v[:, 2], -G * t, rtol=2e-6)
+    assert np.abs(v[:, :2]).max() < 5e-6 * G * t
+    # symplectic Euler: x_n = x_0 - g dt^2 n(n+1)/2 = -(1/2) g t^2 - (1/2) g dt t exactly
+    dz = mpm.x.numpy().astype(np.float64)[:, 2] - x0[:, 2]
+    assert np.allclose(dz, -0.5 * G * t * t - 0.5 * G * dt * t, atol=2e-6)
+    # nothing touched a boundary: the ledger is empty
+    assert np.abs(w.ledger()["static_mesh"]).max() == 0.0
+
+
+def test_momentum_balance_without_contact(compose_cfg):
+    """With stress active (spinning, sheared block) and no boundary contact,
+    P(t) - P(0) - M g t = 0 to float precision: MLS-MPM transfers conserve momentum."""
+    w, cfg = build(compose_cfg)
+    mpm = w.solvers["mpm"]
+    x = mpm.x.numpy().astype(np.float64)
+    c = x.mean(0)
+    omega = np.array([3.0, -2.0, 5.0])  # rad/s
+    v = np.cross(omega, x - c) + np.array([0.3, 0.0, 0.5])
+    mpm.v.assign(v.astype(np.float32))
+    p0 = momentum(w)
+    mtot = mpm.total_mass
+    dt, n = 5e-4, 150
+    for _ in range(n):
+        mpm.substep(dt)
+    t = n * dt
+    err = np.linalg.norm(momentum(w) - p0 - mtot * np.array([0, 0, -G]) * t)
+    assert np.abs(w.ledger()["static_mesh"]).max() == 0.0 and np.abs(w.ledger()["domain_walls"]).max() == 0.0
+    # float32 state: relative error ~1e-7 per substep at worst, 150 substeps
+    assert err / (mtot * G * t) < 1e-5
+    # and the block really deformed (stress was active): F is no longer the identity
+    assert np.abs(mpm.F.numpy() - np.eye(3)).max() > 1e-3
+
+
+def test_elastic_block_settles_on_static_mesh(compose_cfg):
+    w, cfg = build(compose_cfg)
+    for _ in range(w.n_steps):
+        w.step()
+    mpm = w.solvers["mpm"]
+    x, v = mpm.x.numpy(), mpm.v.numpy()
+    sdf, _, _ = w.static_world.query(x)
+    dx = w.dx
+    # grid-node contact holds particles at or slightly above the surface: no particle may be
+    # more than 0.1 dx inside the slab
+    assert -sdf.min() < 0.1 * dx
+    # it rests on the slab (bottom within about one cell of the top) and has stopped
+    assert sdf.min() < 1.0 * dx
+    assert np.abs(v).max() < 0.05
+    # at rest the slab carries the weight: over the whole run, ledger(mesh) + M g t ~ P(t) - P(0) ~ 0
+    led = w.ledger()
+    p = momentum(w)
+    bal = p - (led["gravity"] + led["static_mesh"] + led["domain_walls"])
+    assert np.linalg.norm(bal) / (mpm.total_mass * G * w.time) < 1e-5
+
+
+@pytest.mark.parametrize("model", ["neo_hookean", "von_mises"])
+def test_other_models_are_stable(compose_cfg, model):
+    w, cfg = build(compose_cfg, f"scene.dynamic.block.material.model={model}",
+                   "scene.dynamic.block.material.yield_stress=2000", "scene.duration=0.3")
+    for _ in range(w.n_steps):
+        w.step()
+    x = w.solvers["mpm"].x.numpy()
+    assert np.isfinite(x).all() and x[:, 2].min() > 0.0
+
+
+def test_von_mises_return_mapping_stays_on_yield_surface(compose_cfg):
+    w, cfg = build(compose_cfg, "scene.dynamic.block.material.model=von_mises",
+                   "scene.dynamic.block.material.yield_stress=1000")
+    mpm = w.solvers["mpm"]
+    mu = float(mpm.mu.numpy()[0])
+    shear = np.array([[1.0, 0.6, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], np.float32)
+    mpm.F.assign(np.tile(shear, (mpm.n, 1, 1)))
+    mpm.substep(1e-5)
+    s = np.linalg.svd(mpm.F.numpy().astype(np.float64), compute_uv=False)
+    e = np.log(s)
+    dev = e - e.mean(1, keepdims=True)
+    # radial return: |dev(Hencky strain)| = tau_y / (2 mu) after projection (float32 SVD)
+    assert np.allclose(np.linalg.norm(dev, axis=1), 1000 / (2 * mu), rtol=1e-3)
+
+
+def test_stiff_material_is_stable_at_default_cfl(compose_cfg):
+    """E = 1e8 Pa (wave speed ~370 m/s): the CFL rule picks the substeps, nothing blows up."""
+    w, cfg = build(compose_cfg, "scene.dynamic.block.material.youngs_modulus=1.0e8", "scene.duration=0.15")
+    for _ in range(w.n_steps):
+        w.step()
+    assert w.substeps > 100
+    assert np.isfinite(w.solvers["mpm"].x.numpy()).all()
