@@ -110,7 +110,10 @@ class ParticleSet:
 
 
 def interior_cells(gaussians: GaussianData, dx: float, threshold: float, fill: bool, device: str):
-    """Occupied cells (d > threshold), plus cells they enclose when ``fill``. Returns (mask, grid)."""
+    """Occupied cells (d > threshold), plus cells they enclose when ``fill``.
+
+    Returns (mask, grid, field) where ``field`` is d with enclosed cells lifted above the
+    threshold, so that "inside" is also defined between cell centres (see below)."""
     lo = gaussians.means.min(0)
     hi = gaussians.means.max(0)
     grid = GridSpec.around(lo, hi, dx, pad_cells=3)
@@ -118,20 +121,43 @@ def interior_cells(gaussians: GaussianData, dx: float, threshold: float, fill: b
     mask = d > threshold
     if fill:
         # a 3DGS capture is a shell of surface Gaussians: fill what the shell encloses
-        mask = solid_cells(mask)
+        solid = solid_cells(mask)
+        d = np.where(solid & ~mask, d + 2.0 * threshold, d)
+        mask = solid
     return mask, grid, d
+
+
+def _trilinear(field: np.ndarray, grid: GridSpec, x: np.ndarray) -> np.ndarray:
+    q = (x - grid.origin) / grid.dx - 0.5  # cell-centred samples
+    b = np.clip(np.floor(q).astype(int), 0, np.asarray(field.shape) - 2)
+    t = np.clip(q - b, 0.0, 1.0)
+    out = np.zeros(len(x))
+    for corner in np.ndindex(2, 2, 2):
+        c = np.asarray(corner)
+        w = np.prod(np.where(c == 1, t, 1.0 - t), axis=1)
+        out += w * field[b[:, 0] + c[0], b[:, 1] + c[1], b[:, 2] + c[2]]
+    return out
 
 
 def particles_from_gaussians(gaussians: GaussianData, dx: float, r_min: float, threshold: float,
                              fill: bool, seed: int, device: str, where: str):
-    """Poisson-disk particles in the asset's interior cells; returns (x, V_total)."""
+    """Poisson-disk particles in the asset's interior cells; returns (x, V_total).
+
+    Refinement (our choice): a whole cell counts as interior when its centre does, which
+    would put particles up to half a cell outside the iso-surface d = threshold. Samples
+    are kept only where the trilinearly interpolated field exceeds the threshold, and
+    V_total = (interior cells) dx^3 scaled by the kept fraction, so V_p = V_total / N
+    and the particle density stay those of the paper's rule."""
     mask, grid, d = interior_cells(gaussians, dx, threshold, fill, device)
     n_cells = int(mask.sum())
     if n_cells == 0:
         raise AssetError(f"{where}: no grid cell of spacing {dx} m has opacity above the threshold "
                          f"{threshold} (max d(x) = {d.max():.3g}); lower opacity_threshold or dx")
     x = poisson_disk_in_cells(mask, grid.origin, dx, r_min, seed=seed)
-    return x, n_cells * dx**3
+    keep = _trilinear(d, grid, x) > threshold
+    if not keep.any():
+        raise AssetError(f"{where}: no sample lies where d(x) > {threshold}; lower opacity_threshold or dx")
+    return x[keep], n_cells * dx**3 * keep.mean()
 
 
 def particles_in_box(size, dx: float, r_min: float, seed: int):

@@ -153,8 +153,9 @@ class World:
                 raise ConfigError("all dynamic assets must use solver 'mpm' (the only solver built so far)")
             nodes = MPMSolver.node_positions(sc.domain_lower, sc.domain_upper, self.dx)
             collider = self._collider(cfg, nodes)
-            materials = [a.material for a in ps.assets for _ in range(a.count)]
-            self.solvers["mpm"] = MPMSolver(ps.x, ps.v, ps.mass, ps.volume, materials, sc.domain_lower, sc.domain_upper,
+            materials = [a.material for a in ps.assets]  # one material per asset
+            self.solvers["mpm"] = MPMSolver(ps.x, ps.v, ps.mass, ps.volume, materials, ps.asset_id,
+                                            sc.domain_lower, sc.domain_upper,
                                             self.dx, self.gravity, sc.contact, collider, self.device)
             mpm = self.solvers["mpm"]
             log(f"[kernel] mpm: {mpm.n} particles, grid {mpm.shape} at dx = {self.dx} m, models {sorted(mpm.models)}, "

@@ -296,8 +296,9 @@ class MPMSolver:
 
     name = "mpm"
 
-    def __init__(self, x, v, mass, volume, materials, domain_lower, domain_upper, dx: float,
+    def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str):
+        """``materials``: the distinct materials; ``material_index[p]``: which one particle p has."""
         self.device = device
         self.dx = float(dx)
         self.inv_dx = 1.0 / self.dx
@@ -310,9 +311,11 @@ class MPMSolver:
         self.n = n
         self.models = frozenset(m.model for m in materials)
         self.plastic = "von_mises" in self.models
-        mu = np.array([m.mu for m in materials]); lam = np.array([m.lam for m in materials])
-        ys = np.array([m.yield_stress for m in materials])
-        mid = np.array([MODEL_IDS[m.model] for m in materials], np.int32)
+        mi = np.asarray(material_index, np.int64)
+        mu = np.array([m.mu for m in materials])[mi]
+        lam = np.array([m.lam for m in materials])[mi]
+        ys = np.array([m.yield_stress for m in materials])[mi]
+        mid = np.array([MODEL_IDS[m.model] for m in materials], np.int32)[mi]
         dev = device
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
         self.x = wp.array(f32(x), dtype=wp.vec3, device=dev)
