@@ -40,9 +40,12 @@ def test_particle_volume_mass_and_binding():
     dx = 0.015
     x, vtot = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
     n = len(x)
-    # volume V_total / N, with V_total = number of interior cells * dx^3
+    # V_total = interior cells * dx^3, times the fraction of samples kept inside d > threshold
     mask, _, _ = interior_cells(g, dx, 0.3, True, "cpu")
-    assert vtot == pytest.approx(mask.sum() * dx**3)
+    assert 0.8 * mask.sum() * dx**3 < vtot <= mask.sum() * dx**3
+    # same particle density as the cell rule: N / V_total equals samples per interior volume
+    # (Poisson-disk at r = dx/2 packs about 5 per dx^3)
+    assert 4.0 < n / (vtot / dx**3) < 6.5
     cache = bind_gaussians(g, x, 0, 8, dx, "nearest", (vtot / n) ** (1 / 3))
     # every Gaussian is bound to particles with weights that sum to one: none dropped
     assert cache.bind_idx.shape == (len(g), 8)
