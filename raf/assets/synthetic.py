@@ -49,7 +49,10 @@ def gaussians_from_mesh(
     if n_interior > 0:
         lo, hi = mesh.bounds
         cand = rng.uniform(lo, hi, size=(n_interior * 4, 3))
-        inner = cand[mesh.contains(cand)][:n_interior]
+        from raf.abstraction.static_world import StaticWorld  # wp.Mesh sign query: no rtree needed
+
+        inside = StaticWorld(mesh, "cpu").query(cand)[0] < 0
+        inner = cand[inside][:n_interior]
     ni = len(inner)
     si = (mesh.volume / max(ni, 1)) ** (1 / 3) * 0.6
     means = np.concatenate([surf, inner])
