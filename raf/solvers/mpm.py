@@ -40,6 +40,49 @@ def _polar_svd(f: wp.mat33):
     return u, s, v
 
 
+@wp.func
+def _bspline(xp: wp.vec3):
+    """Quadratic B-spline stencil of a particle at grid coordinates xp: base node, offset from
+    it, and the per-axis weights of the three nodes."""
+    base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
+    fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
+    w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
+    w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
+    w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
+    return base, fx, w0, w1, w2
+
+
+@wp.func
+def _stencil_weight(w0: wp.vec3, w1: wp.vec3, w2: wp.vec3, i: int, j: int, k: int) -> float:
+    wi = w0[0]
+    if i == 1:
+        wi = w1[0]
+    elif i == 2:
+        wi = w2[0]
+    wj = w0[1]
+    if j == 1:
+        wj = w1[1]
+    elif j == 2:
+        wj = w2[1]
+    wk = w0[2]
+    if k == 1:
+        wk = w1[2]
+    elif k == 2:
+        wk = w2[2]
+    return wi * wj * wk
+
+
+@wp.func
+def _coulomb_tangent(v: wp.vec3, n: wp.vec3, vn: float, friction: float) -> wp.vec3:
+    """Tangential velocity after Coulomb friction: v_t max(0, 1 - mu |v_n| / |v_t|)."""
+    vt = v - vn * n
+    vt_len = wp.length(vt)
+    out = wp.vec3(0.0)
+    if vt_len > 1.0e-12:
+        out = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+    return out
+
+
 def _make_kernels(models: frozenset, collider: bool):
     has_fc = "fixed_corotated" in models
     has_nh = "neo_hookean" in models
@@ -77,12 +120,7 @@ def _make_kernels(models: frozenset, collider: bool):
         grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
     ):
         p = wp.tid()
-        xp = (x[p] - origin) * inv_dx
-        base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
-        fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
-        w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
-        w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
-        w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
+        base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
         m = mass[p]
         tau = kirchhoff(f[p], mu[p], lam[p], model[p])
         dx = 1.0 / inv_dx
@@ -91,22 +129,7 @@ def _make_kernels(models: frozenset, collider: bool):
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    wi = w0[0]
-                    if i == 1:
-                        wi = w1[0]
-                    elif i == 2:
-                        wi = w2[0]
-                    wj = w0[1]
-                    if j == 1:
-                        wj = w1[1]
-                    elif j == 2:
-                        wj = w2[1]
-                    wk = w0[2]
-                    if k == 1:
-                        wk = w1[2]
-                    elif k == 2:
-                        wk = w2[2]
-                    weight = wi * wj * wk
+                    weight = _stencil_weight(w0, w1, w2, i, j, k)
                     dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
                     wp.atomic_add(grid_mv, base[0] + i, base[1] + j, base[2] + k, weight * (mv + affine * dpos))
                     wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, weight * m)
@@ -130,11 +153,7 @@ def _make_kernels(models: frozenset, collider: bool):
                     n = node_n[i, j, k]
                     vn = wp.dot(vel, n)
                     if vn < 0.0:
-                        vt = vel - vn * n
-                        vt_len = wp.length(vt)
-                        vt_new = wp.vec3(0.0)
-                        if vt_len > 1.0e-12:
-                            vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+                        vt_new = _coulomb_tangent(vel, n, vn, friction)
                         v_star = vt_new - restitution * vn * n
                         wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
                         v_new = wgt * v_star + (1.0 - wgt) * vel
@@ -172,34 +191,14 @@ def _make_kernels(models: frozenset, collider: bool):
         lo_clamp: wp.vec3, hi_clamp: wp.vec3, escaped: wp.array(dtype=int), ledger: wp.array(dtype=wp.vec3),
     ):
         p = wp.tid()
-        xp = (x[p] - origin) * inv_dx
-        base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
-        fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
-        w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
-        w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
-        w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
+        base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
         dx = 1.0 / inv_dx
         new_v = wp.vec3(0.0)
         new_c = wp.mat33(0.0)
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    wi = w0[0]
-                    if i == 1:
-                        wi = w1[0]
-                    elif i == 2:
-                        wi = w2[0]
-                    wj = w0[1]
-                    if j == 1:
-                        wj = w1[1]
-                    elif j == 2:
-                        wj = w2[1]
-                    wk = w0[2]
-                    if k == 1:
-                        wk = w1[2]
-                    elif k == 2:
-                        wk = w2[2]
-                    weight = wi * wj * wk
+                    weight = _stencil_weight(w0, w1, w2, i, j, k)
                     dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
                     gv = grid_v[base[0] + i, base[1] + j, base[2] + k]
                     new_v += weight * gv
@@ -228,11 +227,7 @@ def _make_kernels(models: frozenset, collider: bool):
                 xn = xn - d * nn
                 vn = wp.dot(new_v, nn)
                 if vn < 0.0:
-                    vt = new_v - vn * nn
-                    vt_len = wp.length(vt)
-                    vt_new = wp.vec3(0.0)
-                    if vt_len > 1.0e-12:
-                        vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+                    vt_new = _coulomb_tangent(new_v, nn, vn, friction)
                     wp.atomic_add(ledger, 0, mass[p] * (vt_new - new_v))
                     new_v = vt_new
         v[p] = new_v
