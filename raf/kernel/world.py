@@ -180,9 +180,7 @@ class World:
         """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state."""
         mpm = self.solvers.get("mpm")
         acc = self.cfg.accuracy
-        if mpm is None:
-            self.gravity_impulse += 0.0
-        else:
+        if mpm is not None:
             with self.timer("mpm"):
                 v = mpm.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
