@@ -56,6 +56,10 @@ def test_default_scene(tmp_path):
     assert m["penetration"]["max_spacing"] < 0.25
     assert 0.30 < g.means[:, 2].min() < 0.36
     assert m["momentum"]["relative_error"] < 1e-4
+    # the recording opens with Rerun's own reader and holds the entities the README lists
+    r = raf(["rerun", "rrd", "print", str(d / "recording.rrd")], cwd=ROOT)
+    for entity in ("world/static_mesh", "world/assets/donut/splats", "world/particles/donut", "metrics/momentum_error"):
+        assert entity in r.stdout + r.stderr, entity
     # raf-score recomputes the same metrics.json from the trajectory alone
     before = (d / "metrics.json").read_text()
     raf(["raf-score", str(d)], cwd=ROOT)
