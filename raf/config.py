@@ -33,6 +33,7 @@ class MaterialConfig:
     youngs_modulus: float = 1.0e5  # Pa
     poisson_ratio: float = 0.3
     yield_stress: float = 0.0  # Pa, von_mises only (Kirchhoff stress norm at yield)
+    viscosity: float = 0.0  # Pa s, Kelvin-Voigt damping of deformation (0: not compiled in)
 
 
 @dataclass
@@ -173,6 +174,8 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.material.model: unknown material '{m.model}'; expected one of {list(MPM_MODELS)}")
         if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5):
             raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5")
+        if m.viscosity < 0:
+            raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
         if m.model == "von_mises" and m.yield_stress <= 0:
             raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
         if a.kind == "gaussians":

@@ -40,10 +40,12 @@ def test_free_fall_matches_g_t(compose_cfg):
     assert np.abs(w.ledger()["static_mesh"]).max() == 0.0
 
 
-def test_momentum_balance_without_contact(compose_cfg):
-    """With stress active (spinning, sheared block) and no boundary contact,
+@pytest.mark.parametrize("viscosity", [0.0, 5.0])
+def test_momentum_balance_without_contact(compose_cfg, viscosity):
+    """With stress active (spinning, sheared block; viscous or not) and no boundary contact,
     P(t) - P(0) - M g t = 0 to float precision: MLS-MPM transfers conserve momentum."""
-    w, cfg = build(compose_cfg)
+    w, cfg = build(compose_cfg, f"scene.dynamic.block.material.viscosity={viscosity}")
+    assert ("viscosity" in w.effects) == (viscosity > 0)
     mpm = w.solvers["mpm"]
     x = mpm.x.numpy().astype(np.float64)
     c = x.mean(0)
@@ -117,3 +119,27 @@ def test_stiff_material_is_stable_at_default_cfl(compose_cfg):
         w.step()
     assert w.substeps > 100
     assert np.isfinite(w.solvers["mpm"].x.numpy()).all()
+
+
+def test_viscosity_damps_vibration_not_free_flight(compose_cfg):
+    """Kelvin-Voigt damping: an oscillating block loses kinetic energy of deformation faster
+    with viscosity, while a rigid translation (C = 0) is untouched."""
+    ke = {}
+    for eta in (0.0, 20.0):
+        w, cfg = build(compose_cfg, f"scene.dynamic.block.material.viscosity={eta}", "~scene.static.slab",
+                       "scene.gravity=[0.0,0.0,0.0]")
+        mpm = w.solvers["mpm"]
+        x = mpm.x.numpy().astype(np.float64)
+        c = x.mean(0)
+        mpm.v.assign((2.0 * (x - c) * [1.0, -1.0, 0.0]).astype(np.float32))  # a pure-shear breathing mode
+        for _ in range(400):
+            mpm.substep(2e-4)
+        ke[eta] = float((mpm.mass.numpy() * (mpm.v.numpy() ** 2).sum(1)).sum())
+    assert ke[20.0] < 0.5 * ke[0.0]
+    w, cfg = build(compose_cfg, "scene.dynamic.block.material.viscosity=20.0", "~scene.static.slab",
+                   "scene.gravity=[0.0,0.0,0.0]")
+    mpm = w.solvers["mpm"]
+    mpm.v.assign(np.tile(np.float32([0.3, 0.1, -0.2]), (mpm.n, 1)))
+    for _ in range(50):
+        mpm.substep(2e-4)
+    assert np.allclose(mpm.v.numpy(), [0.3, 0.1, -0.2], atol=1e-5)

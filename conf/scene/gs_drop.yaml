@@ -24,6 +24,7 @@ dynamic:
       density: 400.0          # kg/m^3, a leavened dough
       youngs_modulus: 3.0e4   # Pa, soft: visibly deforms on impact
       poisson_ratio: 0.3
+      viscosity: 20.0         # Pa s, internal damping: the soft donut settles within the second
     opacity_threshold: 0.3
 static:
   table:

@@ -34,6 +34,7 @@ class Material:
     E: float
     nu: float
     yield_stress: float = 0.0
+    viscosity: float = 0.0
 
     @property
     def mu(self) -> float:

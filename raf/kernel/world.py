@@ -90,7 +90,7 @@ class World:
         r_min = acc.r_min_dx * acc.dx
         for i, (name, a) in enumerate(sc.dynamic.items()):
             m = a.material
-            mat = Material(m.model, m.density, m.youngs_modulus, m.poisson_ratio, m.yield_stress)
+            mat = Material(m.model, m.density, m.youngs_modulus, m.poisson_ratio, m.yield_stress, m.viscosity)
             rot = euler_xyz_deg_to_matrix(a.transform.rotation_deg)
             pos = np.asarray(a.transform.position, np.float64)
             if a.kind == "gaussians":
@@ -167,6 +167,8 @@ class World:
                     self.effects.append("restitution")
             if mpm.plastic:
                 self.effects.append("plasticity")
+            if mpm.viscous:
+                self.effects.append("viscosity")
         for a in ps.assets:
             if a.cache is not None:
                 self.recouplers[a.name] = GaussianRecoupler(a.cache, ps.x, self.device)

@@ -83,7 +83,7 @@ def _coulomb_tangent(v: wp.vec3, n: wp.vec3, vn: float, friction: float) -> wp.v
     return out
 
 
-def _make_kernels(models: frozenset, collider: bool):
+def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     has_fc = "fixed_corotated" in models
     has_nh = "neo_hookean" in models
     has_vm = "von_mises" in models
@@ -116,6 +116,7 @@ def _make_kernels(models: frozenset, collider: bool):
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
         f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
         mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+        visc: wp.array(dtype=float),
         origin: wp.vec3, inv_dx: float, dt: float,
         grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
     ):
@@ -123,6 +124,11 @@ def _make_kernels(models: frozenset, collider: bool):
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
         m = mass[p]
         tau = kirchhoff(f[p], mu[p], lam[p], model[p])
+        if wp.static(viscous):
+            # Kelvin-Voigt viscosity: tau_v = J eta (grad v + grad v^T), grad v ~ C (APIC);
+            # an internal force, so it damps deformation but not rigid motion or momentum
+            cp = c[p]
+            tau += wp.determinant(f[p]) * visc[p] * (cp + wp.transpose(cp))
         dx = 1.0 / inv_dx
         affine = -dt * vol[p] * 4.0 * inv_dx * inv_dx * tau + m * c[p]
         mv = m * v[p]
@@ -270,10 +276,10 @@ def _fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d))
 _KERNELS: dict = {}
 
 
-def mpm_kernels(models: frozenset, collider: bool):
-    key = (models, collider)
+def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False):
+    key = (models, collider, viscous)
     if key not in _KERNELS:
-        _KERNELS[key] = _make_kernels(models, collider)
+        _KERNELS[key] = _make_kernels(models, collider, viscous)
     return _KERNELS[key]
 
 
@@ -310,6 +316,8 @@ class MPMSolver:
         mu = np.array([m.mu for m in materials])[mi]
         lam = np.array([m.lam for m in materials])[mi]
         ys = np.array([m.yield_stress for m in materials])[mi]
+        self.viscous = any(m.viscosity > 0 for m in materials)
+        eta = np.array([m.viscosity for m in materials])[mi]
         mid = np.array([MODEL_IDS[m.model] for m in materials], np.int32)[mi]
         dev = device
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
@@ -326,6 +334,7 @@ class MPMSolver:
         self.lam = wp.array(f32(lam), dtype=float, device=dev)
         self.model = wp.array(mid, dtype=int, device=dev)
         self.yield_stress = wp.array(f32(ys), dtype=float, device=dev)
+        self.visc = wp.array(f32(eta), dtype=float, device=dev) if self.viscous else wp.zeros(1, dtype=float, device=dev)
         self.grid_m = wp.zeros(self.shape, dtype=float, device=dev)
         self.grid_mv = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
         self.grid_v = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
@@ -338,9 +347,12 @@ class MPMSolver:
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        self.p2g, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None)
+        self.p2g, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous)
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
         self.wave_speed = max(m.wave_speed for m in materials)
+        # explicit viscosity is stable for dt < rho dx^2 / (6 eta) (3D diffusion, nu = eta / rho)
+        self.viscous_dt = min((m.density * self.dx**2 / (6.0 * m.viscosity) for m in materials if m.viscosity > 0),
+                              default=np.inf)
         # particles are kept where their whole stencil lies inside the wall band
         self.lo_clamp = self.origin + (WALL_CELLS - 1) * self.dx
         self.hi_clamp = self.origin + (np.asarray(self.shape) - WALL_CELLS) * self.dx
@@ -353,7 +365,7 @@ class MPMSolver:
         return np.asarray(domain_lower, np.float64) + idx * dx
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
-        return cfl * self.dx / (self.wave_speed + vmax)
+        return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)
 
     # ---- stepping ----------------------------------------------------------------------
     def substep(self, dt: float) -> None:
@@ -362,7 +374,7 @@ class MPMSolver:
         self.grid_mv.zero_()
         o = wp.vec3(*self.origin.astype(np.float32))
         wp.launch(self.p2g, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu,
-                                                self.lam, self.model, o, self.inv_dx, dt, self.grid_m, self.grid_mv], device=dev)
+                                                self.lam, self.model, self.visc, o, self.inv_dx, dt, self.grid_m, self.grid_mv], device=dev)
         c = self.contact
         soft = c.softness_dx * self.dx
         band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
