@@ -11,7 +11,6 @@ Files of a run directory (all written atomically; a failed run keeps what finish
 from __future__ import annotations
 
 import time
-import traceback
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from raf.assets.gaussians import write_gaussian_ply
 from raf.config import validate
-from raf.errors import RafError, SimulationBlowUp
+from raf.errors import SimulationBlowUp
 from raf.io.atomic import atomic_path, write_json
 from raf.io.trajectory import MESH_FILE, Trajectory
 from raf.kernel.world import World
@@ -84,7 +83,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     frames_dir = run_dir / "frames"
     digits = max(5, len(str(world.n_steps)))
     mpm = world.solvers.get("mpm")
-    p0 = None
+    p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
+    traj_j0 = [sum(world.ledger().values())]
 
     def emit(step: int):
         nonlocal p0
@@ -133,7 +133,6 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                          "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step else 0.0,
                          "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)})
 
-    traj_j0 = [sum(world.ledger().values())]
     failure = None
     try:
         emit(0)

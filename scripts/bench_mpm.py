@@ -79,8 +79,8 @@ def main():
     wp.init()
     d = wp.get_device(args.device)
     name = d.name if d.is_cuda else f"CPU ({d.name}, Warp single-threaded)"
-    print(f"| device | particles | grid | ms / substep | particle-substeps / s | bytes / particle | grid nodes |")
-    print(f"|---|---|---|---|---|---|---|")
+    print("| device | particles | grid | ms / substep | particle-substeps / s | bytes / particle | grid nodes |")
+    print("|---|---|---|---|---|---|---|")
     for n in args.counts:
         np_, shape, ms, thr, nodes = bench(n, args.device, args.seconds)
         print(f"| {name} | {np_} | {'x'.join(map(str, shape))} | {ms:.3f} | {thr:.3g} | {PARTICLE_BYTES} | {nodes} |", flush=True)

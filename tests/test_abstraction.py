@@ -1,7 +1,6 @@
 """Stage 1 for 3DGS assets: Poisson-disk particles, volumes, masses, and the Gaussian binding."""
 
 import numpy as np
-import pytest
 from scipy.spatial import cKDTree
 
 from raf.abstraction.particles import bind_gaussians, interior_cells, particles_from_gaussians
