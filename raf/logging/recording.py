@@ -63,9 +63,14 @@ class Recorder:
             return
         q = g.rotations_wxyz
         rgba = np.concatenate([g.colors, g.opacities[:, None]], 1)
+        sh = {}
+        if g.sh_degree > 0:  # Rerun takes the 15 coefficients of degrees 1-3; pad lower degrees
+            coeffs = np.zeros((len(g), 15, 3), np.float32)
+            coeffs[:, : g.sh_rest.shape[1]] = g.sh_rest
+            sh = {"sh_coefficients": coeffs, "spherical_harmonics_degree": g.sh_degree}
         self.rec.log(f"world/assets/{asset}/splats", self.rr.GaussianSplats3D(
             centers=g.means, scales=g.scales.astype(np.float32), quaternions=q[:, [1, 2, 3, 0]].astype(np.float32),
-            colors=(rgba * 255).astype(np.uint8)))
+            colors=(rgba * 255).astype(np.uint8), **sh))
 
     def particles(self, asset: str, x: np.ndarray, radius: float, asset_index: int) -> None:
         if not self.enabled:
