@@ -1,6 +1,7 @@
 """Stage 1 for 3DGS assets: Poisson-disk particles, volumes, masses, and the Gaussian binding."""
 
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
 
 from raf.abstraction.particles import bind_gaussians, interior_cells, particles_from_gaussians
@@ -22,16 +23,27 @@ def test_poisson_disk_min_distance_and_inside():
     assert len(x) / mask.sum() > 4.0
 
 
-def test_sphere_volume_converges_with_dx():
-    """V_total from the opacity field approaches the true volume as dx shrinks."""
-    g = sphere(radius=0.05, n_surface=6000, n_interior=800)
-    true_v = 4 / 3 * np.pi * 0.05**3
+@pytest.mark.parametrize("asset,true_v", [
+    (lambda: sphere(radius=0.05, n_surface=6000, n_interior=800), 4 / 3 * np.pi * 0.05**3),
+    (donut, 2 * np.pi**2 * 0.07 * 0.03**2),  # torus: 2 pi^2 R r^2
+])
+def test_volume_converges_with_dx(asset, true_v):
+    """V_total approaches the asset's true (mesh) volume as dx shrinks; measured -9 % / -5 %
+    at dx = 1 cm / 5 mm for both, so 15 % and 8 % leave room for sampling noise."""
+    g = asset()
     errs = []
     for dx in (0.01, 0.005):
-        mask, _, _ = interior_cells(g, dx, 0.3, True, "cpu")
-        errs.append(abs(mask.sum() * dx**3 - true_v) / true_v)
+        _, vtot = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
+        errs.append(abs(vtot - true_v) / true_v)
     assert errs[1] < errs[0]
-    assert errs[1] < 0.35
+    assert errs[0] < 0.15 and errs[1] < 0.08
+
+
+def test_cell_rule_alone_overestimates_the_volume():
+    """Why the surface-side refinement exists: the paper's cell count alone is +50 % here."""
+    g = donut()
+    mask, _, _ = interior_cells(g, 0.01, 0.3, True, "cpu")
+    assert mask.sum() * 0.01**3 > 1.3 * 2 * np.pi**2 * 0.07 * 0.03**2
 
 
 def test_particle_volume_mass_and_binding():
@@ -39,9 +51,9 @@ def test_particle_volume_mass_and_binding():
     dx = 0.015
     x, vtot = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
     n = len(x)
-    # V_total = interior cells * dx^3, times the fraction of samples kept inside d > threshold
+    # V_total = interior cells * dx^3, times the fraction of samples kept behind the surface
     mask, _, _ = interior_cells(g, dx, 0.3, True, "cpu")
-    assert 0.8 * mask.sum() * dx**3 < vtot <= mask.sum() * dx**3
+    assert 0.3 * mask.sum() * dx**3 < vtot <= mask.sum() * dx**3
     # same particle density as the cell rule: N / V_total equals samples per interior volume
     # (Poisson-disk at r = dx/2 packs about 5 per dx^3)
     assert 4.0 < n / (vtot / dx**3) < 6.5

@@ -19,11 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.abstraction.sampling import poisson_disk_in_cells
-from raf.assets.gaussians import GaussianData
+from raf.assets.gaussians import GaussianData, quat_wxyz_to_matrix
 from raf.errors import AssetError
 
 
@@ -128,36 +129,50 @@ def interior_cells(gaussians: GaussianData, dx: float, threshold: float, fill: b
     return mask, grid, d
 
 
-def _trilinear(field: np.ndarray, grid: GridSpec, x: np.ndarray) -> np.ndarray:
-    q = (x - grid.origin) / grid.dx - 0.5  # cell-centred samples
-    b = np.clip(np.floor(q).astype(int), 0, np.asarray(field.shape) - 2)
-    t = np.clip(q - b, 0.0, 1.0)
-    out = np.zeros(len(x))
-    for corner in np.ndindex(2, 2, 2):
-        c = np.asarray(corner)
-        w = np.prod(np.where(c == 1, t, 1.0 - t), axis=1)
-        out += w * field[b[:, 0] + c[0], b[:, 1] + c[1], b[:, 2] + c[2]]
-    return out
+def _inside_surface(g: GaussianData, mask: np.ndarray, grid: GridSpec, x: np.ndarray) -> np.ndarray | None:
+    """For each sample, whether it lies behind the captured surface: on the inner side of the
+    plane of its nearest flat Gaussian (normal = axis of the smallest scale, oriented along
+    the outward gradient of the smoothed solid mask). None if the asset has no flat Gaussians."""
+    scales = g.scales
+    srt = np.sort(scales, axis=1)
+    flat = (srt[:, 0] < 0.5 * srt[:, 1]) & (g.opacities > 0.2)
+    if not flat.any():
+        return None
+    fi = np.flatnonzero(flat)
+    rot = quat_wxyz_to_matrix(g.quats_wxyz[fi])
+    normal = rot[np.arange(len(fi)), :, np.argmin(scales[fi], axis=1)]
+    smooth = ndimage.gaussian_filter(mask.astype(np.float64), 1.0)
+    grad = np.stack(np.gradient(smooth, grid.dx), axis=-1)
+    gc = np.clip(np.floor((g.means[fi] - grid.origin) / grid.dx).astype(int), 0, np.asarray(mask.shape) - 1)
+    outward = -grad[gc[:, 0], gc[:, 1], gc[:, 2]]
+    normal *= np.where(np.sum(normal * outward, axis=1) < 0, -1.0, 1.0)[:, None]
+    _, nearest = cKDTree(g.means[fi]).query(x, k=1)
+    return np.sum((x - g.means[fi][nearest]) * normal[nearest], axis=1) < 0.0
 
 
 def particles_from_gaussians(gaussians: GaussianData, dx: float, r_min: float, threshold: float,
                              fill: bool, seed: int, device: str, where: str):
     """Poisson-disk particles in the asset's interior cells; returns (x, V_total).
 
-    Refinement (our choice): a whole cell counts as interior when its centre does, which
-    would put particles up to half a cell outside the iso-surface d = threshold. Samples
-    are kept only where the trilinearly interpolated field exceeds the threshold, and
-    V_total = (interior cells) dx^3 scaled by the kept fraction, so V_p = V_total / N
-    and the particle density stay those of the paper's rule."""
+    Refinement (our choice): the iso-surface of the summed, anti-aliased Gaussians lies up to
+    about one cell outside a captured surface, and a cell counts whole when its centre is in,
+    so the paper's cell rule overestimates the volume at coarse dx (+50 % for the synthetic
+    donut at dx = 1 cm). Samples are therefore kept only behind the surface, i.e. on the
+    inner side of their nearest flat (surface) Gaussian, and V_total = (interior cells) dx^3
+    times the kept fraction, so V_p = V_total / N and the particle density stay those of
+    the cell rule. The volume then converges from below (-9 % at 1 cm, -5 % at 5 mm; see
+    tests/test_abstraction.py)."""
     mask, grid, d = interior_cells(gaussians, dx, threshold, fill, device)
     n_cells = int(mask.sum())
     if n_cells == 0:
         raise AssetError(f"{where}: no grid cell of spacing {dx} m has opacity above the threshold "
                          f"{threshold} (max d(x) = {d.max():.3g}); lower opacity_threshold or dx")
     x = poisson_disk_in_cells(mask, grid.origin, dx, r_min, seed=seed)
-    keep = _trilinear(d, grid, x) > threshold
+    keep = _inside_surface(gaussians, mask, grid, x)
+    if keep is None:  # no surface Gaussians (a volumetric asset): the cell rule alone
+        keep = np.ones(len(x), bool)
     if not keep.any():
-        raise AssetError(f"{where}: no sample lies where d(x) > {threshold}; lower opacity_threshold or dx")
+        raise AssetError(f"{where}: no particle sample lies behind the asset's surface Gaussians at dx={dx}")
     return x[keep], n_cells * dx**3 * keep.mean()
 
 
