@@ -25,7 +25,9 @@ def _blueprint(metric_names: list[str]):
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="scene"),
+            # physics particles start hidden (they cover the splats); tick them on in the tree
+            rrb.Spatial3DView(origin="/world", name="scene",
+                              overrides={"/world/particles": rrb.EntityBehavior(visible=False)}),
             rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in metric_names]),
             column_shares=[3, 1],
         ),
