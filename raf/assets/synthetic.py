@@ -105,10 +105,10 @@ SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": s
 
 
 def load_gaussian_source(source: str, seed: int = 0) -> GaussianData:
-    """``synthetic:<name>`` or a path to an INRIA .ply."""
+    """``synthetic:<name>`` or a path to a 3DGS file (.ply, .compressed.ply, .spz, .splat; by content)."""
     if source.startswith("synthetic:"):
         return SYNTHETIC[source.split(":", 1)[1]](seed=seed)
-    from raf.assets.gaussians import read_gaussian_ply
+    from raf.assets.splat_formats import read_gaussians
     from raf.config import resolve_path
 
-    return read_gaussian_ply(resolve_path(source))
+    return read_gaussians(resolve_path(source))
