@@ -111,7 +111,11 @@ class AccuracyConfig:
 @dataclass
 class OutputConfig:
     rerun: bool = True
-    export_ply: bool = True
+    export_ply: bool = True  # frames/<asset>_<NNNNN>.ply (INRIA 3DGS)
+    export_splat: bool = True  # frames/<asset>_<NNNNN>.splat (antimatter15; DC colour only)
+    export_particles: bool = True  # frames/particles_<NNNNN>.ply (x, v, asset_id, radius)
+    usd: bool = True  # scene.usdc with time samples
+    usd_gaussians: str = "particle_field"  # or "points" for USD readers without ParticleField3DGaussianSplat
     log_particles: bool = True  # physics particles as a toggleable Points3D entity
     eval_gaussians: int = 4096  # Gaussians per asset kept in the trajectory for covariance scoring
     particle_splat_scale: float = 0.5  # no_recoupling: splat radius as a fraction of the particle spacing
@@ -151,6 +155,8 @@ def validate(cfg) -> None:
         if dev not in [str(d) for d in wp.get_cuda_devices()] and not (dev == "cuda" and wp.get_cuda_device_count()):
             raise ConfigError(f"device: '{dev}' is not available on this machine (CUDA devices: "
                               f"{[str(d) for d in wp.get_cuda_devices()] or 'none'})")
+    if cfg.output.usd_gaussians not in ("particle_field", "points"):
+        raise ConfigError(f"output.usd_gaussians: '{cfg.output.usd_gaussians}'; expected 'particle_field' or 'points'")
     sc = cfg.scene
     lo, hi = list(sc.domain_lower), list(sc.domain_upper)
     if len(lo) != 3 or len(hi) != 3 or any(h <= l for l, h in zip(lo, hi)):

@@ -20,6 +20,8 @@ from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from raf.assets.gaussians import write_gaussian_ply
+from raf.assets.splat_formats import write_splat
+from raf.io.particles_ply import write_particles_ply
 from raf.config import validate
 from raf.errors import SimulationBlowUp
 from raf.io.atomic import atomic_path, write_json
@@ -80,6 +82,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         _save_mesh(world.static_mesh, run_dir / MESH_FILE)
     rec = Recorder(run_dir / "recording.rrd", run_dir.name, METRIC_NAMES, enabled=out.rerun)
     rec.static_mesh(world.static_mesh)
+    usd = None
+    if out.usd:
+        from raf.io.usd_export import UsdSceneWriter
+
+        usd = UsdSceneWriter(run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians)
+        usd.static_mesh(world.static_mesh)
     frames_dir = run_dir / "frames"
     digits = max(5, len(str(world.n_steps)))
     mpm = world.solvers.get("mpm")
@@ -108,9 +116,19 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
         with timer("export"):
-            if out.export_ply:
-                for name, g in displays.items():
+            for name, g in displays.items():
+                if out.export_ply:
                     write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
+                if out.export_splat:
+                    write_splat(frames_dir / f"{name}_{step:0{digits}d}.splat", g)
+                if usd is not None:
+                    usd.gaussians(name, step, g)
+            if out.export_particles and len(x):
+                radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
+                write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x, v, ps.asset_id, radius)
+            if usd is not None:
+                for a in ps.assets:
+                    usd.particles(a.name, step, x[a.slice], a.spacing)
         imp = world.ledger()
         traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None)
         with timer("logging"):
@@ -148,6 +166,9 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                       "stages_s": {k: round(v, 4) for k, v in timer.totals.items()}}
     traj.save(run_dir)
     rec.close()
+    if usd is not None:
+        with timer("export"):
+            usd.close()
     if failure is not None:
         write_json(run_dir / "failure.json", {"solver": failure.solver, "step": failure.step, "time_s": failure.time_s,
                                               "detail": failure.detail, "frames_written": world.step_index})

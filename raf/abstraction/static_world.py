@@ -80,16 +80,11 @@ def source_mesh(name: str, s, device: str, seed: int) -> trimesh.Trimesh:
     elif s.kind == "cylinder":
         mesh = trimesh.creation.cylinder(radius=s.radius, height=s.height, sections=64)
     elif s.kind == "mesh":
+        from raf.assets.meshes import read_mesh
         from raf.config import resolve_path
 
         path = resolve_path(s.path)
-        try:
-            loaded = trimesh.load(str(path), force="mesh")
-        except Exception as exc:
-            raise AssetError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from exc
-        if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-            raise AssetError(f"{path}: holds no triangles")
-        mesh, where = loaded, f"{where} ({path})"
+        mesh, where = read_mesh(path), f"{where} ({path})"
     elif s.kind == "gaussians":
         from raf.assets.synthetic import load_gaussian_source
 
