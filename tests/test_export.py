@@ -97,6 +97,32 @@ def test_usd_points_fallback(tmp_path):
     assert not list(tmp_path.glob(".*"))  # no temporary file left behind
 
 
+def test_usd_meshes_fluids_and_bodies(tmp_path):
+    """The exporter's other prim kinds (used by mesh, fluid and rigid-body assets) validate and
+    hold what was written."""
+    from pxr import Gf, Usd, UsdGeom
+
+    from raf.io.usd_export import UsdSceneWriter
+
+    box = trimesh.creation.box()
+    w = UsdSceneWriter(tmp_path / "s.usda", 30.0)
+    for k in range(3):
+        w.mesh("cloth", k, box.vertices + [0, 0, 0.1 * k], box.faces)
+        w.fluid("water", k, np.random.default_rng(k).random((50, 3)), 0.01)
+        w.body("cube", k, [0.0, 0.0, 0.1 * k], [np.cos(0.1 * k), 0.0, 0.0, np.sin(0.1 * k)])
+    w.close()
+    stage = Usd.Stage.Open(str(tmp_path / "s.usda"))
+    assert usd_errors(stage) == []
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Meshes/cloth"))
+    assert np.allclose(np.asarray(mesh.GetPointsAttr().Get(2)), box.vertices + [0, 0, 0.2], atol=1e-6)
+    assert len(UsdGeom.Points(stage.GetPrimAtPath("/World/Fluids/water")).GetPointsAttr().Get(1)) == 50
+    xf = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Bodies/cube"))
+    m = xf.ComputeLocalToWorldTransform(Usd.TimeCode(2))
+    assert np.allclose(np.asarray(m.ExtractTranslation()), [0, 0, 0.2], atol=1e-6)
+    r = Gf.Rotation(m.ExtractRotationQuat())
+    assert abs(r.GetAngle() - np.degrees(0.4)) < 1e-3 and np.allclose(np.asarray(r.GetAxis()), [0, 0, 1], atol=1e-5)
+
+
 def test_per_frame_splat_and_particle_files(run_dir):
     traj = Trajectory.load(run_dir)
     frames = sorted((run_dir / "frames").glob("donut_*.splat"))

@@ -9,6 +9,9 @@ Layout (defaultPrim /World; z up, 1 metre per unit, time codes = output frames a
                                schema, UsdGeom.Points with primvars orientations/scales/displayColor
   /World/Particles/<name>      UsdGeom.Points of the physics particles (purpose "guide": hidden in
                                renders unless asked for), widths = particle spacing
+  /World/Meshes/<name>         UsdGeom.Mesh with time-sampled points (skinned templates, cloth)
+  /World/Fluids/<name>         UsdGeom.Points (fluid particles are their own visual form)
+  /World/Bodies/<name>         UsdGeom.Xform with time-sampled translate + orient (rigid links)
 Quaternions: RAF's wxyz rows become Gf.Quatf(w, x, y, z) through Vt.QuatfArray.FromNumpy, which
 reads rows as x, y, z, w; the conversion happens here and nowhere else.
 The stage is built in memory and exported to a temporary file that is renamed at the end.
@@ -116,6 +119,50 @@ class UsdSceneWriter:
         x = np.asarray(x, np.float32)
         pts.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(x), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
+
+    def mesh(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray | None = None) -> None:
+        """A deforming mesh: topology once (first call), points per frame."""
+        key = ("mesh", name)
+        m = self._prims.get(key)
+        if m is None:
+            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Meshes/{name}")
+            faces = np.asarray(faces, np.int32)
+            m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+            m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(faces.ravel()))
+            m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
+            self._prims[key] = m
+        t = self.Usd.TimeCode(frame)
+        self.last_frame = max(self.last_frame, frame)
+        v = np.asarray(vertices, np.float32)
+        m.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(v), t)
+        m.CreateExtentAttr().Set(self._extent(v), t)
+
+    def fluid(self, name: str, frame: int, x: np.ndarray, width: float) -> None:
+        key = ("fluid", name)
+        pts = self._prims.get(key)
+        if pts is None:
+            pts = self.UsdGeom.Points.Define(self.stage, f"/World/Fluids/{name}")
+            self._prims[key] = pts
+        t = self.Usd.TimeCode(frame)
+        self.last_frame = max(self.last_frame, frame)
+        x = np.asarray(x, np.float32)
+        pts.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(x), t)
+        pts.CreateWidthsAttr().Set(self.Vt.FloatArray.FromNumpy(np.full(len(x), width, np.float32)), t)
+        pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
+
+    def body(self, name: str, frame: int, position, quat_wxyz) -> None:
+        """A rigid body's pose: translate then orient ops, sampled per frame."""
+        key = ("body", name)
+        ops = self._prims.get(key)
+        if ops is None:
+            xf = self.UsdGeom.Xform.Define(self.stage, f"/World/Bodies/{name}")
+            ops = (xf.AddTranslateOp(), xf.AddOrientOp())
+            self._prims[key] = ops
+        t = self.Usd.TimeCode(frame)
+        self.last_frame = max(self.last_frame, frame)
+        w, x, y, z = (float(c) for c in quat_wxyz)
+        ops[0].Set(self.Gf.Vec3d(*map(float, position)), t)
+        ops[1].Set(self.Gf.Quatf(w, x, y, z), t)
 
     def close(self) -> None:
         self.stage.SetEndTimeCode(self.last_frame)
