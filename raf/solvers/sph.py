@@ -1,0 +1,245 @@
+"""Weakly compressible SPH (paper supplement S4.4) with boundary particles, in Warp.
+
+Kernel: cubic spline of support radius h (Monaghan 1992), h = 2 s for particle spacing s,
+about 33 neighbours in 3D. Per step of size dt (symplectic Euler):
+
+  rho_i = sum_j m_j W_ij + sum_b Psi_b W_ib                           (fluid + boundary)
+  p_i   = max(0, B ((rho_i/rho_0)^7 - 1)),  B = rho_0 c^2 / 7             (Tait, gamma = 7)
+  a_i   = g - sum_j m_j (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - sum_b Psi_b (p_i/rho_i^2) grad W_ib
+          + 2 (d+2) mu sum_j m_j/(rho_i rho_j) (v_ij . x_ij)/(|x_ij|^2 + 0.01 h^2) grad W_ij   [viscosity]
+          - (gamma_s / m_i) sum_j m_j x_ij W_ij                                                  [cohesion]
+  v_i  += dt a_i,   x_i += dt v_i
+
+Choices where the paper leaves room: negative pressures are clamped to zero (no tensile
+instability at the free surface); the viscosity is the paper's Laplacian-style pairwise term with
+Monaghan's 2(d+2) factor so that mu is the physical dynamic viscosity, written symmetrically so
+it conserves momentum; boundaries are dummy particles (Adami et al. 2012, in Akinci et al.'s
+force form): the points of the fluid's own lattice inside M_static down to one kernel support
+h, each of "mass" Psi_b = rho_0 s^3, so that next to a wall the fluid sees the density of a full
+neighbourhood, feels the wall through the pressure term and cannot leak through it; their
+reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. Neighbour
+search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
+the largest expected speed unless given, so density errors stay ~1 %.
+Viscosity and cohesion are compiled in only when the scene sets them (wp.static).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import trimesh
+import warp as wp
+
+SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
+
+
+@wp.func
+def cubic_w(r: float, h: float) -> float:
+    q = r / h
+    k = 8.0 / (wp.pi * h * h * h)
+    w = float(0.0)
+    if q <= 0.5:
+        w = k * (6.0 * q * q * q - 6.0 * q * q + 1.0)
+    elif q <= 1.0:
+        t = 1.0 - q
+        w = k * 2.0 * t * t * t
+    return w
+
+
+@wp.func
+def cubic_grad(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    q = r / h
+    l = 48.0 / (wp.pi * h * h * h)
+    g = wp.vec3(0.0)
+    if r > 1.0e-9 and q <= 1.0:
+        gq = x / (r * h)
+        if q <= 0.5:
+            g = l * q * (3.0 * q - 2.0) * gq
+        else:
+            t = 1.0 - q
+            g = -l * t * t * gq
+    return g
+
+
+def _make_kernels(viscous: bool, cohesive: bool):
+    @wp.kernel(module="unique")
+    def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+                psi: wp.array(dtype=float), m: float, h: float, rho0: float, stiff: float,
+                rho: wp.array(dtype=float), p: wp.array(dtype=float)):
+        i = wp.tid()
+        xi = x[i]
+        d = float(0.0)
+        for j in wp.hash_grid_query(fgrid, xi, h):
+            d += m * cubic_w(wp.length(xi - x[j]), h)
+        for b in wp.hash_grid_query(bgrid, xi, h):
+            d += psi[b] * cubic_w(wp.length(xi - xb[b]), h)
+        rho[i] = d
+        r = d / rho0
+        p[i] = wp.max(0.0, stiff * (r * r * r * r * r * r * r - 1.0))
+
+    @wp.kernel(module="unique")
+    def forces(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64,
+               xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, psi: wp.array(dtype=float),
+               rho: wp.array(dtype=float), p: wp.array(dtype=float), m: float, h: float,
+               mu: float, tension: float, gravity: wp.vec3, dt: float,
+               a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        xi = x[i]
+        vi = v[i]
+        ri = rho[i]
+        pi_ = p[i] / (ri * ri)
+        a = gravity
+        for j in wp.hash_grid_query(fgrid, xi, h):
+            if j != i:
+                xij = xi - x[j]
+                r = wp.length(xij)
+                if r < h:
+                    gw = cubic_grad(xij, r, h)
+                    rj = rho[j]
+                    a -= m * (pi_ + p[j] / (rj * rj)) * gw
+                    if wp.static(viscous):
+                        a += (10.0 * mu * m / (ri * rj)) * wp.dot(vi - v[j], xij) / (r * r + 0.01 * h * h) * gw
+                    if wp.static(cohesive):
+                        a -= tension * xij * cubic_w(r, h)  # F_i/m_i = -(gamma/m_i) sum m_j x_ij W_ij, equal masses
+        ab = wp.vec3(0.0)
+        for b in wp.hash_grid_query(bgrid, xi, h):
+            xib = xi - xb[b]
+            r = wp.length(xib)
+            if r < h:
+                ab -= psi[b] * pi_ * cubic_grad(xib, r, h)
+        a_out[i] = a + ab
+        wp.atomic_add(ledger, 0, m * dt * ab)
+
+    return density, forces
+
+
+_KERNELS: dict = {}
+
+
+@wp.kernel
+def _integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
+               m: float, lo: wp.vec3, hi: wp.vec3, ledger: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    vi = v[i] + dt * a[i]
+    xi = x[i] + dt * vi
+    # domain walls: a particle reaching the box is put back and loses its outward velocity
+    before = vi
+    for k in range(3):
+        if xi[k] < lo[k]:
+            xi[k] = lo[k]
+            vi[k] = wp.max(vi[k], 0.0)
+        if xi[k] > hi[k]:
+            xi[k] = hi[k]
+            vi[k] = wp.min(vi[k], 0.0)
+    wp.atomic_add(ledger, 1, m * (vi - before))
+    v[i] = vi
+    x[i] = xi
+
+
+@wp.kernel
+def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
+    i = wp.tid()
+    s = step[i]
+    total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
+    step[i] = wp.vec3(0.0)
+
+
+def lattice(lo, hi, spacing: float, origin) -> np.ndarray:
+    """Points origin + (i + 1/2) spacing that lie in the box [lo, hi]."""
+    lo, hi, origin = (np.asarray(a, float) for a in (lo, hi, origin))
+    i0 = np.ceil((lo - origin) / spacing - 0.5 - 1e-9).astype(int)
+    i1 = np.floor((hi - origin) / spacing - 0.5 + 1e-9).astype(int)
+    if np.any(i1 < i0):
+        return np.zeros((0, 3))
+    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(i0, i1)], indexing="ij"), -1).reshape(-1, 3)
+    return origin + (idx + 0.5) * spacing
+
+
+def boundary_particles(static_world, lo, hi, spacing: float, depth: float) -> np.ndarray:
+    """Dummy boundary particles: the points of the fluid's lattice (origin ``lo``) that lie inside
+    M_static no deeper than ``depth`` (the kernel support), within the domain box."""
+    if static_world is None:
+        return np.zeros((0, 3))
+    pts = lattice(lo, hi, spacing, lo)
+    sdf, _, _ = static_world.query(pts, max_dist=depth + spacing)
+    return pts[(sdf < 0) & (sdf >= -depth)]
+
+
+class SPHSolver:
+    """Owns the fluid particles of a scene (one fluid material) on one device."""
+
+    name = "sph"
+
+    def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
+                 speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str):
+        self.device = device
+        self.n = len(x)
+        self.s = float(spacing)
+        self.h = 2.0 * self.s
+        self.rho0 = float(rho0)
+        self.m = self.rho0 * self.s**3
+        self.mu = float(viscosity)
+        self.tension = float(surface_tension)
+        self.c = float(speed_of_sound)
+        self.stiff = self.rho0 * self.c**2 / 7.0
+        self.gravity = np.asarray(gravity, np.float64)
+        self.total_mass = self.m * self.n
+        self.lo = np.asarray(domain_lower, np.float64) + 0.5 * self.s
+        self.hi = np.asarray(domain_upper, np.float64) - 0.5 * self.s
+        f32 = lambda a: np.ascontiguousarray(a, np.float32)
+        dev = device
+        self.x = wp.array(f32(x), dtype=wp.vec3, device=dev)
+        self.v = wp.array(f32(v), dtype=wp.vec3, device=dev)
+        self.a = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.rho = wp.zeros(self.n, dtype=float, device=dev)
+        self.p = wp.zeros(self.n, dtype=float, device=dev)
+        dims = [max(1, int(math.ceil((u - l) / self.h))) for l, u in zip(domain_lower, domain_upper)]
+        self.grid = wp.HashGrid(*dims, device=dev)  # sized to the domain / h: no wrap-around
+        nb = max(len(boundary_x), 1)
+        self.xb = wp.array(f32(boundary_x if len(boundary_x) else np.full((1, 3), 1e6)), dtype=wp.vec3, device=dev)
+        self.bgrid = wp.HashGrid(*dims, device=dev)
+        self.bgrid.build(self.xb, self.h)
+        self.psi = wp.full(nb, self.m if len(boundary_x) else 0.0, dtype=float, device=dev)
+        self.n_boundary = len(boundary_x)
+        self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
+        self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
+        key = (self.mu > 0, self.tension > 0)
+        if key not in _KERNELS:
+            _KERNELS[key] = _make_kernels(*key)
+        self.k_density, self.k_forces = _KERNELS[key]
+
+    @property
+    def effects(self) -> list[str]:
+        return [e for e, on in (("viscosity", self.mu > 0), ("surface_tension", self.tension > 0),
+                                ("boundary_particles", self.n_boundary > 0)) if on]
+
+    def stable_dt(self, cfl: float, vmax: float) -> float:
+        dt = cfl * self.h / (self.c + vmax)
+        if self.mu > 0:  # explicit viscosity: dt < 0.125 h^2 rho / mu
+            dt = min(dt, 0.125 * self.h**2 * self.rho0 / self.mu)
+        return dt
+
+    def substep(self, dt: float) -> None:
+        dev = self.device
+        self.grid.build(self.x, self.h)
+        wp.launch(self.k_density, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+                                                       self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
+        wp.launch(self.k_forces, dim=self.n,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
+                          self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
+                          self.ledger], device=dev)
+        wp.launch(_integrate, dim=self.n, inputs=[self.x, self.v, self.a, dt, self.m,
+                                                   wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)),
+                                                   self.ledger], device=dev)
+        wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+
+    def ledger_numpy(self) -> dict:
+        led = self.ledger_total.numpy().astype(np.float64)
+        return {k: led[i] for k, i in SPH_LEDGER.items()}
+
+
+def fluid_block(lo, hi, spacing: float, origin) -> np.ndarray:
+    """Fluid particles filling the box [lo, hi] on the lattice of the domain (``origin`` = its
+    lower corner), so that fluid and boundary particles form one regular lattice at rest."""
+    return lattice(lo, hi, spacing, origin)
