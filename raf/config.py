@@ -17,9 +17,11 @@ from omegaconf import MISSING
 from raf.errors import ConfigError
 
 MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
-DYNAMIC_KINDS = ("gaussians", "box")
+SPH_MODELS = ("newtonian",)
+DYNAMIC_KINDS = ("gaussians", "box", "fluid")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
-SOLVERS = ("mpm",)
+SOLVERS = ("mpm", "sph")
+MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS}
 
 
 def _v3(x=0.0, y=0.0, z=0.0):
@@ -28,12 +30,14 @@ def _v3(x=0.0, y=0.0, z=0.0):
 
 @dataclass
 class MaterialConfig:
-    model: str = "fixed_corotated"  # one of MPM_MODELS
+    model: str = "fixed_corotated"  # one of MPM_MODELS (solver mpm) or SPH_MODELS (solver sph)
     density: float = 1000.0  # kg/m^3
     youngs_modulus: float = 1.0e5  # Pa
     poisson_ratio: float = 0.3
     yield_stress: float = 0.0  # Pa, von_mises only (Kirchhoff stress norm at yield)
-    viscosity: float = 0.0  # Pa s, Kelvin-Voigt damping of deformation (0: not compiled in)
+    viscosity: float = 0.0  # Pa s: Kelvin-Voigt damping (mpm) or dynamic viscosity (sph); 0: not compiled in
+    surface_tension: float = 0.0  # sph: pairwise cohesion coefficient (1/s^2); 0: not compiled in
+    speed_of_sound: float = 0.0  # sph: m/s; 0 picks 10x the free-fall speed over the domain height
 
 
 @dataclass
@@ -45,7 +49,9 @@ class TransformConfig:
 
 @dataclass
 class DynamicAssetConfig:
-    kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block of material (no visual cache)
+    kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles
+    shape: str = "box"  # fluid emitter region: box (size) or sphere (radius)
+    radius: float = 0.05  # fluid sphere radius, m
     source: str = ""  # gaussians: a .ply path or "synthetic:<name>"
     size: List[float] = _v3(0.1, 0.1, 0.1)  # box extents, m
     transform: TransformConfig = field(default_factory=TransformConfig)
@@ -97,6 +103,7 @@ class AblationConfig:
     name: str = "none"
     static_mesh: bool = True  # False: replace M_static by an ideal ground plane
     recoupling: bool = True  # False: show/export the simulation particles as isotropic splats
+    coupling: bool = True  # False: solvers share the space but do not interact (no MPM-SPH exchange)
 
 
 @dataclass
@@ -106,6 +113,7 @@ class AccuracyConfig:
     r_min_dx: float = 0.5  # Poisson-disk minimum distance, in grid cells
     cfl: float = 0.4  # dt <= cfl * dx / (c_elastic + |v|max)
     max_substeps_per_step: int = 2000  # a step needing more is reported as a blow-up
+    sph_spacing_dx: float = 0.5  # fluid particle spacing in grid cells (SPH support h = 2 spacing)
 
 
 @dataclass
@@ -175,11 +183,19 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
         if a.solver not in SOLVERS:
             raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
+        if (a.kind == "fluid") != (a.solver == "sph"):
+            raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', "
+                              "solids (gaussians, box) solver 'mpm'")
+        if a.kind == "fluid" and a.shape not in ("box", "sphere"):
+            raise ConfigError(f"{key}.shape: '{a.shape}'; expected 'box' or 'sphere'")
         m = a.material
-        if m.model not in MPM_MODELS:
-            raise ConfigError(f"{key}.material.model: unknown material '{m.model}'; expected one of {list(MPM_MODELS)}")
-        if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5):
-            raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5")
+        if m.model not in MODELS_OF[a.solver]:
+            raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "
+                              f"expected one of {list(MODELS_OF[a.solver])}")
+        if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5) or m.surface_tension < 0 \
+                or m.speed_of_sound < 0:
+            raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5, "
+                              "surface_tension >= 0, speed_of_sound >= 0")
         if m.viscosity < 0:
             raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
         if m.model == "von_mises" and m.yield_stress <= 0:

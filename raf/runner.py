@@ -128,15 +128,20 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x, v, ps.asset_id, radius)
             if usd is not None:
                 for a in ps.assets:
-                    usd.particles(a.name, step, x[a.slice], a.spacing)
+                    if a.kind == "fluid":
+                        usd.fluid(a.name, step, x[a.slice], a.spacing)
+                    else:
+                        usd.particles(a.name, step, x[a.slice], a.spacing)
         imp = world.ledger()
         traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None)
         with timer("logging"):
             rec.set_step(step, world.time)
             for name, g in displays.items():
                 rec.splats(name, g)
-            if out.log_particles:
-                for ai, a in enumerate(ps.assets):
+            for ai, a in enumerate(ps.assets):
+                if a.kind == "fluid":  # a fluid's particles are its visual form
+                    rec.fluid(a.name, x[a.slice], 0.5 * a.spacing)
+                elif out.log_particles:
                     rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
             m = ps.mass.astype(np.float64)
             pm = (m[:, None] * v).sum(0)
@@ -161,6 +166,10 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     except SimulationBlowUp as exc:
         failure = exc
     wall = time.perf_counter() - t_start
+    ci = world.coupling_impulses()
+    if ci is not None:
+        meta["coupling_net"] = ci["net_max_per_substep"]
+        meta["coupling_impulse_N_s"] = {"to_mpm": ci["to_mpm"].tolist(), "to_sph": ci["to_sph"].tolist()}
     meta["timing"] = {"wall_s": wall, "sim_time_s": world.time, "steps": world.step_index, "substeps": world.substeps,
                       "wall_s_per_sim_s": wall / max(world.time, 1e-12),
                       "stages_s": {k: round(v, 4) for k, v in timer.totals.items()}}

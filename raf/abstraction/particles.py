@@ -36,6 +36,8 @@ class Material:
     nu: float
     yield_stress: float = 0.0
     viscosity: float = 0.0
+    surface_tension: float = 0.0
+    speed_of_sound: float = 0.0
 
     @property
     def mu(self) -> float:

@@ -25,7 +25,9 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.recoupling.gaussians import GaussianRecoupler
+from raf.coupling.grid_exchange import GridExchange
 from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
+from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
 
 
 @dataclass
@@ -90,7 +92,8 @@ class World:
         r_min = acc.r_min_dx * acc.dx
         for i, (name, a) in enumerate(sc.dynamic.items()):
             m = a.material
-            mat = Material(m.model, m.density, m.youngs_modulus, m.poisson_ratio, m.yield_stress, m.viscosity)
+            mat = Material(m.model, m.density, m.youngs_modulus, m.poisson_ratio, m.yield_stress, m.viscosity,
+                           m.surface_tension, m.speed_of_sound)
             rot = euler_xyz_deg_to_matrix(a.transform.rotation_deg)
             pos = np.asarray(a.transform.position, np.float64)
             if a.kind == "gaussians":
@@ -101,6 +104,17 @@ class World:
 
                 def cache_fn(asset, g=g, a=a, x=x):
                     return bind_gaussians(g, x, asset.start, a.binding_neighbors, acc.dx, a.rest_covariance, asset.spacing)
+            elif a.kind == "fluid":  # emitted on the domain's lattice of the fluid spacing
+                sp = acc.sph_spacing_dx * acc.dx
+                if a.shape == "sphere":
+                    r = a.radius * a.transform.scale
+                    x = fluid_block(pos - r, pos + r, sp, sc.domain_lower)
+                    x = x[np.linalg.norm(x - pos, axis=1) <= r]
+                else:
+                    half = 0.5 * np.asarray(a.size) * a.transform.scale
+                    x = fluid_block(pos - half, pos + half, sp, sc.domain_lower)
+                vtot = len(x) * sp**3
+                cache_fn = None
             else:  # box
                 x, vtot = particles_in_box(np.asarray(a.size) * a.transform.scale, acc.dx, r_min, cfg.seed + i)
                 x = x @ rot.T + pos
@@ -145,33 +159,79 @@ class World:
         return Collider("ground_plane", nodes[..., 2] - z0, np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
 
     def _build_solvers(self, cfg, log):
+        """Only what the scene calls for: an MPM solver if there are MPM particles, an SPH solver if
+        there is fluid, their coupling only if both exist and the ablation keeps it."""
         sc = cfg.scene
         ps = self.particles
-        mpm_idx = ps.by_solver("mpm")
+        self.index = {name: ps.by_solver(name) for name in ("mpm", "sph")}
+        mpm_idx, sph_idx = self.index["mpm"], self.index["sph"]
+        collider = None
         if len(mpm_idx):
-            if not np.array_equal(mpm_idx, np.arange(len(ps))):
-                raise ConfigError("all dynamic assets must use solver 'mpm' (the only solver built so far)")
             nodes = MPMSolver.node_positions(sc.domain_lower, sc.domain_upper, self.dx)
             collider = self._collider(cfg, nodes)
-            materials = [a.material for a in ps.assets]  # one material per asset
-            self.solvers["mpm"] = MPMSolver(ps.x, ps.v, ps.mass, ps.volume, materials, ps.asset_id,
+            mpm_assets = [a for a in ps.assets if a.solver == "mpm"]
+            mat_index = np.searchsorted([ps.assets.index(a) for a in mpm_assets], ps.asset_id[mpm_idx])
+            self.solvers["mpm"] = MPMSolver(ps.x[mpm_idx], ps.v[mpm_idx], ps.mass[mpm_idx], ps.volume[mpm_idx],
+                                            [a.material for a in mpm_assets], mat_index,
                                             sc.domain_lower, sc.domain_upper,
                                             self.dx, self.gravity, sc.contact, collider, self.device)
             mpm = self.solvers["mpm"]
             log(f"[kernel] mpm: {mpm.n} particles, grid {mpm.shape} at dx = {self.dx} m, models {sorted(mpm.models)}, "
                 f"collider {self.collider_kind or 'none'}")
-            self.effects = ["gravity", "domain_walls"]
-            if collider is not None:
-                self.effects += [f"{self.collider_kind}_collision", "friction"] if sc.contact.friction > 0 else [f"{self.collider_kind}_collision"]
-                if sc.contact.restitution > 0:
-                    self.effects.append("restitution")
             if mpm.plastic:
                 self.effects.append("plasticity")
             if mpm.viscous:
                 self.effects.append("viscosity")
+        if len(sph_idx):
+            fluids = [a for a in ps.assets if a.solver == "sph"]
+            if len({(a.material.density, a.material.viscosity, a.material.surface_tension) for a in fluids}) > 1:
+                raise ConfigError("scene.dynamic: all fluid assets of a scene share one fluid material for now")
+            mat = fluids[0].material
+            sp = cfg.accuracy.sph_spacing_dx * self.dx
+            lo = np.asarray(sc.domain_lower, float)
+            hi = np.asarray(sc.domain_upper, float)
+            if cfg.ablation.static_mesh:
+                query = self.static_world
+                xb = boundary_particles(query, lo, hi, sp, 2 * sp)
+                self.collider_kind = self.collider_kind or ("static_mesh" if query is not None else None)
+            else:  # the ideal plane: lattice points just below it
+                from raf.solvers.sph import lattice
+
+                pts = lattice(lo, hi, sp, lo)
+                d = pts[:, 2] - float(sc.ground_plane_z)
+                xb = pts[(d < 0) & (d >= -2 * sp)]
+                self.collider_kind = "ground_plane"
+            c = mat.speed_of_sound or 10.0 * float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))
+            coll = {}
+            if cfg.ablation.static_mesh and self.static_world is not None:
+                coll = {"mesh_id": self.static_world.wp_mesh.id}
+            elif not cfg.ablation.static_mesh:
+                coll = {"plane_z": float(sc.ground_plane_z)}
+            self.solvers["sph"] = SPHSolver(ps.x[sph_idx], ps.v[sph_idx], sp, mat.density, mat.viscosity,
+                                            mat.surface_tension, c, xb, lo, hi, self.gravity, self.device,
+                                            contact=sc.contact, **coll)
+            sph = self.solvers["sph"]
+            log(f"[kernel] sph (WCSPH): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
+                f"c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
+            self.effects += [e for e in sph.effects if e not in self.effects]
+        if self.solvers:
+            self.effects = ["gravity", "domain_walls"] + self.effects
+            if self.collider_kind:
+                self.effects.insert(2, f"{self.collider_kind}_collision")
+                if sc.contact.friction > 0 and "mpm" in self.solvers and collider is not None:
+                    self.effects.insert(3, "friction")
+                if sc.contact.restitution > 0 and "mpm" in self.solvers:
+                    self.effects.append("restitution")
+        self.coupling = None
+        if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
+            self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"])
+            self.couplings = [self.coupling.name]
         for a in ps.assets:
             if a.cache is not None:
-                self.recouplers[a.name] = GaussianRecoupler(a.cache, ps.x, self.device)
+                cache = a.cache
+                local = type(cache)(cache.gaussians, cache.cov_rest, np.searchsorted(mpm_idx, cache.bind_idx).astype(np.int32),
+                                    cache.bind_w, cache.particle_cov_rest)
+                self.recouplers[a.name] = GaussianRecoupler(local, ps.x[mpm_idx], self.device)
 
     # ------------------------------------------------------------------------------------
     @property
@@ -179,25 +239,35 @@ class World:
         return list(self.solvers)
 
     def step(self) -> None:
-        """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state."""
-        mpm = self.solvers.get("mpm")
+        """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state.
+        Per substep, in the paper's order: MPM (with the MPM-SPH exchange between its grid update
+        and G2P), then SPH."""
         acc = self.cfg.accuracy
-        if mpm is not None:
-            with self.timer("mpm"):
-                v = mpm.v.numpy()
+        if self.solvers:
+            dts = {}
+            for name, solver in self.solvers.items():
+                v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
                 # bound the speed reached during this step by what gravity can add to it
                 vmax += float(np.linalg.norm(self.gravity)) * self.frame_dt
-                n_sub = max(1, int(math.ceil(self.frame_dt / mpm.stable_dt(acc.cfl, vmax))))
-                if n_sub > acc.max_substeps_per_step:
-                    raise SimulationBlowUp("mpm", self.step_index, self.time,
-                                           f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step}); "
-                                           f"peak speed {vmax:.3g} m/s")
-                dt = self.frame_dt / n_sub
-                for _ in range(n_sub):
-                    mpm.substep(dt)
-                    self.gravity_impulse += mpm.total_mass * self.gravity * dt
-                wp.synchronize_device(self.device)
+                dts[name] = solver.stable_dt(acc.cfl, vmax)
+            limiting = min(dts, key=dts.get)
+            n_sub = max(1, int(math.ceil(self.frame_dt / dts[limiting])))
+            if n_sub > acc.max_substeps_per_step:
+                raise SimulationBlowUp(limiting, self.step_index, self.time,
+                                       f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
+            dt = self.frame_dt / n_sub
+            mpm, sph = self.solvers.get("mpm"), self.solvers.get("sph")
+            total_mass = sum(sol.total_mass for sol in self.solvers.values())
+            for _ in range(n_sub):
+                if mpm is not None:
+                    with self.timer("mpm"):
+                        mpm.substep(dt, after_grid=self.coupling)
+                if sph is not None:
+                    with self.timer("sph"):
+                        sph.substep(dt)
+                self.gravity_impulse += total_mass * self.gravity * dt
+            wp.synchronize_device(self.device)
             self.substeps += n_sub
             self.last_substeps = n_sub
         self.step_index += 1
@@ -205,38 +275,46 @@ class World:
         self._check_state()
 
     def _check_state(self) -> None:
-        mpm = self.solvers.get("mpm")
-        if mpm is None:
-            return
-        x, v, f = mpm.x.numpy(), mpm.v.numpy(), mpm.F.numpy()
-        bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1) & np.isfinite(f).reshape(len(f), -1).all(1))
-        if bad.any():
-            raise SimulationBlowUp("mpm", self.step_index, self.time,
-                                   f"{int(bad.sum())} of {len(x)} particles have non-finite position, velocity or F")
-        det = np.linalg.det(f.astype(np.float64))
-        if np.any(det <= 0):
-            raise SimulationBlowUp("mpm", self.step_index, self.time,
-                                   f"{int((det <= 0).sum())} particles have det(F) <= 0 (inverted elements)")
-        esc = int(mpm.escaped.numpy()[0])
-        if esc:
-            raise SimulationBlowUp("mpm", self.step_index, self.time,
-                                   f"particles reached the grid boundary {esc} times (they would leave the grid); "
-                                   "enlarge scene.domain_lower/upper")
+        for name, sol in self.solvers.items():
+            x, v = sol.x.numpy(), sol.v.numpy()
+            bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1))
+            if name == "mpm":
+                f = sol.F.numpy()
+                bad |= ~np.isfinite(f).reshape(len(f), -1).all(1)
+            if bad.any():
+                raise SimulationBlowUp(name, self.step_index, self.time,
+                                       f"{int(bad.sum())} of {len(x)} particles have non-finite state")
+            if name == "mpm":
+                det = np.linalg.det(f.astype(np.float64))
+                if np.any(det <= 0):
+                    raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                           f"{int((det <= 0).sum())} particles have det(F) <= 0 (inverted elements)")
+                esc = int(sol.escaped.numpy()[0])
+                if esc:
+                    raise SimulationBlowUp("mpm", self.step_index, self.time,
+                                           f"particles reached the grid boundary {esc} times (they would leave the grid); "
+                                           "enlarge scene.domain_lower/upper")
 
     # ---- state access for recoupling / outputs -----------------------------------------
     def particle_state(self):
-        """Host copies (a CPU Warp array's .numpy() is a view that the next step overwrites)."""
-        mpm = self.solvers.get("mpm")
-        if mpm is None:
-            return self.particles.x.astype(np.float32), self.particles.v.astype(np.float32)
-        return mpm.x.numpy().copy(), mpm.v.numpy().copy()
+        """All particles in ParticleSet order, as host copies (a CPU Warp array's .numpy() is a
+        view that the next step overwrites)."""
+        x = self.particles.x.astype(np.float32).copy()
+        v = self.particles.v.astype(np.float32).copy()
+        for name, sol in self.solvers.items():
+            idx = self.index[name]
+            x[idx] = sol.x.numpy()
+            v[idx] = sol.v.numpy()
+        return x, v
 
     def ledger(self) -> dict:
         """Cumulative external impulses (N s) by source, including gravity."""
         out = {"gravity": self.gravity_impulse.copy()}
-        mpm = self.solvers.get("mpm")
-        if mpm is not None:
-            led = mpm.ledger_numpy()
-            out[self.collider_kind or "static_collider"] = led["static_collider"]
-            out["domain_walls"] = led["domain_walls"]
+        for sol in self.solvers.values():
+            for key, val in sol.ledger_numpy().items():
+                key = (self.collider_kind or "static_collider") if key == "static_collider" else key
+                out[key] = out.get(key, np.zeros(3)) + val
         return out
+
+    def coupling_impulses(self) -> dict | None:
+        return None if self.coupling is None else self.coupling.impulses()

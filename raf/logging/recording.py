@@ -4,6 +4,7 @@ Entity layout:
   /world/static_mesh            Mesh3D (static)
   /world/assets/<name>/splats   GaussianSplats3D per output frame (what recoupling shows)
   /world/particles/<name>       Points3D per output frame (physics particles; toggle in the viewer)
+  /world/fluids/<name>          Points3D per output frame (fluid particles are the fluid's visual form)
   /metrics/<name>               Scalars per kernel step
 Timelines: ``step`` (kernel step index) and ``sim_time`` (simulated seconds).
 Quaternions are converted from RAF's wxyz to Rerun's xyzw here and nowhere else.
@@ -79,6 +80,11 @@ class Recorder:
             return
         self.rec.log(f"world/particles/{asset}", self.rr.Points3D(
             x, radii=np.float32(radius), colors=ASSET_COLORS[asset_index % len(ASSET_COLORS)]))
+
+    def fluid(self, asset: str, x: np.ndarray, radius: float) -> None:
+        if not self.enabled:
+            return
+        self.rec.log(f"world/fluids/{asset}", self.rr.Points3D(x, radii=np.float32(radius), colors=[90, 150, 235]))
 
     def scalars(self, values: dict) -> None:
         if not self.enabled:

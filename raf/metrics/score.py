@@ -8,6 +8,8 @@ Definitions (../shared/DESIGN.md):
   M_static (also when an ablation simulated without it); max, mean over penetrating
   particles, fraction penetrating, over all frames; max also in units of the particle
   spacing (V_p^(1/3)) of the particle's asset.
+- inter-body penetration: fraction of one asset's particles closer to another asset's particles
+  than the sum of their radii, max over frames, per ordered pair.
 - momentum: e(t) = |P(t) - P(0) - J_ext(t)| / (M |g| t), with J_ext the ledger of gravity,
   collider and wall impulses; ``relative_error`` is the max over frames with t > 0.
   ``coupling_net``: max per-step |sum of coupling impulses| (0 when no coupling exists).
@@ -53,6 +55,25 @@ def penetration(traj: Trajectory, mesh, device: str = "cpu") -> dict:
     pen = d > 0
     return {"max_m": float(d.max()), "mean_m": float(d[pen].mean()) if pen.any() else 0.0,
             "fraction": float(pen.mean()), "max_spacing": rel_max, "per_frame_max_m": per_frame}
+
+
+def inter_body(traj: Trajectory) -> dict:
+    """Per ordered asset pair "a|b": the largest fraction (over frames) of a's particles closer to
+    one of b's particles than the sum of their radii (half spacings): a lying inside b."""
+    names = [a["name"] for a in traj.meta["assets"]]
+    out = {}
+    for ia, na in enumerate(names):
+        for ib, nb in enumerate(names):
+            if ia == ib:
+                continue
+            sa, sb = traj.asset_id == ia, traj.asset_id == ib
+            reach = 0.5 * (traj.spacing[ia] + traj.spacing[ib])
+            worst = 0.0
+            for x in traj.x:
+                d, _ = cKDTree(x[sb]).query(x[sa], k=1)
+                worst = max(worst, float((d < reach).mean()))
+            out[f"{na}|{nb}"] = worst
+    return out
 
 
 def momentum(traj: Trajectory) -> dict:
@@ -125,7 +146,7 @@ def score(run_dir: Path) -> dict:
         "scene": meta["scene"], "ablation": meta["ablation"], "accuracy": meta["accuracy"], "device": meta["device"],
         "solvers": meta["solvers"], "couplings": meta["couplings"], "effects": meta["effects"],
         "particles": int(len(traj.x_rest)), "gaussians": meta.get("gaussians", {}),
-        "penetration": penetration(traj, mesh),
+        "penetration": {**penetration(traj, mesh), "inter_body": inter_body(traj)},
         "momentum": momentum(traj),
         "covariance": covariance(traj),
         "timing": meta["timing"],

@@ -368,7 +368,8 @@ class MPMSolver:
         return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)
 
     # ---- stepping ----------------------------------------------------------------------
-    def substep(self, dt: float) -> None:
+    def substep(self, dt: float, after_grid=None) -> None:
+        """One substep; ``after_grid()`` (a coupling) runs between the grid update and G2P."""
         dev = self.device
         self.grid_m.zero_()
         self.grid_mv.zero_()
@@ -382,6 +383,8 @@ class MPMSolver:
                   inputs=[self.grid_m, self.grid_mv, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
                           self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],
                   device=dev)
+        if after_grid is not None:
+            after_grid()
         wp.launch(self.g2p, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.F_total, self.mu, self.yield_stress,
                                                 self.model, self.mass, o, self.inv_dx, dt, self.grid_v,
                                                 self.node_sdf, self.node_n, float(c.friction),

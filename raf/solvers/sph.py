@@ -17,7 +17,11 @@ it conserves momentum; boundaries are dummy particles (Adami et al. 2012, in Aki
 force form): the points of the fluid's own lattice inside M_static down to one kernel support
 h, each of "mass" Psi_b = rho_0 s^3, so that next to a wall the fluid sees the density of a full
 neighbourhood, feels the wall through the pressure term and cannot leak through it; their
-reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. Neighbour
+reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. On top,
+a particle within s/4 of the collider (M_static through wp.Mesh queries, or the ablation's plane)
+and moving inward gets the SDF impulse rule of supplement S6.1 (restitution, Coulomb friction),
+and one that ended inside is put back on the surface: the pressure of two dummy layers alone let
+a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
 Viscosity and cohesion are compiled in only when the scene sets them (wp.static).
@@ -117,24 +121,65 @@ def _make_kernels(viscous: bool, cohesive: bool):
 _KERNELS: dict = {}
 
 
-@wp.kernel
-def _integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
-               m: float, lo: wp.vec3, hi: wp.vec3, ledger: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    vi = v[i] + dt * a[i]
-    xi = x[i] + dt * vi
-    # domain walls: a particle reaching the box is put back and loses its outward velocity
-    before = vi
-    for k in range(3):
-        if xi[k] < lo[k]:
-            xi[k] = lo[k]
-            vi[k] = wp.max(vi[k], 0.0)
-        if xi[k] > hi[k]:
-            xi[k] = hi[k]
-            vi[k] = wp.min(vi[k], 0.0)
-    wp.atomic_add(ledger, 1, m * (vi - before))
-    v[i] = vi
-    x[i] = xi
+def _make_integrate(collider: int):
+    """collider: 0 none, 1 M_static (wp.Mesh), 2 the ideal plane z = plane_z."""
+
+    @wp.kernel(module="unique")
+    def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
+                  m: float, lo: wp.vec3, hi: wp.vec3, mesh: wp.uint64, plane_z: float, band: float,
+                  restitution: float, friction: float, ledger: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        vi = v[i] + dt * a[i]
+        xi = x[i] + dt * vi
+        if wp.static(collider > 0):
+            # SDF impulse (supplement S6.1, v_r = 0) for a particle inside or within ``band`` of
+            # the collider and moving inward; one that ended inside is put back on the surface
+            d = float(1.0e6)
+            n = wp.vec3(0.0, 0.0, 1.0)
+            cp = xi
+            if wp.static(collider == 1):
+                q = wp.mesh_query_point_sign_normal(mesh, xi, 1.0)  # within 1 m: also deep inside
+                if q.result:
+                    cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+                    dist = wp.length(xi - cp)
+                    d = dist * wp.sign(q.sign)
+                    if dist > 1.0e-9:
+                        n = wp.normalize(xi - cp) * wp.sign(q.sign)
+                    else:
+                        n = wp.mesh_eval_face_normal(mesh, q.face)
+            else:
+                d = xi[2] - plane_z
+                cp = wp.vec3(xi[0], xi[1], plane_z)
+            if d < band:
+                vn = wp.dot(vi, n)
+                before = vi
+                if vn < 0.0:
+                    vt = vi - vn * n
+                    vt_len = wp.length(vt)
+                    vt_new = wp.vec3(0.0)
+                    if vt_len > 1.0e-12:
+                        vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
+                    vi = vt_new - restitution * vn * n
+                if d < 0.0:
+                    xi = cp
+                wp.atomic_add(ledger, 0, m * (vi - before))
+        # domain walls: a particle reaching the box is put back and loses its outward velocity
+        before = vi
+        for k in range(3):
+            if xi[k] < lo[k]:
+                xi[k] = lo[k]
+                vi[k] = wp.max(vi[k], 0.0)
+            if xi[k] > hi[k]:
+                xi[k] = hi[k]
+                vi[k] = wp.min(vi[k], 0.0)
+        wp.atomic_add(ledger, 1, m * (vi - before))
+        v[i] = vi
+        x[i] = xi
+
+    return integrate
+
+
+_INTEGRATE: dict = {}
 
 
 @wp.kernel
@@ -172,7 +217,10 @@ class SPHSolver:
     name = "sph"
 
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
-                 speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str):
+                 speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
+                 mesh_id: int | None = None, plane_z: float | None = None, contact=None):
+        """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
+        collider on top of the boundary particles; ``contact`` gives restitution and friction."""
         self.device = device
         self.n = len(x)
         self.s = float(spacing)
@@ -204,6 +252,14 @@ class SPHSolver:
         self.n_boundary = len(boundary_x)
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
+        self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
+        self.mesh_id = wp.uint64(mesh_id or 0)
+        self.plane_z = float(plane_z or 0.0)
+        self.restitution = float(getattr(contact, "restitution", 0.0))
+        self.friction = float(getattr(contact, "friction", 0.0))
+        if self.collider not in _INTEGRATE:
+            _INTEGRATE[self.collider] = _make_integrate(self.collider)
+        self.k_integrate = _INTEGRATE[self.collider]
         key = (self.mu > 0, self.tension > 0)
         if key not in _KERNELS:
             _KERNELS[key] = _make_kernels(*key)
@@ -212,7 +268,7 @@ class SPHSolver:
     @property
     def effects(self) -> list[str]:
         return [e for e, on in (("viscosity", self.mu > 0), ("surface_tension", self.tension > 0),
-                                ("boundary_particles", self.n_boundary > 0)) if on]
+                                ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0)) if on]
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         dt = cfl * self.h / (self.c + vmax)
@@ -229,9 +285,10 @@ class SPHSolver:
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
                           self.ledger], device=dev)
-        wp.launch(_integrate, dim=self.n, inputs=[self.x, self.v, self.a, dt, self.m,
-                                                   wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)),
-                                                   self.ledger], device=dev)
+        wp.launch(self.k_integrate, dim=self.n,
+                  inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
+                          wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.25 * self.s,
+                          self.restitution, self.friction, self.ledger], device=dev)
         wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def ledger_numpy(self) -> dict:

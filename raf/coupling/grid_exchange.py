@@ -1,0 +1,106 @@
+"""Grid-mediated momentum exchange between MPM and Lagrangian particles (SPH; later PBD).
+
+Paper supplement S6.3, with the correction the fluids issue asks for. Each substep, after the
+MPM grid update and before G2P, the external particles i are splatted onto the MPM grid with the
+same quadratic B-spline weights w_gi: M_g = sum_i w_gi m_i, P_g = sum_i w_gi m_i v_i. At every node
+holding MPM mass m_g and external mass M_g, a perfectly inelastic collision gives the common
+velocity v*_g = (m_g v_g + P_g) / (m_g + M_g); the grid takes dP_g = m_g (v*_g - v_g), and the
+particles take -dP_g split by their weights and masses, dv_i = -sum_g w_gi dP_g / M_g, so that
+sum_i m_i dv_i = -sum_g dP_g exactly (the paper's v_i -= dP_g / m_i would over-correct when
+several particles share a node). Both sides are summed into a coupling ledger; their sum, the
+net coupling impulse, is zero up to float rounding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from raf.solvers.mpm import _bspline, _stencil_weight
+
+
+@wp.kernel
+def _splat_external(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, origin: wp.vec3, inv_dx: float,
+                    ext_m: wp.array3d(dtype=float), ext_mv: wp.array3d(dtype=wp.vec3)):
+    p = wp.tid()
+    base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                w = _stencil_weight(w0, w1, w2, i, j, k)
+                wp.atomic_add(ext_m, base[0] + i, base[1] + j, base[2] + k, w * m)
+                wp.atomic_add(ext_mv, base[0] + i, base[1] + j, base[2] + k, w * m * v[p])
+
+
+@wp.kernel
+def _exchange(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=wp.vec3), ext_m: wp.array3d(dtype=float),
+              ext_mv: wp.array3d(dtype=wp.vec3), dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
+    i, j, k = wp.tid()
+    mg = grid_m[i, j, k]
+    me = ext_m[i, j, k]
+    dv_per_mass[i, j, k] = wp.vec3(0.0)
+    if mg > 0.0 and me > 0.0:
+        vg = grid_v[i, j, k]
+        v_star = (mg * vg + ext_mv[i, j, k]) / (mg + me)
+        dp = mg * (v_star - vg)
+        grid_v[i, j, k] = v_star
+        dv_per_mass[i, j, k] = -dp / me
+        wp.atomic_add(ledger, 0, dp)  # impulse given to the MPM side
+
+
+@wp.kernel
+def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, origin: wp.vec3, inv_dx: float,
+              dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
+    p = wp.tid()
+    base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    dv = wp.vec3(0.0)
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                dv += _stencil_weight(w0, w1, w2, i, j, k) * dv_per_mass[base[0] + i, base[1] + j, base[2] + k]
+    v[p] = v[p] + dv
+    wp.atomic_add(ledger, 1, m * dv)  # impulse given to the external particles
+
+
+@wp.kernel
+def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d), net_max: wp.array(dtype=wp.float64)):
+    a = step[0]
+    b = step[1]
+    total[0] = total[0] + wp.vec3d(wp.float64(a[0]), wp.float64(a[1]), wp.float64(a[2]))
+    total[1] = total[1] + wp.vec3d(wp.float64(b[0]), wp.float64(b[1]), wp.float64(b[2]))
+    n = wp.length(wp.vec3d(wp.float64(a[0] + b[0]), wp.float64(a[1] + b[1]), wp.float64(a[2] + b[2])))
+    net_max[0] = wp.max(net_max[0], n)
+    step[0] = wp.vec3(0.0)
+    step[1] = wp.vec3(0.0)
+
+
+class GridExchange:
+    """MPM <-> SPH coupling through the MPM grid (built only when a scene has both)."""
+
+    name = "mpm_sph_grid_exchange"
+
+    def __init__(self, mpm, sph):
+        self.mpm, self.sph = mpm, sph
+        dev = mpm.device
+        self.ext_m = wp.zeros(mpm.shape, dtype=float, device=dev)
+        self.ext_mv = wp.zeros(mpm.shape, dtype=wp.vec3, device=dev)
+        self.dv = wp.zeros(mpm.shape, dtype=wp.vec3, device=dev)
+        self.ledger = wp.zeros(2, dtype=wp.vec3, device=dev)
+        self.total = wp.zeros(2, dtype=wp.vec3d, device=dev)
+        self.net_max = wp.zeros(1, dtype=wp.float64, device=dev)
+
+    def __call__(self) -> None:
+        """Run between the MPM grid update and G2P (MPMSolver.substep's after_grid hook)."""
+        mpm, sph, dev = self.mpm, self.sph, self.mpm.device
+        o = wp.vec3(*mpm.origin.astype(np.float32))
+        self.ext_m.zero_()
+        self.ext_mv.zero_()
+        wp.launch(_splat_external, dim=sph.n, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.ext_m, self.ext_mv], device=dev)
+        wp.launch(_exchange, dim=mpm.shape, inputs=[mpm.grid_m, mpm.grid_v, self.ext_m, self.ext_mv, self.dv, self.ledger],
+                  device=dev)
+        wp.launch(_feedback, dim=sph.n, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger], device=dev)
+        wp.launch(_fold, dim=1, inputs=[self.ledger, self.total, self.net_max], device=dev)
+
+    def impulses(self) -> dict:
+        t = self.total.numpy().astype(np.float64)
+        return {"to_mpm": t[0], "to_sph": t[1], "net_max_per_substep": float(self.net_max.numpy()[0])}

@@ -1,0 +1,98 @@
+"""MPM-SPH coupling: momentum balance, the no_coupling ablation, and the sauce_on_donut scene."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from raf.kernel.world import World
+
+ROOT = Path(__file__).resolve().parent.parent
+G = 9.81
+
+
+def quiet(*_):
+    pass
+
+
+def total_momentum(w):
+    x, v = w.particle_state()
+    return (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
+
+
+def test_coupling_conserves_momentum(compose_cfg):
+    """Sauce thrown at a falling donut, no static world: every exchange is internal, so the net
+    coupling impulse per substep is float rounding and P(t) - P(0) = M g t."""
+    cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
+                       "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]",
+                       "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
+                       "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"])
+    w = World.build(cfg, log=quiet)
+    assert w.couplings == ["mpm_sph_grid_exchange"]
+    p0 = total_momentum(w)
+    for _ in range(w.n_steps):
+        w.step()
+    ci = w.coupling_impulses()
+    exchanged = np.linalg.norm(ci["to_sph"])
+    assert exchanged > 1e-3  # they did collide: the sauce lost momentum to the donut
+    # Newton's third law through the grid: what the SPH side gains the MPM side loses
+    assert np.linalg.norm(ci["to_mpm"] + ci["to_sph"]) < 1e-6 * exchanged
+    assert ci["net_max_per_substep"] < 1e-6 * exchanged
+    led = w.ledger()
+    assert not led["domain_walls"].any()  # no external contact at all
+    mtot = w.particles.mass.sum()
+    err = np.linalg.norm(total_momentum(w) - p0 - mtot * np.array([0, 0, -G]) * w.time)
+    assert err / (mtot * G * w.time) < 1e-5  # float32 state over ~300 substeps
+
+
+def test_only_what_the_scene_needs(compose_cfg):
+    w = World.build(compose_cfg(["accuracy=draft"]), log=quiet)
+    assert list(w.solvers) == ["mpm"] and w.coupling is None  # gs_drop: no SPH, no coupling
+    w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "ablation=no_coupling"]), log=quiet)
+    assert set(w.solvers) == {"mpm", "sph"} and w.coupling is None and w.couplings == []
+    w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut"]), log=quiet)
+    assert list(w.solvers) == ["sph"] and w.recouplers == {}  # fluid only: no MPM grid
+
+
+@pytest.mark.slow
+def test_sauce_on_donut_ablation(tmp_path):
+    bindir = Path(sys.executable).parent
+    r = subprocess.run([str(bindir / "raf-sim"), "-m", "scene=sauce_on_donut", "ablation=none,no_coupling",
+                        "accuracy=draft", "scene.duration=0.4", "output.rerun=false",
+                        f"hydra.sweep.dir={tmp_path}/sweep"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    runs = {p.name.split("_", 1)[1].rsplit("_", 1)[0]: p for p in (tmp_path / "sweep").iterdir() if p.is_dir()}
+    m = {k: json.loads((d / "metrics.json").read_text()) for k, d in runs.items()}
+    # with the unified kernel the sauce settles on the donut; without, most of it passes through
+    # (measured: 0 % vs 88 % of the sauce inside the donut at the worst frame)
+    assert m["none"]["penetration"]["inter_body"]["sauce|donut"] < 0.05
+    assert m["no_coupling"]["penetration"]["inter_body"]["sauce|donut"] > 0.5
+    for k in m:
+        assert m[k]["penetration"]["max_m"] < 0.01  # neither leaks into the plate or table
+        assert m[k]["momentum"]["relative_error"] < 1e-4
+    assert m["none"]["couplings"] == ["mpm_sph_grid_exchange"] and m["no_coupling"]["couplings"] == []
+    assert m["none"]["momentum"]["coupling_net"] < 1e-6
+    # fluid outputs: particle .ply frames hold the sauce, the USD stage has it as points
+    from pxr import Usd, UsdGeom
+
+    from raf.io.particles_ply import read_particles_ply
+
+    d = runs["none"]
+    x, v, aid, _ = read_particles_ply(sorted((d / "frames").glob("particles_*.ply"))[-1])
+    assert (aid == 1).sum() == json.loads((d / "metrics.json").read_text())["particles"] - (aid == 0).sum() > 0
+    stage = Usd.Stage.Open(str(d / "scene.usdc"))
+    assert UsdGeom.Points(stage.GetPrimAtPath("/World/Fluids/sauce")).GetPointsAttr().GetNumTimeSamples() > 1
+
+
+@pytest.mark.slow
+def test_sauce_on_the_real_donut(tmp_path, real_donut):
+    bindir = Path(sys.executable).parent
+    r = subprocess.run([str(bindir / "raf-sim"), "scene=sauce_on_donut", f"scene.dynamic.donut.source={real_donut}",
+                        "accuracy=draft", "scene.duration=0.2", "output.rerun=false", f"hydra.run.dir={tmp_path}/run"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["gaussians"]["donut"] == 45624 and m["couplings"] == ["mpm_sph_grid_exchange"]
