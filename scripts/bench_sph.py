@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Benchmark one WCSPH step (neighbour grid + density + forces + integration) against Warp's own
+SPH example (warp/examples/core/example_sph.py, shipped in warp-lang) at the same particle count.
+
+    python scripts/bench_sph.py --device cpu --counts 4096 32768
+    python scripts/bench_sph.py --device cuda:0 --counts 65536 262144 1048576
+
+RAF: a resting block of water (spacing s, support h = 2s, ~33 neighbours) on a ground plane with
+dummy boundary particles and the SDF impulse on. Warp example: its kernels and step loop, with its
+smoothing length chosen so that it has the same number of particles (its particles start one
+smoothing length apart, so each has far fewer neighbours: the table reports both counts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from raf.solvers.sph import SPHSolver, fluid_block, lattice
+
+
+def _timeit(step, device, seconds):
+    for _ in range(3):
+        step()
+    wp.synchronize_device(device)
+    reps, t0 = 0, time.perf_counter()
+    while True:
+        step()
+        reps += 1
+        if reps % 5 == 0:
+            wp.synchronize_device(device)
+            if time.perf_counter() - t0 > seconds:
+                break
+    wp.synchronize_device(device)
+    return (time.perf_counter() - t0) / reps * 1e3
+
+
+def bench_raf(n_target: int, device: str, seconds: float):
+    s = 0.01
+    side = max(4, int(round(n_target ** (1 / 3))))
+    lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
+    hi = np.array([side * s + 8 * s, side * s + 8 * s, side * s * 1.5])
+    x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
+    pts = lattice(lo, hi, s, lo)
+    xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
+    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
+                    [0, 0, -9.81], device, plane_z=0.0)
+    dt = sph.stable_dt(0.4, 1.0)
+    ms = _timeit(lambda: sph.substep(dt), device, seconds)
+    return sph.n, ms, 33.5
+
+
+def bench_warp_example(n_target: int, device: str, seconds: float):
+    path = Path(wp.__file__).parent / "examples" / "core" / "example_sph.py"
+    spec = importlib.util.spec_from_file_location("warp_example_sph", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    width = height = length = 80.0
+    h = (height * (width / 4.0) * (height / 4.0) / n_target) ** (1 / 3)
+    n = int(height * (width / 4.0) * (height / 4.0) / h**3)
+    mass = 0.01 * h**3
+    dens_norm = (315.0 * mass) / (64.0 * np.pi * h**9)
+    pres_norm = -(45.0 * mass) / (np.pi * h**6)
+    visc_norm = (45.0 * 0.025 * mass) / (np.pi * h**6)
+    with wp.ScopedDevice(device):
+        x = wp.empty(n, dtype=wp.vec3)
+        v = wp.zeros(n, dtype=wp.vec3)
+        rho = wp.zeros(n, dtype=float)
+        a = wp.zeros(n, dtype=wp.vec3)
+        wp.launch(ex.initialize_particles, dim=n, inputs=[x, h, width, height, length])
+        g = max(1, int(height / (4.0 * h)))
+        grid = wp.HashGrid(g, g, g)
+        dt = 0.01 * h
+
+        def step():
+            grid.build(x, h)
+            wp.launch(ex.compute_density, dim=n, inputs=[grid.id, x, rho, dens_norm, h])
+            wp.launch(ex.get_acceleration, dim=n, inputs=[grid.id, x, v, rho, a, 20.0, 1.0, -0.1, pres_norm, visc_norm, h])
+            wp.launch(ex.apply_bounds, dim=n, inputs=[x, v, -0.95, width, height, length])
+            wp.launch(ex.kick, dim=n, inputs=[v, a, dt])
+            wp.launch(ex.drift, dim=n, inputs=[x, v, dt])
+
+        ms = _timeit(step, device, seconds)
+        from scipy.spatial import cKDTree
+
+        xs = x.numpy()
+        sample = xs[:: max(1, n // 2000)]
+        nb = cKDTree(xs).query_ball_point(sample, h, return_length=True).mean()
+    return n, ms, float(nb)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--counts", type=int, nargs="+", default=[4096, 32768])
+    ap.add_argument("--seconds", type=float, default=2.0)
+    args = ap.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    d = wp.get_device(args.device)
+    name = d.name if d.is_cuda else f"CPU ({d.name}, single-threaded Warp)"
+    print("| device | code | particles | neighbours | ms / step | particle-steps / s |")
+    print("|---|---|---|---|---|---|")
+    for n in args.counts:
+        for label, fn in (("RAF WCSPH", bench_raf), ("warp example_sph", bench_warp_example)):
+            np_, ms, nb = fn(n, args.device, args.seconds)
+            print(f"| {name} | {label} | {np_} | {nb:.0f} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
