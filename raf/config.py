@@ -146,9 +146,16 @@ def register_configs() -> None:
     cs.store(name="raf_schema", node=RafConfig)
 
 
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+
+
 def resolve_path(p: str) -> Path:
-    """Paths in configs are relative to the directory raf-sim was started from."""
-    return Path(p).expanduser().resolve()
+    """Paths in configs are relative to the directory raf-sim was started from; a relative path
+    that is not found there is looked up in the RAF checkout (so shipped assets/ always resolve)."""
+    path = Path(p).expanduser()
+    if not path.is_absolute() and not path.exists() and (PROJECT_ROOT / path).exists():
+        return (PROJECT_ROOT / path).resolve()
+    return path.resolve()
 
 
 def validate(cfg) -> None:

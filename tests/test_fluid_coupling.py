@@ -96,3 +96,24 @@ def test_sauce_on_the_real_donut(tmp_path, real_donut):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["gaussians"]["donut"] == 45624 and m["couplings"] == ["mpm_sph_grid_exchange"]
+
+
+@pytest.mark.slow
+def test_fluid_stays_in_the_bowl_at_default_accuracy(tmp_path):
+    """The most common complaint about SPH: leaking through thin walls. The poured fluid stays in
+    the 12 mm-walled bowl (rim radius 0.10 m, at z = 0.01-0.09 m on the captured table) for the
+    whole run at the default accuracy, and never enters M_static."""
+    from raf.io.trajectory import Trajectory
+
+    bindir = Path(sys.executable).parent
+    r = subprocess.run([str(bindir / "raf-sim"), "scene=fluid_in_bowl", "output.rerun=false",
+                        f"hydra.run.dir={tmp_path}/run"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["accuracy"] == "default" and m["solvers"] == ["sph"]
+    assert m["penetration"]["max_m"] < 1e-3
+    t = Trajectory.load(tmp_path / "run")
+    for x in t.x:
+        assert np.linalg.norm(x[:, :2], axis=1).max() < 0.10  # never beyond the rim
+        assert x[:, 2].min() > 0.01  # never below the bowl's foot
+    assert t.x[-1][:, 2].max() < 0.09  # and it ends inside, below the rim

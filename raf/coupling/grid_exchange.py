@@ -19,11 +19,19 @@ import warp as wp
 from raf.solvers.mpm import _bspline, _stencil_weight
 
 
+@wp.func
+def _inside(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
+    # particles in the wall band of the MPM grid (where no MPM material can be) are not coupled
+    return base[0] >= 0 and base[1] >= 0 and base[2] >= 0 and base[0] + 2 < nx and base[1] + 2 < ny and base[2] + 2 < nz
+
+
 @wp.kernel
 def _splat_external(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, origin: wp.vec3, inv_dx: float,
                     ext_m: wp.array3d(dtype=float), ext_mv: wp.array3d(dtype=wp.vec3)):
     p = wp.tid()
     base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    if not _inside(base, ext_m.shape[0], ext_m.shape[1], ext_m.shape[2]):
+        return
     for i in range(3):
         for j in range(3):
             for k in range(3):
@@ -53,6 +61,8 @@ def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, 
               dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
     p = wp.tid()
     base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    if not _inside(base, dv_per_mass.shape[0], dv_per_mass.shape[1], dv_per_mass.shape[2]):
+        return
     dv = wp.vec3(0.0)
     for i in range(3):
         for j in range(3):

@@ -18,9 +18,10 @@ force form): the points of the fluid's own lattice inside M_static down to one k
 h, each of "mass" Psi_b = rho_0 s^3, so that next to a wall the fluid sees the density of a full
 neighbourhood, feels the wall through the pressure term and cannot leak through it; their
 reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. On top,
-a particle within s/4 of the collider (M_static through wp.Mesh queries, or the ablation's plane)
+a particle within s/2 of the collider (M_static through wp.Mesh queries, or the ablation's plane)
 and moving inward gets the SDF impulse rule of supplement S6.1 (restitution, Coulomb friction),
-and one that ended inside is put back on the surface: the pressure of two dummy layers alone let
+and one closer than s/4 is put back at s/2, the rest distance of the fluid lattice from a wall
+(putting it onto the surface, among the dummy particles, made impacts splash energetically): the pressure of two dummy layers alone let
 a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
@@ -160,8 +161,8 @@ def _make_integrate(collider: int):
                     if vt_len > 1.0e-12:
                         vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
                     vi = vt_new - restitution * vn * n
-                if d < 0.0:
-                    xi = cp
+                if d < 0.5 * band:
+                    xi = cp + band * n  # back to the fluid's rest distance from a wall, not onto it
                 wp.atomic_add(ledger, 0, m * (vi - before))
         # domain walls: a particle reaching the box is put back and loses its outward velocity
         before = vi
@@ -287,7 +288,7 @@ class SPHSolver:
                           self.ledger], device=dev)
         wp.launch(self.k_integrate, dim=self.n,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
-                          wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.25 * self.s,
+                          wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.ledger], device=dev)
         wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
