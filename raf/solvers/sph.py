@@ -191,6 +191,100 @@ def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
     step[i] = wp.vec3(0.0)
 
 
+# ---- DFSPH (Bender & Koschier 2015/2017): divergence-free and constant-density solves ----------
+
+@wp.kernel
+def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+              psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float)):
+    # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2)
+    i = wp.tid()
+    xi = x[i]
+    g = wp.vec3(0.0)
+    s2 = float(0.0)
+    for j in wp.hash_grid_query(fgrid, xi, h):
+        if j != i:
+            xij = xi - x[j]
+            r = wp.length(xij)
+            if r < h:
+                gw = m * cubic_grad(xij, r, h)
+                g += gw
+                s2 += wp.dot(gw, gw)
+    for b in wp.hash_grid_query(bgrid, xi, h):
+        xib = xi - xb[b]
+        r = wp.length(xib)
+        if r < h:
+            g += psi[b] * cubic_grad(xib, r, h)
+    d = wp.dot(g, g) + s2
+    alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
+
+
+@wp.kernel
+def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
+             bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, out: wp.array(dtype=float)):
+    # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi v_i . grad W_ib (walls at rest)
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    d = float(0.0)
+    for j in wp.hash_grid_query(fgrid, xi, h):
+        if j != i:
+            xij = xi - x[j]
+            r = wp.length(xij)
+            if r < h:
+                d += m * wp.dot(vi - v[j], cubic_grad(xij, r, h))
+    for b in wp.hash_grid_query(bgrid, xi, h):
+        xib = xi - xb[b]
+        r = wp.length(xib)
+        if r < h:
+            d += psi[b] * wp.dot(vi, cubic_grad(xib, r, h))
+    out[i] = d
+
+
+@wp.kernel
+def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp.array(dtype=float), rho0: float,
+              dt: float, density_solve: int, kappa: wp.array(dtype=float), err: wp.array(dtype=float)):
+    i = wp.tid()
+    if density_solve == 1:
+        e = wp.max(rho[i] + dt * rate[i] - rho0, 0.0)  # predicted compression only
+        kappa[i] = e / (dt * dt) * alpha[i]
+        err[i] = e / rho0
+    else:
+        e = wp.max(rate[i], 0.0)  # compressive density change only
+        kappa[i] = e / dt * alpha[i]
+        err[i] = e * dt / rho0
+
+
+@wp.kernel
+def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
+              bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
+              kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    xi = x[i]
+    ki = kappa[i] / rho[i]
+    dv = wp.vec3(0.0)
+    for j in wp.hash_grid_query(fgrid, xi, h):
+        if j != i:
+            xij = xi - x[j]
+            r = wp.length(xij)
+            if r < h:
+                dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, r, h)
+    db = wp.vec3(0.0)
+    for b in wp.hash_grid_query(bgrid, xi, h):
+        xib = xi - xb[b]
+        r = wp.length(xib)
+        if r < h:
+            db -= dt * psi[b] * ki * cubic_grad(xib, r, h)
+    v[i] = v[i] + dv + db
+    wp.atomic_add(ledger, 0, m * db)
+
+
+@wp.kernel
+def _kick(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
+    i = wp.tid()
+    v[i] = v[i] + dt * a[i]
+    a[i] = wp.vec3(0.0)
+
+
 def lattice(lo, hi, spacing: float, origin) -> np.ndarray:
     """Points origin + (i + 1/2) spacing that lie in the box [lo, hi]."""
     lo, hi, origin = (np.asarray(a, float) for a in (lo, hi, origin))
@@ -219,7 +313,8 @@ class SPHSolver:
 
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
                  speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
-                 mesh_id: int | None = None, plane_z: float | None = None, contact=None):
+                 mesh_id: int | None = None, plane_z: float | None = None, contact=None, variant: str = "wcsph",
+                 tolerance: float = 1.0e-4, max_iterations: int = 100):
         """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
         collider on top of the boundary particles; ``contact`` gives restitution and friction."""
         self.device = device
@@ -253,6 +348,16 @@ class SPHSolver:
         self.n_boundary = len(boundary_x)
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
+        self.variant = variant
+        self.tolerance = float(tolerance)  # DFSPH: mean relative density error (and its rate x dt)
+        self.max_iterations = int(max_iterations)
+        self.iterations = {"divergence": 0, "density": 0, "steps": 0}
+        if variant == "dfsph":
+            self.alpha = wp.zeros(self.n, dtype=float, device=dev)
+            self.rate = wp.zeros(self.n, dtype=float, device=dev)
+            self.kappa = wp.zeros(self.n, dtype=float, device=dev)
+            self.err = wp.zeros(self.n, dtype=float, device=dev)
+            self.zero_p = wp.zeros(self.n, dtype=float, device=dev)
         self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
@@ -272,12 +377,50 @@ class SPHSolver:
                                 ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0)) if on]
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
-        dt = cfl * self.h / (self.c + vmax)
+        # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
+        dt = cfl * self.h / (vmax + 1e-3) if self.variant == "dfsph" else cfl * self.h / (self.c + vmax)
         if self.mu > 0:  # explicit viscosity: dt < 0.125 h^2 rho / mu
             dt = min(dt, 0.125 * self.h**2 * self.rho0 / self.mu)
         return dt
 
+    def _solve(self, dt: float, density_solve: bool) -> int:
+        """Jacobi-style DFSPH iterations until the mean error is below the tolerance."""
+        dev = self.device
+        args = [self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h]
+        for it in range(1, self.max_iterations + 1):
+            wp.launch(_df_rate, dim=self.n, inputs=args + [self.rate], device=dev)
+            wp.launch(_df_kappa, dim=self.n, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
+                                                      self.kappa, self.err], device=dev)
+            if float(self.err.numpy().mean()) < self.tolerance and (it > 1 or not density_solve):
+                return it
+            wp.launch(_df_apply, dim=self.n, inputs=args + [self.rho, self.kappa, dt, self.ledger], device=dev)
+        return self.max_iterations
+
+    def _substep_dfsph(self, dt: float) -> None:
+        dev = self.device
+        self.grid.build(self.x, self.h)
+        wp.launch(self.k_density, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+                                                       self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
+        wp.launch(_df_alpha, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
+                                                  self.rho, self.alpha], device=dev)
+        self.iterations["divergence"] += self._solve(dt, density_solve=False)
+        # non-pressure accelerations (gravity, viscosity, cohesion): the WCSPH force kernel with p = 0
+        wp.launch(self.k_forces, dim=self.n,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.zero_p, self.m,
+                          self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
+                          self.ledger], device=dev)
+        wp.launch(_kick, dim=self.n, inputs=[self.v, self.a, dt], device=dev)
+        self.iterations["density"] += self._solve(dt, density_solve=True)
+        self.iterations["steps"] += 1
+        wp.launch(self.k_integrate, dim=self.n,
+                  inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
+                          wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
+                          self.restitution, self.friction, self.ledger], device=dev)
+        wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+
     def substep(self, dt: float) -> None:
+        if self.variant == "dfsph":
+            return self._substep_dfsph(dt)
         dev = self.device
         self.grid.build(self.x, self.h)
         wp.launch(self.k_density, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
