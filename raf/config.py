@@ -114,6 +114,8 @@ class AccuracyConfig:
     cfl: float = 0.4  # dt <= cfl * dx / (c_elastic + |v|max)
     max_substeps_per_step: int = 2000  # a step needing more is reported as a blow-up
     sph_spacing_dx: float = 0.5  # fluid particle spacing in grid cells (SPH support h = 2 spacing)
+    sph_variant: str = "wcsph"  # wcsph (Tait EOS) or dfsph (divergence-free + constant-density solves)
+    sph_tolerance: float = 5.0e-4  # dfsph: mean relative density error each solve stops at
 
 
 @dataclass
@@ -170,6 +172,8 @@ def validate(cfg) -> None:
         if dev not in [str(d) for d in wp.get_cuda_devices()] and not (dev == "cuda" and wp.get_cuda_device_count()):
             raise ConfigError(f"device: '{dev}' is not available on this machine (CUDA devices: "
                               f"{[str(d) for d in wp.get_cuda_devices()] or 'none'})")
+    if cfg.accuracy.sph_variant not in ("wcsph", "dfsph"):
+        raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected 'wcsph' or 'dfsph'")
     if cfg.output.usd_gaussians not in ("particle_field", "points"):
         raise ConfigError(f"output.usd_gaussians: '{cfg.output.usd_gaussians}'; expected 'particle_field' or 'points'")
     sc = cfg.scene

@@ -24,13 +24,13 @@ def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
     return trimesh.boolean.difference([outer, cavity], engine="manifold")
 
 
-def fluid_in_tank(inner, column, s, mu, c, wall=0.03):
+def fluid_in_tank(inner, column, s, mu, c, wall=0.03, **kw):
     tank = open_box(inner, (0.0, 0.0), wall)
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(StaticWorld(tank, "cpu"), lo, hi, s, 2 * s)
     x = fluid_block([0, 0, 0], column, s, lo)
-    return SPHSolver(x, np.zeros_like(x), s, 1000.0, mu, 0.0, c, xb, lo, hi, [0, 0, -G], "cpu")
+    return SPHSolver(x, np.zeros_like(x), s, 1000.0, mu, 0.0, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
 
 
 @pytest.mark.slow
@@ -86,3 +86,22 @@ def test_dam_break_front_against_koshizuka_oka():
     # against this experiment, whose gate release and floor friction slow the real front
     assert np.all(np.abs(front - data[:, 1]) <= 0.25 * data[:, 1])
     assert np.all(np.diff(front) >= -0.05)  # the front only advances
+
+
+@pytest.mark.slow
+def test_hydrostatic_column_dfsph():
+    """DFSPH keeps the settled column within 0.1 % of rho_0 (WCSPH: 1 %) at a time step set by the
+    flow speed alone (4 ms here, 10x the WCSPH step)."""
+    s, H = 0.01, 0.2
+    sph = fluid_in_tank([0.1, 0.1, 0.3], [0.1, 0.1, H], s, mu=1.0, c=20.0, variant="dfsph", tolerance=5e-4)
+    dt = 0.004
+    assert sph.stable_dt(0.4, 0.5) > dt
+    for _ in range(250):  # 1 s
+        sph.substep(dt)
+    x, rho = sph.x.numpy(), sph.rho.numpy()
+    top = np.percentile(x[:, 2], 99.9) + s / 2
+    interior = (x[:, 2] > 2 * s) & (x[:, 2] < top - 3 * s)
+    assert np.abs(rho[interior] / 1000 - 1).mean() < 1e-3  # measured 0.07 %
+    assert np.abs(sph.v.numpy()).max() < 0.1  # at rest
+    it = sph.iterations
+    assert it["steps"] == 250 and it["density"] >= 2 * it["steps"]  # the solver iterated (~74 a step here)

@@ -209,11 +209,12 @@ class World:
                 coll = {"plane_z": float(sc.ground_plane_z)}
             self.solvers["sph"] = SPHSolver(ps.x[sph_idx], ps.v[sph_idx], sp, mat.density, mat.viscosity,
                                             mat.surface_tension, c, xb, lo, hi, self.gravity, self.device,
-                                            contact=sc.contact, **coll)
+                                            contact=sc.contact, variant=cfg.accuracy.sph_variant,
+                                            tolerance=cfg.accuracy.sph_tolerance, **coll)
             sph = self.solvers["sph"]
-            log(f"[kernel] sph (WCSPH): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
+            log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
                 f"c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
-            self.effects += [e for e in sph.effects if e not in self.effects]
+            self.effects += [e for e in sph.effects if e not in self.effects] + [sph.variant]
         if self.solvers:
             self.effects = ["gravity", "domain_walls"] + self.effects
             if self.collider_kind:
