@@ -13,13 +13,13 @@ solver state (particle arrays only; the grid is listed separately).
 from __future__ import annotations
 
 import argparse
-import time
 from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
 
 from raf.abstraction.particles import Material
+from raf.benchmark import device_label, ms_per_call
 from raf.solvers.mpm import Collider, MPMSolver
 
 PARTICLE_BYTES = 12 + 12 + 36 + 36 + 4 * 6  # x, v, C, F, mass, vol, mu, lam, model, yield (float32/int32)
@@ -52,21 +52,8 @@ def setup(n_target: int, device: str, ppc: int = 8):
 def bench(n_target: int, device: str, seconds: float):
     s = setup(n_target, device)
     dt = s.stable_dt(0.4, 1.0)
-    for _ in range(3):
-        s.substep(dt)
-    wp.synchronize_device(device)
-    reps, t0 = 0, time.perf_counter()
-    while True:
-        s.substep(dt)
-        reps += 1
-        if reps % 5 == 0:
-            wp.synchronize_device(device)
-            if time.perf_counter() - t0 > seconds:
-                break
-    wp.synchronize_device(device)
-    ms = (time.perf_counter() - t0) / reps * 1e3
-    nodes = int(np.prod(s.shape))
-    return s.n, s.shape, ms, s.n / (ms * 1e-3), nodes
+    ms = ms_per_call(lambda: s.substep(dt), device, seconds)
+    return s.n, s.shape, ms, s.n / (ms * 1e-3), int(np.prod(s.shape))
 
 
 def main():
@@ -77,8 +64,7 @@ def main():
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    d = wp.get_device(args.device)
-    name = d.name if d.is_cuda else f"CPU ({d.name}, Warp single-threaded)"
+    name = device_label(args.device)
     print("| device | particles | grid | ms / substep | particle-substeps / s | bytes / particle | grid nodes |")
     print("|---|---|---|---|---|---|---|")
     for n in args.counts:

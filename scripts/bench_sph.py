@@ -15,29 +15,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import time
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
+from raf.benchmark import device_label, ms_per_call
 from raf.solvers.sph import SPHSolver, fluid_block, lattice
-
-
-def _timeit(step, device, seconds):
-    for _ in range(3):
-        step()
-    wp.synchronize_device(device)
-    reps, t0 = 0, time.perf_counter()
-    while True:
-        step()
-        reps += 1
-        if reps % 5 == 0:
-            wp.synchronize_device(device)
-            if time.perf_counter() - t0 > seconds:
-                break
-    wp.synchronize_device(device)
-    return (time.perf_counter() - t0) / reps * 1e3
 
 
 def bench_raf(n_target: int, device: str, seconds: float):
@@ -51,7 +35,7 @@ def bench_raf(n_target: int, device: str, seconds: float):
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
                     [0, 0, -9.81], device, plane_z=0.0)
     dt = sph.stable_dt(0.4, 1.0)
-    ms = _timeit(lambda: sph.substep(dt), device, seconds)
+    ms = ms_per_call(lambda: sph.substep(dt), device, seconds)
     return sph.n, ms, 33.5
 
 
@@ -85,7 +69,7 @@ def bench_warp_example(n_target: int, device: str, seconds: float):
             wp.launch(ex.kick, dim=n, inputs=[v, a, dt])
             wp.launch(ex.drift, dim=n, inputs=[x, v, dt])
 
-        ms = _timeit(step, device, seconds)
+        ms = ms_per_call(step, device, seconds)
         from scipy.spatial import cKDTree
 
         xs = x.numpy()
@@ -102,8 +86,7 @@ def main():
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    d = wp.get_device(args.device)
-    name = d.name if d.is_cuda else f"CPU ({d.name}, single-threaded Warp)"
+    name = device_label(args.device)
     print("| device | code | particles | neighbours | ms / step | particle-steps / s |")
     print("|---|---|---|---|---|---|")
     for n in args.counts:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from raf.solvers.common import coulomb_tangent, fold_ledger
+
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
@@ -70,17 +72,6 @@ def _stencil_weight(w0: wp.vec3, w1: wp.vec3, w2: wp.vec3, i: int, j: int, k: in
     elif k == 2:
         wk = w2[2]
     return wi * wj * wk
-
-
-@wp.func
-def _coulomb_tangent(v: wp.vec3, n: wp.vec3, vn: float, friction: float) -> wp.vec3:
-    """Tangential velocity after Coulomb friction: v_t max(0, 1 - mu |v_n| / |v_t|)."""
-    vt = v - vn * n
-    vt_len = wp.length(vt)
-    out = wp.vec3(0.0)
-    if vt_len > 1.0e-12:
-        out = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
-    return out
 
 
 def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
@@ -159,7 +150,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     n = node_n[i, j, k]
                     vn = wp.dot(vel, n)
                     if vn < 0.0:
-                        vt_new = _coulomb_tangent(vel, n, vn, friction)
+                        vt_new = coulomb_tangent(vel, n, vn, friction)
                         v_star = vt_new - restitution * vn * n
                         wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
                         v_new = wgt * v_star + (1.0 - wgt) * vel
@@ -233,7 +224,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                 xn = xn - d * nn
                 vn = wp.dot(new_v, nn)
                 if vn < 0.0:
-                    vt_new = _coulomb_tangent(new_v, nn, vn, friction)
+                    vt_new = coulomb_tangent(new_v, nn, vn, friction)
                     wp.atomic_add(ledger, 0, mass[p] * (vt_new - new_v))
                     new_v = vt_new
         v[p] = new_v
@@ -261,16 +252,6 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         f[p] = fe
 
     return p2g, grid_update, g2p
-
-
-@wp.kernel
-def _fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
-    # per-substep impulses are small sums in float32; the run total is kept in float64 so the
-    # momentum balance does not drown in the rounding of millions of accumulated additions
-    i = wp.tid()
-    s = step[i]
-    total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
-    step[i] = wp.vec3(0.0)
 
 
 _KERNELS: dict = {}
@@ -391,7 +372,7 @@ class MPMSolver:
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
                                                 wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
                   device=dev)
-        wp.launch(_fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
+        wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
 
     # ---- narrow interface for the kernel, recoupling and metrics ---------------------------
     def visual_F(self) -> wp.array:

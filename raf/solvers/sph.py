@@ -36,6 +36,8 @@ import numpy as np
 import trimesh
 import warp as wp
 
+from raf.solvers.common import coulomb_tangent, fold_ledger
+
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
 
 
@@ -155,12 +157,7 @@ def _make_integrate(collider: int):
                 vn = wp.dot(vi, n)
                 before = vi
                 if vn < 0.0:
-                    vt = vi - vn * n
-                    vt_len = wp.length(vt)
-                    vt_new = wp.vec3(0.0)
-                    if vt_len > 1.0e-12:
-                        vt_new = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
-                    vi = vt_new - restitution * vn * n
+                    vi = coulomb_tangent(vi, n, vn, friction) - restitution * vn * n
                 if d < 0.5 * band:
                     xi = cp + band * n  # back to the fluid's rest distance from a wall, not onto it
                 wp.atomic_add(ledger, 0, m * (vi - before))
@@ -181,14 +178,6 @@ def _make_integrate(collider: int):
 
 
 _INTEGRATE: dict = {}
-
-
-@wp.kernel
-def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
-    i = wp.tid()
-    s = step[i]
-    total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
-    step[i] = wp.vec3(0.0)
 
 
 # ---- DFSPH (Bender & Koschier 2015/2017): divergence-free and constant-density solves ----------
@@ -416,7 +405,7 @@ class SPHSolver:
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.ledger], device=dev)
-        wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+        wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def substep(self, dt: float) -> None:
         if self.variant == "dfsph":
@@ -433,7 +422,7 @@ class SPHSolver:
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.ledger], device=dev)
-        wp.launch(_fold, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+        wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def ledger_numpy(self) -> dict:
         led = self.ledger_total.numpy().astype(np.float64)
