@@ -24,7 +24,7 @@ from raf.benchmark import device_label, ms_per_call
 from raf.solvers.sph import SPHSolver, fluid_block, lattice
 
 
-def bench_raf(n_target: int, device: str, seconds: float):
+def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"):
     s = 0.01
     side = max(4, int(round(n_target ** (1 / 3))))
     lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
@@ -33,10 +33,13 @@ def bench_raf(n_target: int, device: str, seconds: float):
     pts = lattice(lo, hi, s, lo)
     xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
-                    [0, 0, -9.81], device, plane_z=0.0)
-    dt = sph.stable_dt(0.4, 1.0)
+                    [0, 0, -9.81], device, plane_z=0.0, variant=variant)
+    # WCSPH at its CFL step; DFSPH at 10x that (its step is set by the flow, not the sound speed)
+    dt = sph.stable_dt(0.4, 1.0) if variant == "wcsph" else 10 * 0.4 * sph.h / (sph.c + 1.0)
     ms = ms_per_call(lambda: sph.substep(dt), device, seconds)
-    return sph.n, ms, 33.5
+    it = sph.iterations
+    iters = f" ({it['divergence'] / it['steps']:.1f} + {it['density'] / it['steps']:.1f} iterations)" if it["steps"] else ""
+    return sph.n, ms, 33.5, dt, iters
 
 
 def bench_warp_example(n_target: int, device: str, seconds: float):
@@ -72,10 +75,11 @@ def bench_warp_example(n_target: int, device: str, seconds: float):
         ms = ms_per_call(step, device, seconds)
         from scipy.spatial import cKDTree
 
+
         xs = x.numpy()
         sample = xs[:: max(1, n // 2000)]
         nb = cKDTree(xs).query_ball_point(sample, h, return_length=True).mean()
-    return n, ms, float(nb)
+    return n, ms, float(nb), dt, ""
 
 
 def main():
@@ -87,12 +91,15 @@ def main():
     wp.config.quiet = True
     wp.init()
     name = device_label(args.device)
-    print("| device | code | particles | neighbours | ms / step | particle-steps / s |")
-    print("|---|---|---|---|---|---|")
+    print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s |")
+    print("|---|---|---|---|---|---|---|")
+    codes = (("RAF WCSPH", lambda n, d, t: bench_raf(n, d, t, "wcsph")),
+             ("RAF DFSPH", lambda n, d, t: bench_raf(n, d, t, "dfsph")),
+             ("warp example_sph", bench_warp_example))
     for n in args.counts:
-        for label, fn in (("RAF WCSPH", bench_raf), ("warp example_sph", bench_warp_example)):
-            np_, ms, nb = fn(n, args.device, args.seconds)
-            print(f"| {name} | {label} | {np_} | {nb:.0f} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} |", flush=True)
+        for label, fn in codes:
+            np_, ms, nb, dt, iters = fn(n, args.device, args.seconds)
+            print(f"| {name} | {label}{iters} | {np_} | {nb:.0f} | {dt:.2e} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} |", flush=True)
 
 
 if __name__ == "__main__":
