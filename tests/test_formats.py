@@ -7,7 +7,6 @@ write. Tolerances are the formats' quantisation steps (stated per check).
 
 import gzip
 import os
-import shutil
 import subprocess
 from pathlib import Path
 

@@ -6,7 +6,6 @@ under test-artifacts/ for a person to look at.
 """
 
 import os
-import shutil
 import socket
 import subprocess
 import sys

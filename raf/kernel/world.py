@@ -10,6 +10,7 @@ state for blow-up before anything of that step can be written out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -229,9 +230,8 @@ class World:
             self.couplings = [self.coupling.name]
         for a in ps.assets:
             if a.cache is not None:
-                cache = a.cache
-                local = type(cache)(cache.gaussians, cache.cov_rest, np.searchsorted(mpm_idx, cache.bind_idx).astype(np.int32),
-                                    cache.bind_w, cache.particle_cov_rest)
+                # the binding holds ParticleSet indices; the MPM arrays hold only the MPM particles
+                local = dataclasses.replace(a.cache, bind_idx=np.searchsorted(mpm_idx, a.cache.bind_idx).astype(np.int32))
                 self.recouplers[a.name] = GaussianRecoupler(local, ps.x[mpm_idx], self.device)
 
     # ------------------------------------------------------------------------------------

@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import trimesh
 import warp as wp
 
 from raf.solvers.common import coulomb_tangent, fold_ledger
