@@ -104,9 +104,9 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 rc = world.recouplers.get(a.name)
                 if rc is None:
                     continue
-                centres, cov, rot = rc.deform(mpm.x, mpm.visual_F())
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
+                    centres, cov, rot = rc.deform(mpm.x, mpm.visual_F())
                     displays[a.name] = rc.gaussians(centres, cov, rot)
                     shown_cov.append(cov[sel])
                 else:

@@ -151,3 +151,17 @@ class StaticWorld:
         if n:
             wp.launch(_query_mesh, dim=n, inputs=[self.wp_mesh.id, pts, float(max_dist), sdf, nrm, cp], device=self.device)
         return sdf.numpy(), nrm.numpy(), cp.numpy()
+
+
+class GroundPlane:
+    """The ideal plane z = z0 of the no_static_mesh ablation, with StaticWorld's query interface,
+    so that every solver sees either collider the same way."""
+
+    def __init__(self, z0: float):
+        self.z0 = float(z0)
+
+    def query(self, points, max_dist: float = 10.0):
+        p = np.asarray(points, np.float32).reshape(-1, 3)
+        closest = p.copy()
+        closest[:, 2] = self.z0
+        return p[:, 2] - self.z0, np.tile(np.float32([0.0, 0.0, 1.0]), (len(p), 1)), closest

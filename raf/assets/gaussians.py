@@ -26,12 +26,13 @@ _REST_COUNT_TO_DEGREE = {0: 0, 9: 1, 24: 2, 45: 3}  # f_rest fields in the file
 _K_TO_DEGREE = {0: 0, 3: 1, 8: 2, 15: 3}  # coefficients per colour channel
 
 
-def _sigmoid(x):
-    return 1.0 / (1.0 + np.exp(-x))
+def sigmoid(x):
+    return 1.0 / (1.0 + np.exp(-np.asarray(x, np.float64)))
 
 
-def _logit(p):
-    p = np.clip(p, 1e-7, 1.0 - 1e-7)
+def logit(p, eps: float = 1e-7):
+    """Inverse of the sigmoid, with p clamped to [eps, 1 - eps] (opacity 0 or 1 stays finite)."""
+    p = np.clip(np.asarray(p, np.float64), eps, 1.0 - eps)
     return np.log(p / (1.0 - p))
 
 
@@ -75,7 +76,7 @@ class GaussianData:
             means=means,
             log_scales=np.log(np.maximum(np.asarray(scales, np.float64), 1e-12)),
             quats_wxyz=quats_wxyz,
-            opacity_logit=_logit(np.asarray(opacities, np.float64)),
+            opacity_logit=logit(opacities),
             sh_dc=sh_dc,
             sh_rest=np.zeros((n, 0, 3), np.float32) if sh_rest is None else sh_rest,
             normals=normals,
@@ -95,7 +96,7 @@ class GaussianData:
 
     @property
     def opacities(self) -> np.ndarray:
-        return _sigmoid(self.opacity_logit.astype(np.float64))
+        return sigmoid(self.opacity_logit)
 
     @property
     def rotations_wxyz(self) -> np.ndarray:

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raf.assets.gaussians import SH_C0, GaussianData, read_gaussian_ply, validate_gaussians, write_gaussian_ply
+from raf.assets.gaussians import SH_C0, GaussianData, logit, read_gaussian_ply, validate_gaussians, write_gaussian_ply
 from raf.errors import AssetError
 from raf.io.atomic import atomic_path
 
@@ -44,13 +44,9 @@ SPLAT_BYTES = 32
 SPZ_MAGIC = 0x5053474E
 
 
-def _logit(p):
-    p = np.clip(np.asarray(p, np.float64), 1e-6, 1 - 1e-6)
-    return np.log(p / (1 - p))
-
-
-def _sigmoid(x):
-    return 1.0 / (1.0 + np.exp(-np.asarray(x, np.float64)))
+def _byte_logit(p):
+    # 8-bit alphas: 0 and 255 clamp at 1e-6, well inside one byte step (1/255)
+    return logit(p, eps=1e-6)
 
 
 # ---- .splat ------------------------------------------------------------------------------
@@ -72,7 +68,7 @@ def read_splat(path: str | os.PathLike) -> GaussianData:
     if (np.linalg.norm(q, axis=1) < 1e-6).any():
         raise AssetError(f"{path}: damaged .splat: zero-norm rotation quaternions")
     rgba = rec["rgba"].astype(np.float64) / 255.0
-    g = GaussianData(rec["pos"], np.log(scale), q, _logit(rgba[:, 3]), (rgba[:, :3] - 0.5) / SH_C0)
+    g = GaussianData(rec["pos"], np.log(scale), q, _byte_logit(rgba[:, 3]), (rgba[:, :3] - 0.5) / SH_C0)
     validate_gaussians(g, str(path))
     return g
 
@@ -151,7 +147,7 @@ def read_compressed_ply(path: str | os.PathLike, ply=None) -> GaussianData:
         nrm = np.where(b == 0, 0.0, np.where(b == 255, 1.0, (b + 0.5) / 256))
         k = len(cols) // 3
         sh_rest = ((nrm - 0.5) * 8).reshape(n, 3, k).transpose(0, 2, 1)  # channel-major as in INRIA
-    g = GaussianData(means, log_scales, q, _logit(rgba[:, 3]), (rgb - 0.5) / SH_C0, sh_rest)
+    g = GaussianData(means, log_scales, q, _byte_logit(rgba[:, 3]), (rgb - 0.5) / SH_C0, sh_rest)
     validate_gaussians(g, str(path))
     return g
 
@@ -222,7 +218,7 @@ def read_spz(path: str | os.PathLike) -> GaussianData:
     fixed = p[:, 0] | (p[:, 1] << 8) | (p[:, 2] << 16)
     fixed = np.where(fixed & 0x800000, fixed - (1 << 24), fixed)
     means = (fixed.astype(np.float64) / (1 << frac)).reshape(n, 3)
-    opacity_logit = _logit(a.astype(np.float64) / 255.0)
+    opacity_logit = _byte_logit(a.astype(np.float64) / 255.0)
     sh_dc = (c.reshape(n, 3).astype(np.float64) / 255.0 - 0.5) / 0.15
     log_scales = s.reshape(n, 3).astype(np.float64) / 16.0 - 10.0
     if version >= 3:

@@ -21,7 +21,7 @@ import warp as wp
 
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
-from raf.abstraction.static_world import StaticWorld, compose_static_mesh
+from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
@@ -58,6 +58,7 @@ class World:
         self.static_mesh: trimesh.Trimesh | None = None  # the scene's real M_static (metrics use it)
         self.static_world: StaticWorld | None = None
         self.collider_kind: str | None = None
+        self.collider_world = None  # what the solvers collide with: M_static or the ablation's plane
         self.solvers: dict = {}
         self.recouplers: dict[str, GaussianRecoupler] = {}
         self.effects: list[str] = []
@@ -148,16 +149,14 @@ class World:
                     f"outside the grid interior {lo.round(4).tolist()} .. {hi.round(4).tolist()} "
                     f"(scene.domain_lower/upper minus {WALL_CELLS} wall cells); enlarge the domain or move the asset")
 
-    def _collider(self, cfg, nodes: np.ndarray):
+    def _pick_collider(self, cfg) -> None:
+        """M_static, or the ablation's ideal plane; None when a scene has no static source."""
         if cfg.ablation.static_mesh:
-            if self.static_world is None:
-                return None
-            sdf, nrm, _ = self.static_world.query(nodes.reshape(-1, 3), max_dist=float(np.ptp(nodes.reshape(-1, 3), 0).max() * 2))
-            self.collider_kind = "static_mesh"
-            return Collider("static_mesh", sdf.reshape(nodes.shape[:3]), nrm.reshape(nodes.shape))
-        z0 = float(cfg.scene.ground_plane_z)
-        self.collider_kind = "ground_plane"
-        return Collider("ground_plane", nodes[..., 2] - z0, np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
+            self.collider_world = self.static_world
+            self.collider_kind = "static_mesh" if self.static_world is not None else None
+        else:
+            self.collider_world = GroundPlane(cfg.scene.ground_plane_z)
+            self.collider_kind = "ground_plane"
 
     def _build_solvers(self, cfg, log):
         """Only what the scene calls for: an MPM solver if there are MPM particles, an SPH solver if
@@ -166,10 +165,14 @@ class World:
         ps = self.particles
         self.index = {name: ps.by_solver(name) for name in ("mpm", "sph")}
         mpm_idx, sph_idx = self.index["mpm"], self.index["sph"]
+        self._pick_collider(cfg)
         collider = None
-        if len(mpm_idx):
+        if len(mpm_idx) and self.collider_world is not None:
             nodes = MPMSolver.node_positions(sc.domain_lower, sc.domain_upper, self.dx)
-            collider = self._collider(cfg, nodes)
+            flat = nodes.reshape(-1, 3)
+            sdf, nrm, _ = self.collider_world.query(flat, max_dist=float(np.ptp(flat, 0).max() * 2))
+            collider = Collider(self.collider_kind, sdf.reshape(nodes.shape[:3]), nrm.reshape(nodes.shape))
+        if len(mpm_idx):
             mpm_assets = [a for a in ps.assets if a.solver == "mpm"]
             mat_index = np.searchsorted([ps.assets.index(a) for a in mpm_assets], ps.asset_id[mpm_idx])
             self.solvers["mpm"] = MPMSolver(ps.x[mpm_idx], ps.v[mpm_idx], ps.mass[mpm_idx], ps.volume[mpm_idx],
@@ -191,23 +194,13 @@ class World:
             sp = cfg.accuracy.sph_spacing_dx * self.dx
             lo = np.asarray(sc.domain_lower, float)
             hi = np.asarray(sc.domain_upper, float)
-            if cfg.ablation.static_mesh:
-                query = self.static_world
-                xb = boundary_particles(query, lo, hi, sp, 2 * sp)
-                self.collider_kind = self.collider_kind or ("static_mesh" if query is not None else None)
-            else:  # the ideal plane: lattice points just below it
-                from raf.solvers.sph import lattice
-
-                pts = lattice(lo, hi, sp, lo)
-                d = pts[:, 2] - float(sc.ground_plane_z)
-                xb = pts[(d < 0) & (d >= -2 * sp)]
-                self.collider_kind = "ground_plane"
+            xb = boundary_particles(self.collider_world, lo, hi, sp, 2 * sp)
             c = mat.speed_of_sound or 10.0 * float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))
             coll = {}
-            if cfg.ablation.static_mesh and self.static_world is not None:
-                coll = {"mesh_id": self.static_world.wp_mesh.id}
-            elif not cfg.ablation.static_mesh:
-                coll = {"plane_z": float(sc.ground_plane_z)}
+            if isinstance(self.collider_world, StaticWorld):
+                coll = {"mesh_id": self.collider_world.wp_mesh.id}
+            elif isinstance(self.collider_world, GroundPlane):
+                coll = {"plane_z": self.collider_world.z0}
             self.solvers["sph"] = SPHSolver(ps.x[sph_idx], ps.v[sph_idx], sp, mat.density, mat.viscosity,
                                             mat.surface_tension, c, xb, lo, hi, self.gravity, self.device,
                                             contact=sc.contact, variant=cfg.accuracy.sph_variant,

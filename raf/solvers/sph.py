@@ -284,13 +284,13 @@ def lattice(lo, hi, spacing: float, origin) -> np.ndarray:
     return origin + (idx + 0.5) * spacing
 
 
-def boundary_particles(static_world, lo, hi, spacing: float, depth: float) -> np.ndarray:
+def boundary_particles(collider, lo, hi, spacing: float, depth: float) -> np.ndarray:
     """Dummy boundary particles: the points of the fluid's lattice (origin ``lo``) that lie inside
-    M_static no deeper than ``depth`` (the kernel support), within the domain box."""
-    if static_world is None:
+    the collider (StaticWorld or GroundPlane) no deeper than ``depth`` (the kernel support)."""
+    if collider is None:
         return np.zeros((0, 3))
     pts = lattice(lo, hi, spacing, lo)
-    sdf, _, _ = static_world.query(pts, max_dist=depth + spacing)
+    sdf, _, _ = collider.query(pts, max_dist=depth + spacing)
     return pts[(sdf < 0) & (sdf >= -depth)]
 
 
