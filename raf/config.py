@@ -20,6 +20,7 @@ MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
 DYNAMIC_KINDS = ("gaussians", "box", "fluid")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
+FLUID_SHAPES = ("box", "sphere", "nozzle")
 SOLVERS = ("mpm", "sph")
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS}
 
@@ -50,12 +51,15 @@ class TransformConfig:
 @dataclass
 class DynamicAssetConfig:
     kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles
-    shape: str = "box"  # fluid emitter region: box (size) or sphere (radius)
+    shape: str = "box"  # fluid: box (size) or sphere (radius) at t = 0, or nozzle (rate, velocity, start, pour_duration)
     radius: float = 0.05  # fluid sphere radius, m
+    rate: float = 0.0  # nozzle: volume poured per second, m^3/s (the disc area is rate / |velocity|)
+    start: float = 0.0  # nozzle: when it opens, s
+    pour_duration: float = 0.0  # nozzle: how long it pours, s
     source: str = ""  # gaussians: a .ply path or "synthetic:<name>"
     size: List[float] = _v3(0.1, 0.1, 0.1)  # box extents, m
     transform: TransformConfig = field(default_factory=TransformConfig)
-    velocity: List[float] = _v3()  # initial velocity, m/s
+    velocity: List[float] = _v3()  # initial velocity (a nozzle's exit velocity), m/s
     solver: str = "mpm"
     material: MaterialConfig = field(default_factory=MaterialConfig)
     opacity_threshold: float = 0.3  # sigma_th: a cell is occupied if d(x_cell) > sigma_th
@@ -197,8 +201,8 @@ def validate(cfg) -> None:
         if (a.kind == "fluid") != (a.solver == "sph"):
             raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', "
                               "solids (gaussians, box) solver 'mpm'")
-        if a.kind == "fluid" and a.shape not in ("box", "sphere"):
-            raise ConfigError(f"{key}.shape: '{a.shape}'; expected 'box' or 'sphere'")
+        if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
+            raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
         m = a.material
         if m.model not in MODELS_OF[a.solver]:
             raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "

@@ -97,6 +97,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     def emit(step: int):
         nonlocal p0
         x, v = world.particle_state()
+        act = world.active()  # particles a nozzle has not emitted yet are not shown or exported
         shown_cov = []
         displays = {}
         with timer("recoupling"):
@@ -125,11 +126,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     usd.gaussians(name, step, g)
             if out.export_particles and len(x):
                 radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
-                write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x, v, ps.asset_id, radius)
+                write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x[act], v[act], ps.asset_id[act],
+                                    radius[act])
             if usd is not None:
                 for a in ps.assets:
                     if a.kind == "fluid":
-                        usd.fluid(a.name, step, x[a.slice], a.spacing)
+                        usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
                         usd.particles(a.name, step, x[a.slice], a.spacing)
         imp = world.ledger()
@@ -140,7 +142,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 rec.splats(name, g)
             for ai, a in enumerate(ps.assets):
                 if a.kind == "fluid":  # a fluid's particles are its visual form
-                    rec.fluid(a.name, x[a.slice], 0.5 * a.spacing)
+                    rec.fluid(a.name, x[a.slice][act[a.slice]], 0.5 * a.spacing)
                 elif out.log_particles:
                     rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
             m = ps.mass.astype(np.float64)

@@ -2,7 +2,7 @@
 # collision mesh is extracted from the capture's opacity field, the bowl is a static mesh file,
 # and both merge into one M_static.
 name: fluid_in_bowl
-description: SPH fluid poured into a static mesh bowl on a 3DGS-captured table
+description: SPH fluid poured by a nozzle into a static mesh bowl on a 3DGS-captured table
 duration: 1.0
 fps: 30
 gravity: [0.0, 0.0, -9.81]
@@ -12,10 +12,12 @@ ground_plane_z: 0.0
 dynamic:
   water:
     kind: fluid
-    shape: sphere
-    radius: 0.04
+    shape: nozzle            # pours 0.27 l in 0.5 s from 3.5 cm above the rim
+    rate: 5.4e-4             # m^3/s; the nozzle's disc area is rate / |velocity| (radius 18.5 mm)
+    start: 0.0
+    pour_duration: 0.5
     transform: {position: [0.0, 0.0, 0.125]}
-    velocity: [0.0, 0.0, 0.0]
+    velocity: [0.0, 0.0, -0.5]
     solver: sph
     material:
       model: newtonian

@@ -105,10 +105,10 @@ class GridExchange:
         o = wp.vec3(*mpm.origin.astype(np.float32))
         self.ext_m.zero_()
         self.ext_mv.zero_()
-        wp.launch(_splat_external, dim=sph.n, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.ext_m, self.ext_mv], device=dev)
+        wp.launch(_splat_external, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.ext_m, self.ext_mv], device=dev)
         wp.launch(_exchange, dim=mpm.shape, inputs=[mpm.grid_m, mpm.grid_v, self.ext_m, self.ext_mv, self.dv, self.ledger],
                   device=dev)
-        wp.launch(_feedback, dim=sph.n, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger], device=dev)
+        wp.launch(_feedback, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger], device=dev)
         wp.launch(_fold, dim=1, inputs=[self.ledger, self.total, self.net_max], device=dev)
 
     def impulses(self) -> dict:

@@ -49,6 +49,8 @@ class UsdSceneWriter:
         self.last_frame = 0
 
     def _extent(self, pts: np.ndarray, pad=None):
+        if len(pts) == 0:  # nothing poured yet
+            return self.Vt.Vec3fArray([self.Gf.Vec3f(0.0), self.Gf.Vec3f(0.0)])
         lo, hi = pts.min(0), pts.max(0)
         if pad is not None:
             lo, hi = lo - pad, hi + pad

@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 import warp as wp
 
+from raf.abstraction.emitters import make_nozzle, schedule
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
 from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh
@@ -68,6 +69,7 @@ class World:
         self.time = 0.0
         self.substeps = 0
         self.gravity_impulse = np.zeros(3)
+        self.nozzles: dict = {}
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -108,7 +110,11 @@ class World:
                     return bind_gaussians(g, x, asset.start, a.binding_neighbors, acc.dx, a.rest_covariance, asset.spacing)
             elif a.kind == "fluid":  # emitted on the domain's lattice of the fluid spacing
                 sp = acc.sph_spacing_dx * acc.dx
-                if a.shape == "sphere":
+                if a.shape == "nozzle":
+                    nz = make_nozzle(f"scene.dynamic.{name}", pos, a.velocity, a.rate, a.start, a.pour_duration, sp)
+                    self.nozzles[name] = nz
+                    x = nz.particles()
+                elif a.shape == "sphere":
                     r = a.radius * a.transform.scale
                     x = fluid_block(pos - r, pos + r, sp, sc.domain_lower)
                     x = x[np.linalg.norm(x - pos, axis=1) <= r]
@@ -123,9 +129,12 @@ class World:
                 cache_fn = None
             if len(x) == 0:
                 raise ConfigError(f"scene.dynamic.{name}: abstraction produced no particles at dx={acc.dx}")
-            asset = self.particles.add(name, a.kind, a.solver, mat, x, a.velocity, vtot, cache_fn)
+            v0 = np.zeros(3) if name in self.nozzles else a.velocity  # nozzle particles wait at rest
+            asset = self.particles.add(name, a.kind, a.solver, mat, x, v0, vtot, cache_fn)
             log(f"[abstraction] {name}: {asset.count} particles (V_total = {vtot:.4g} m^3, spacing {asset.spacing * 1e3:.2f} mm)"
-                + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else ""))
+                + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else "")
+                + (f", poured by a nozzle of radius {self.nozzles[name].radius * 1e3:.1f} mm in {len(self.nozzles[name].times)} "
+                   f"layers of {len(self.nozzles[name].layer)} at {self.nozzles[name].rate:.4g} m^3/s" if name in self.nozzles else ""))
 
     def _build_static(self, cfg, log):
         sc = cfg.scene
@@ -164,8 +173,19 @@ class World:
         sc = cfg.scene
         ps = self.particles
         self.index = {name: ps.by_solver(name) for name in ("mpm", "sph")}
+        # SPH slots: fluids present at t = 0 first, then the nozzles' particles in emission order
+        poured = [(self.nozzles[a.name], np.arange(a.start, a.start + a.count)) for a in ps.assets if a.name in self.nozzles]
+        emission, emitted_idx = schedule(poured)
+        if poured:
+            self.index["sph"] = np.concatenate([np.setdiff1d(self.index["sph"], emitted_idx), emitted_idx])
         mpm_idx, sph_idx = self.index["mpm"], self.index["sph"]
         self._pick_collider(cfg)
+        if poured and self.collider_world is not None:
+            for name, nz in self.nozzles.items():
+                sdf, _, _ = self.collider_world.query(nz.layer, max_dist=1.0)
+                if np.any(sdf < 0):
+                    raise ConfigError(f"scene.dynamic.{name}.transform.position: the nozzle disc lies inside the "
+                                      f"{self.collider_kind} ({int((sdf < 0).sum())} of {len(sdf)} of its points); move it out")
         collider = None
         if len(mpm_idx) and self.collider_world is not None:
             nodes = MPMSolver.node_positions(sc.domain_lower, sc.domain_upper, self.dx)
@@ -195,7 +215,10 @@ class World:
             lo = np.asarray(sc.domain_lower, float)
             hi = np.asarray(sc.domain_upper, float)
             xb = boundary_particles(self.collider_world, lo, hi, sp, 2 * sp)
-            c = mat.speed_of_sound or 10.0 * float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))
+            # 10x the fastest expected flow: free fall over the domain height, or a nozzle's jet
+            v_fast = max([float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))]
+                         + [float(np.linalg.norm(nz.velocity)) for nz in self.nozzles.values()])
+            c = mat.speed_of_sound or 10.0 * v_fast
             coll = {}
             if isinstance(self.collider_world, StaticWorld):
                 coll = {"mesh_id": self.collider_world.wp_mesh.id}
@@ -204,7 +227,8 @@ class World:
             self.solvers["sph"] = SPHSolver(ps.x[sph_idx], ps.v[sph_idx], sp, mat.density, mat.viscosity,
                                             mat.surface_tension, c, xb, lo, hi, self.gravity, self.device,
                                             contact=sc.contact, variant=cfg.accuracy.sph_variant,
-                                            tolerance=cfg.accuracy.sph_tolerance, **coll)
+                                            tolerance=cfg.accuracy.sph_tolerance,
+                                            emission=emission if poured else None, **coll)
             sph = self.solvers["sph"]
             log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
                 f"c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
@@ -243,6 +267,7 @@ class World:
                 v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
                 # bound the speed reached during this step by what gravity can add to it
+                vmax = max(vmax, getattr(solver, "inflow_speed", 0.0))  # particles a nozzle will emit
                 vmax += float(np.linalg.norm(self.gravity)) * self.frame_dt
                 dts[name] = solver.stable_dt(acc.cfl, vmax)
             limiting = min(dts, key=dts.get)
@@ -252,15 +277,16 @@ class World:
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
             mpm, sph = self.solvers.get("mpm"), self.solvers.get("sph")
-            total_mass = sum(sol.total_mass for sol in self.solvers.values())
-            for _ in range(n_sub):
+            for k in range(n_sub):
+                if sph is not None and sph.emission is not None:
+                    sph.emit(self.time + k * dt)
                 if mpm is not None:
                     with self.timer("mpm"):
                         mpm.substep(dt, after_grid=self.coupling)
                 if sph is not None:
                     with self.timer("sph"):
                         sph.substep(dt)
-                self.gravity_impulse += total_mass * self.gravity * dt
+                self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
             wp.synchronize_device(self.device)
             self.substeps += n_sub
             self.last_substeps = n_sub
@@ -300,6 +326,15 @@ class World:
             x[idx] = sol.x.numpy()
             v[idx] = sol.v.numpy()
         return x, v
+
+    def active(self) -> np.ndarray:
+        """Which particles (ParticleSet order) are in the simulation now: all but those a nozzle
+        has not emitted yet."""
+        mask = np.ones(len(self.particles), bool)
+        sph = self.solvers.get("sph")
+        if sph is not None:
+            mask[self.index["sph"][sph.n_active:]] = False
+        return mask
 
     def ledger(self) -> dict:
         """Cumulative external impulses (N s) by source, including gravity."""

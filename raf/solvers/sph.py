@@ -302,11 +302,17 @@ class SPHSolver:
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
                  speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
                  mesh_id: int | None = None, plane_z: float | None = None, contact=None, variant: str = "wcsph",
-                 tolerance: float = 1.0e-4, max_iterations: int = 100):
+                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None):
         """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
-        collider on top of the boundary particles; ``contact`` gives restitution and friction."""
+        collider on top of the boundary particles; ``contact`` gives restitution and friction.
+        ``emission`` (an EmissionSchedule) says when the last ``emission.total`` particles of ``x``
+        enter; until then they are inactive (not simulated, at rest)."""
         self.device = device
-        self.n = len(x)
+        self.n = len(x)  # capacity: every particle this solver will ever simulate
+        self.emission = emission
+        self.n_active = self.n - (emission.total if emission is not None else 0)
+        self._next_event = 0
+        self.inflow = np.zeros(3)  # momentum brought in by emitted particles, N s (float64, host)
         self.s = float(spacing)
         self.h = 2.0 * self.s
         self.rho0 = float(rho0)
@@ -316,7 +322,6 @@ class SPHSolver:
         self.c = float(speed_of_sound)
         self.stiff = self.rho0 * self.c**2 / 7.0
         self.gravity = np.asarray(gravity, np.float64)
-        self.total_mass = self.m * self.n
         self.lo = np.asarray(domain_lower, np.float64) + 0.5 * self.s
         self.hi = np.asarray(domain_upper, np.float64) - 0.5 * self.s
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
@@ -360,9 +365,42 @@ class SPHSolver:
         self.k_density, self.k_forces = _KERNELS[key]
 
     @property
+    def total_mass(self) -> float:
+        """Mass of the active particles, kg."""
+        return self.m * self.n_active
+
+    @property
+    def inflow_speed(self) -> float:
+        """Fastest emission speed still to come (the CFL bound must cover it)."""
+        if self.emission is None or self._next_event >= len(self.emission.times):
+            return 0.0
+        return float(np.linalg.norm(self.emission.velocity, axis=1).max())
+
+    def emit(self, t: float) -> int:
+        """Activate every layer due by time ``t``; returns how many particles entered."""
+        em = self.emission
+        if em is None or self._next_event >= len(em.times) or em.times[self._next_event] > t + 1e-12:
+            return 0
+        k1 = int(np.searchsorted(em.times, t + 1e-12, side="right"))
+        off = np.concatenate([[0], np.cumsum(em.counts)])
+        a, b = off[self._next_event], off[k1]
+        lag = np.repeat(t - em.times[self._next_event:k1], em.counts[self._next_event:k1])[:, None]
+        xs = em.base[a:b] + em.velocity[a:b] * lag
+        vs = em.velocity[a:b]
+        s0 = self.n - em.total + a
+        wp.copy(self.x, wp.array(xs.astype(np.float32), dtype=wp.vec3, device=self.device), dest_offset=s0)
+        wp.copy(self.v, wp.array(vs.astype(np.float32), dtype=wp.vec3, device=self.device), dest_offset=s0)
+        # the momentum of what entered, as float32 values the solver holds
+        self.inflow += self.m * vs.astype(np.float32).astype(np.float64).sum(0)
+        self.n_active = s0 + (b - a)
+        self._next_event = k1
+        return b - a
+
+    @property
     def effects(self) -> list[str]:
         return [e for e, on in (("viscosity", self.mu > 0), ("surface_tension", self.tension > 0),
-                                ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0)) if on]
+                                ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0),
+                                ("emitter", self.emission is not None)) if on]
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
@@ -376,48 +414,50 @@ class SPHSolver:
         dev = self.device
         args = [self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h]
         for it in range(1, self.max_iterations + 1):
-            wp.launch(_df_rate, dim=self.n, inputs=args + [self.rate], device=dev)
-            wp.launch(_df_kappa, dim=self.n, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
+            wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.rate], device=dev)
+            wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
                                                       self.kappa, self.err], device=dev)
-            if float(self.err.numpy().mean()) < self.tolerance and (it > 1 or not density_solve):
+            if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
                 return it
-            wp.launch(_df_apply, dim=self.n, inputs=args + [self.rho, self.kappa, dt, self.ledger], device=dev)
+            wp.launch(_df_apply, dim=self.n_active, inputs=args + [self.rho, self.kappa, dt, self.ledger], device=dev)
         return self.max_iterations
 
     def _substep_dfsph(self, dt: float) -> None:
         dev = self.device
-        self.grid.build(self.x, self.h)
-        wp.launch(self.k_density, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+        self.grid.build(self.x[:self.n_active], self.h)
+        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
-        wp.launch(_df_alpha, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
+        wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
                                                   self.rho, self.alpha], device=dev)
         self.iterations["divergence"] += self._solve(dt, density_solve=False)
         # non-pressure accelerations (gravity, viscosity, cohesion): the WCSPH force kernel with p = 0
-        wp.launch(self.k_forces, dim=self.n,
+        wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.zero_p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
                           self.ledger], device=dev)
-        wp.launch(_kick, dim=self.n, inputs=[self.v, self.a, dt], device=dev)
+        wp.launch(_kick, dim=self.n_active, inputs=[self.v, self.a, dt], device=dev)
         self.iterations["density"] += self._solve(dt, density_solve=True)
         self.iterations["steps"] += 1
-        wp.launch(self.k_integrate, dim=self.n,
+        wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def substep(self, dt: float) -> None:
+        if self.n_active == 0:
+            return
         if self.variant == "dfsph":
             return self._substep_dfsph(dt)
         dev = self.device
-        self.grid.build(self.x, self.h)
-        wp.launch(self.k_density, dim=self.n, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+        self.grid.build(self.x[:self.n_active], self.h)
+        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
-        wp.launch(self.k_forces, dim=self.n,
+        wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
                           self.ledger], device=dev)
-        wp.launch(self.k_integrate, dim=self.n,
+        wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.ledger], device=dev)
@@ -425,7 +465,10 @@ class SPHSolver:
 
     def ledger_numpy(self) -> dict:
         led = self.ledger_total.numpy().astype(np.float64)
-        return {k: led[i] for k, i in SPH_LEDGER.items()}
+        out = {k: led[i] for k, i in SPH_LEDGER.items()}
+        if self.emission is not None:
+            out["emitter"] = self.inflow.copy()
+        return out
 
 
 def fluid_block(lo, hi, spacing: float, origin) -> np.ndarray:
