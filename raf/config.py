@@ -20,6 +20,8 @@ MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
 DYNAMIC_KINDS = ("gaussians", "box", "fluid")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
+BODY_KINDS = ("kinematic",)
+BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
 SOLVERS = ("mpm", "sph")
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS}
@@ -81,6 +83,24 @@ class StaticSourceConfig:
 
 
 @dataclass
+class KeyframeConfig:
+    t: float = 0.0  # s
+    position: List[float] = _v3()  # body frame origin in the world, m
+    rotation_deg: List[float] = _v3()  # extrinsic x, then y, then z rotation of the body frame
+
+
+@dataclass
+class BodyConfig:
+    kind: str = "kinematic"  # kinematic: follows its keyframes; a one-way collider for particles
+    shape: str = "box"  # box (size), sphere (radius) centred on the body origin, or mesh (path, scale)
+    size: List[float] = _v3(0.1, 0.1, 0.1)  # m
+    radius: float = 0.05  # m
+    path: str = ""  # mesh file in the body frame
+    scale: float = 1.0
+    keyframes: List[KeyframeConfig] = field(default_factory=list)  # pose over time, interpolated
+
+
+@dataclass
 class ContactConfig:
     restitution: float = 0.0  # e in the impulse rule
     friction: float = 0.5  # Coulomb mu
@@ -99,6 +119,7 @@ class SceneConfig:
     ground_plane_z: float = 0.0  # the ideal plane used when the static mesh is ablated
     dynamic: Dict[str, DynamicAssetConfig] = field(default_factory=dict)
     static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
+    bodies: Dict[str, BodyConfig] = field(default_factory=dict)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
 
@@ -227,6 +248,16 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
         if s.kind in ("mesh", "gaussians"):
             _check_source(f"{key}.path", s.path)
+    for name, b in sc.bodies.items():
+        key = f"scene.bodies.{name}"
+        if b.kind not in BODY_KINDS:
+            raise ConfigError(f"{key}.kind: unknown body kind '{b.kind}'; expected one of {list(BODY_KINDS)}")
+        if b.shape not in BODY_SHAPES:
+            raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
+        if b.shape == "mesh" and not resolve_path(b.path).is_file():
+            raise ConfigError(f"{key}.path: file '{b.path}' not found (resolved to {resolve_path(b.path)})")
+        if not b.keyframes:
+            raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
 
 
 def _check_source(key: str, src: str) -> None:

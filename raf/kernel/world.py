@@ -27,6 +27,8 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.recoupling.gaussians import GaussianRecoupler
+from raf.bodies.kinematic import kinematic_body
+from raf.coupling.body_contact import BodyColliders
 from raf.coupling.grid_exchange import GridExchange
 from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
 from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
@@ -70,6 +72,7 @@ class World:
         self.substeps = 0
         self.gravity_impulse = np.zeros(3)
         self.nozzles: dict = {}
+        self.bodies: BodyColliders | None = None
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -86,6 +89,7 @@ class World:
         with w.timer("abstraction"):
             w._build_particles(cfg, log)
             w._build_static(cfg, log)
+            w._build_bodies(cfg, log)
         w._check_domain(cfg)
         with w.timer("abstraction"):
             w._build_solvers(cfg, log)
@@ -143,6 +147,14 @@ class World:
             self.static_world = StaticWorld(self.static_mesh, self.device)
             log(f"[abstraction] M_static: {len(self.static_mesh.faces)} triangles, watertight, "
                 f"volume {self.static_mesh.volume:.4g} m^3")
+
+    def _build_bodies(self, cfg, log):
+        bodies = [kinematic_body(name, f"scene.bodies.{name}", b) for name, b in cfg.scene.bodies.items()]
+        if bodies:
+            self.bodies = BodyColliders(bodies, self.device)
+            for b in bodies:
+                log(f"[abstraction] body {b.name}: kinematic, {len(b.mesh.faces)} triangles, "
+                    f"{len(b.times)} keyframes over {b.times[0]:.3g}-{b.times[-1]:.3g} s")
 
     def _check_domain(self, cfg):
         """A scene whose particles would start outside the simulation grid fails here, early."""
@@ -241,10 +253,23 @@ class World:
                     self.effects.insert(3, "friction")
                 if sc.contact.restitution > 0 and "mpm" in self.solvers:
                     self.effects.append("restitution")
+        if self.bodies is not None and self.solvers:
+            self.effects.append("kinematic_bodies")
+            self.couplings += [f"body_sdf_impulse_{n}" for n in self.solvers]
+            if "sph" in self.solvers:
+                sph = self.solvers["sph"]
+                self._sph_mass = wp.full(sph.n, sph.m, dtype=float, device=self.device)
+                # boundary particles in each body's frame, on a lattice of the fluid spacing, to 2 s deep
+                local = []
+                for b in self.bodies.bodies:
+                    lo_b, hi_b = b.mesh.bounds[0] - sph.s, b.mesh.bounds[1] + sph.s
+                    local.append(boundary_particles(StaticWorld(b.mesh, self.device), lo_b, hi_b, sph.s, 2 * sph.s))
+                sph.attach_bodies(self.bodies, local)
+                log(f"[kernel] sph: {sum(map(len, local))} boundary particles on kinematic bodies")
         self.coupling = None
         if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
             self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"])
-            self.couplings = [self.coupling.name]
+            self.couplings.insert(0, self.coupling.name)
         for a in ps.assets:
             if a.cache is not None:
                 # the binding holds ParticleSet indices; the MPM arrays hold only the MPM particles
@@ -277,15 +302,24 @@ class World:
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
             mpm, sph = self.solvers.get("mpm"), self.solvers.get("sph")
+            bodies, contact = self.bodies, self.cfg.scene.contact
             for k in range(n_sub):
+                t0 = self.time + k * dt
+                if bodies is not None:
+                    bodies.set_time(t0, t0 + dt)
                 if sph is not None and sph.emission is not None:
-                    sph.emit(self.time + k * dt)
+                    sph.emit(t0)
                 if mpm is not None:
                     with self.timer("mpm"):
-                        mpm.substep(dt, after_grid=self.coupling)
+                        mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
                 if sph is not None:
                     with self.timer("sph"):
                         sph.substep(dt)
+                        if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
+                            bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s, 0.25 * sph.s,
+                                             0.5 * sph.s, contact)
+                if bodies is not None:
+                    bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
             wp.synchronize_device(self.device)
             self.substeps += n_sub
@@ -293,6 +327,18 @@ class World:
         self.step_index += 1
         self.time = self.step_index * self.frame_dt
         self._check_state()
+
+    def _mpm_after_grid(self) -> None:
+        """Between the MPM grid update and G2P: moving colliders at the nodes, then the MPM-SPH exchange."""
+        if self.bodies is not None:
+            self.bodies.grid(self.solvers["mpm"], self.cfg.scene.contact)
+        if self.coupling is not None:
+            self.coupling()
+
+    def _mpm_after_g2p(self) -> None:
+        if self.bodies is not None:  # safety net: an MPM particle that ended inside a body goes to its surface
+            mpm = self.solvers["mpm"]
+            self.bodies.particles(mpm.x, mpm.v, mpm.mass, mpm.n, 0.0, 0.0, 0.0, self.cfg.scene.contact)
 
     def _check_state(self) -> None:
         for name, sol in self.solvers.items():
@@ -343,6 +389,8 @@ class World:
             for key, val in sol.ledger_numpy().items():
                 key = (self.collider_kind or "static_collider") if key == "static_collider" else key
                 out[key] = out.get(key, np.zeros(3)) + val
+        if self.bodies is not None:
+            out["kinematic_bodies"] = sum(b["impulse"] for b in self.bodies.impulses().values())
         return out
 
     def coupling_impulses(self) -> dict | None:

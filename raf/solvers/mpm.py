@@ -349,8 +349,9 @@ class MPMSolver:
         return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)
 
     # ---- stepping ----------------------------------------------------------------------
-    def substep(self, dt: float, after_grid=None) -> None:
-        """One substep; ``after_grid()`` (a coupling) runs between the grid update and G2P."""
+    def substep(self, dt: float, after_grid=None, after_g2p=None) -> None:
+        """One substep; ``after_grid()`` (couplings, moving colliders) runs between the grid update
+        and G2P, ``after_g2p()`` (particle-level safety nets) after it."""
         dev = self.device
         self.grid_m.zero_()
         self.grid_mv.zero_()
@@ -372,6 +373,8 @@ class MPMSolver:
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
                                                 wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
                   device=dev)
+        if after_g2p is not None:
+            after_g2p()
         wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
 
     # ---- narrow interface for the kernel, recoupling and metrics ---------------------------

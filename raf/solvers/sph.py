@@ -89,7 +89,9 @@ def _make_kernels(viscous: bool, cohesive: bool):
                xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, psi: wp.array(dtype=float),
                rho: wp.array(dtype=float), p: wp.array(dtype=float), m: float, h: float,
                mu: float, tension: float, gravity: wp.vec3, dt: float,
-               a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
+               a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
+               body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
+               body_moment: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         xi = x[i]
         vi = v[i]
@@ -113,8 +115,14 @@ def _make_kernels(viscous: bool, cohesive: bool):
             xib = xi - xb[b]
             r = wp.length(xib)
             if r < h:
-                ab -= psi[b] * pi_ * cubic_grad(xib, r, h)
-        a_out[i] = a + ab
+                f = -psi[b] * pi_ * cubic_grad(xib, r, h)
+                if bbody[b] < 0:
+                    ab += f
+                else:  # a moving body's boundary particle: its impulse on the fluid, and the moment
+                    wp.atomic_add(body_impulse, bbody[b], m * dt * f)
+                    wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
+                a += f
+        a_out[i] = a
         wp.atomic_add(ledger, 0, m * dt * ab)
 
     return density, forces
@@ -208,8 +216,9 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
 
 @wp.kernel
 def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-             bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, out: wp.array(dtype=float)):
-    # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi v_i . grad W_ib (walls at rest)
+             bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, vb: wp.array(dtype=wp.vec3),
+             out: wp.array(dtype=float)):
+    # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi (v_i - v_b) . grad W_ib
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -224,7 +233,7 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
         xib = xi - xb[b]
         r = wp.length(xib)
         if r < h:
-            d += psi[b] * wp.dot(vi, cubic_grad(xib, r, h))
+            d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, r, h))
     out[i] = d
 
 
@@ -245,7 +254,9 @@ def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp
 @wp.kernel
 def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
               bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
-              kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3)):
+              kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
+              body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
+              body_moment: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     xi = x[i]
     ki = kappa[i] / rho[i]
@@ -261,9 +272,27 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
         xib = xi - xb[b]
         r = wp.length(xib)
         if r < h:
-            db -= dt * psi[b] * ki * cubic_grad(xib, r, h)
-    v[i] = v[i] + dv + db
+            dvb = -dt * psi[b] * ki * cubic_grad(xib, r, h)
+            if bbody[b] < 0:
+                db += dvb
+            else:
+                wp.atomic_add(body_impulse, bbody[b], m * dvb)
+                wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dvb))
+            dv += dvb
+    v[i] = v[i] + dv
     wp.atomic_add(ledger, 0, m * db)
+
+
+@wp.kernel
+def _move_boundary(local: wp.array(dtype=wp.vec3), body: wp.array(dtype=int), rot: wp.array(dtype=wp.mat33),
+                   pos: wp.array(dtype=wp.vec3), vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3),
+                   first: int, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3)):
+    # boundary particles of moving bodies: x_b = R x_local + p, v_b = v + w x (x_b - p)
+    k = wp.tid()
+    b = body[first + k]
+    xw = rot[b] * local[k] + pos[b]
+    xb[first + k] = xw
+    vb[first + k] = vlin[b] + wp.cross(wang[b], xw - pos[b])
 
 
 @wp.kernel
@@ -333,12 +362,10 @@ class SPHSolver:
         self.p = wp.zeros(self.n, dtype=float, device=dev)
         dims = [max(1, int(math.ceil((u - l) / self.h))) for l, u in zip(domain_lower, domain_upper)]
         self.grid = wp.HashGrid(*dims, device=dev)  # sized to the domain / h: no wrap-around
-        nb = max(len(boundary_x), 1)
-        self.xb = wp.array(f32(boundary_x if len(boundary_x) else np.full((1, 3), 1e6)), dtype=wp.vec3, device=dev)
         self.bgrid = wp.HashGrid(*dims, device=dev)
-        self.bgrid.build(self.xb, self.h)
-        self.psi = wp.full(nb, self.m if len(boundary_x) else 0.0, dtype=float, device=dev)
-        self.n_boundary = len(boundary_x)
+        self.n_static_boundary = len(boundary_x)
+        self.bodies = None
+        self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
         self.variant = variant
@@ -363,6 +390,45 @@ class SPHSolver:
         if key not in _KERNELS:
             _KERNELS[key] = _make_kernels(*key)
         self.k_density, self.k_forces = _KERNELS[key]
+
+    def _set_boundary(self, xb: np.ndarray, body: np.ndarray) -> None:
+        dev = self.device
+        nb = len(xb)
+        self.n_boundary = nb
+        pad = (lambda a, fill: a if nb else np.full((1,) + a.shape[1:], fill, a.dtype))
+        self.xb = wp.array(pad(xb.astype(np.float32), 1e6), dtype=wp.vec3, device=dev)
+        self.vb = wp.zeros(max(nb, 1), dtype=wp.vec3, device=dev)
+        self.bbody = wp.array(pad(body.astype(np.int32), -1), dtype=int, device=dev)
+        self.psi = wp.full(max(nb, 1), self.m if nb else 0.0, dtype=float, device=dev)
+        self.bgrid.build(self.xb, self.h)
+
+    def attach_bodies(self, bodies, local_points: list[np.ndarray]) -> None:
+        """Moving colliders (BodyColliders) with their boundary particles in each body's frame: they
+        join the static ones, move with their body every substep, and what they exert on the
+        fluid is summed into the body's impulse and moment instead of the static ledger."""
+        self.bodies = bodies
+        xs = np.asarray(self.xb.numpy()[:self.n_static_boundary], np.float64)
+        local = np.concatenate(local_points) if local_points else np.zeros((0, 3))
+        ids = np.concatenate([np.full(len(p), i, np.int32) for i, p in enumerate(local_points)] or [np.zeros(0, np.int32)])
+        self._set_boundary(np.concatenate([xs, local]), np.concatenate([np.full(len(xs), -1, np.int32), ids]))
+        self.local_boundary = wp.array(local.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.n_moving_boundary = len(local)
+
+    def _body_arrays(self):
+        if self.bodies is None:
+            if not hasattr(self, "_no_bodies"):
+                self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=self.device) for _ in range(3)]
+            return self._no_bodies
+        return [self.bodies.pos, self.bodies.impulse, self.bodies.moment]
+
+    def _update_boundary(self) -> None:
+        if self.bodies is None or self.n_moving_boundary == 0:
+            return
+        b = self.bodies
+        wp.launch(_move_boundary, dim=self.n_moving_boundary,
+                  inputs=[self.local_boundary, self.bbody, b.rot, b.pos, b.vlin, b.wang, self.n_static_boundary,
+                          self.xb, self.vb], device=self.device)
+        self.bgrid.build(self.xb, self.h)
 
     @property
     def total_mass(self) -> float:
@@ -414,16 +480,18 @@ class SPHSolver:
         dev = self.device
         args = [self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h]
         for it in range(1, self.max_iterations + 1):
-            wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.rate], device=dev)
+            wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate], device=dev)
             wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
                                                       self.kappa, self.err], device=dev)
             if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
                 return it
-            wp.launch(_df_apply, dim=self.n_active, inputs=args + [self.rho, self.kappa, dt, self.ledger], device=dev)
+            wp.launch(_df_apply, dim=self.n_active, inputs=args + [self.rho, self.kappa, dt, self.ledger, self.bbody]
+                      + self._body_arrays(), device=dev)
         return self.max_iterations
 
     def _substep_dfsph(self, dt: float) -> None:
         dev = self.device
+        self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
         wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
@@ -434,7 +502,7 @@ class SPHSolver:
         wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.zero_p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
-                          self.ledger], device=dev)
+                          self.ledger, self.bbody] + self._body_arrays(), device=dev)
         wp.launch(_kick, dim=self.n_active, inputs=[self.v, self.a, dt], device=dev)
         self.iterations["density"] += self._solve(dt, density_solve=True)
         self.iterations["steps"] += 1
@@ -450,13 +518,14 @@ class SPHSolver:
         if self.variant == "dfsph":
             return self._substep_dfsph(dt)
         dev = self.device
+        self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
         wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
         wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
-                          self.ledger], device=dev)
+                          self.ledger, self.bbody] + self._body_arrays(), device=dev)
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,

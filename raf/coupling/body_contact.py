@@ -1,0 +1,185 @@
+"""Particles and MPM grid nodes against moving bodies: the SDF impulse of supplement S6.1.
+
+Each body b is a wp.Mesh in its own frame with pose (R_b, p_b) and velocity (v_b, w_b) for the
+substep. A point x (a particle or an MPM node) is taken into the body frame, x_l = R^T (x - p),
+queried for its signed distance d and normal there, and compared with the body's velocity at
+that point, u = v_b + w_b x (x - p). Within the contact band and approaching (r_n < 0 for the
+relative velocity r = v - u), the relative velocity gets the paper's rule
+    r_n* = -e r_n,   r_t* = r_t max(0, 1 - mu |r_n| / |r_t|),
+and v = u + r*. MPM nodes blend it in with w(d) = min(exp(-d/eps), 1) as against M_static; a
+particle that ends too deep is put back at the band's depth (SPH: at s/2, its rest distance from
+a wall; MPM: on the surface, the safety net behind the grid rule). Every change m dv is summed
+per body, as the impulse J_b the body gave the particles and its moment L_b about p_b, so that a
+dynamic body can take -J_b, -L_b (Newton's third law) and the ledger stays closed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from raf.solvers.common import coulomb_tangent
+
+
+@wp.func
+def _body_hit(mesh: wp.uint64, rot: wp.mat33, pos: wp.vec3, xw: wp.vec3, reach: float):
+    """Signed distance, world normal and world closest point of xw against one body."""
+    xl = wp.transpose(rot) * (xw - pos)
+    d = float(1.0e6)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    cp = xw
+    q = wp.mesh_query_point_sign_normal(mesh, xl, reach)
+    if q.result:
+        cl = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        dist = wp.length(xl - cl)
+        d = dist * wp.sign(q.sign)
+        nl = wp.mesh_eval_face_normal(mesh, q.face)
+        if dist > 1.0e-9:
+            nl = wp.normalize(xl - cl) * wp.sign(q.sign)
+        n = rot * nl
+        cp = rot * cl + pos
+    return d, n, cp
+
+
+@wp.kernel
+def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
+                          meshes: wp.array(dtype=wp.uint64), rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3),
+                          centre: wp.array(dtype=wp.vec3), radius: wp.array(dtype=float),
+                          vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), n_bodies: int,
+                          band: float, reset_below: float, reset_to: float, restitution: float, friction: float,
+                          impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    for b in range(n_bodies):
+        c = rot[b] * centre[b] + pos[b]
+        if wp.length(xi - c) > radius[b] + band:  # bounding sphere: far from this body
+            continue
+        d, n, cp = _body_hit(meshes[b], rot[b], pos[b], xi, radius[b] * 2.0 + band)
+        if d < band:
+            r = xi - pos[b]
+            u = vlin[b] + wp.cross(wang[b], r)
+            rel = vi - u
+            rn = wp.dot(rel, n)
+            before = vi
+            if rn < 0.0:
+                vi = u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n
+            if d < reset_below:
+                xi = cp + reset_to * n
+            dp = mass[i] * (vi - before)
+            wp.atomic_add(impulse, b, dp)
+            wp.atomic_add(moment, b, wp.cross(r, dp))
+    x[i] = xi
+    v[i] = vi
+
+
+@wp.kernel
+def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=wp.vec3), origin: wp.vec3, dx: float,
+                      meshes: wp.array(dtype=wp.uint64), rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3),
+                      centre: wp.array(dtype=wp.vec3), radius: wp.array(dtype=float),
+                      vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), n_bodies: int,
+                      softness: float, band: float, restitution: float, friction: float,
+                      impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+    i, j, k = wp.tid()
+    m = grid_m[i, j, k]
+    if m <= 0.0:
+        return
+    xw = origin + dx * wp.vec3(float(i), float(j), float(k))
+    vel = grid_v[i, j, k]
+    for b in range(n_bodies):
+        c = rot[b] * centre[b] + pos[b]
+        if wp.length(xw - c) > radius[b] + band:
+            continue
+        d, n, cp = _body_hit(meshes[b], rot[b], pos[b], xw, radius[b] * 2.0 + band)
+        if d < band:
+            r = xw - pos[b]
+            u = vlin[b] + wp.cross(wang[b], r)
+            rel = vel - u
+            rn = wp.dot(rel, n)
+            if rn < 0.0:
+                v_star = u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n
+                wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
+                v_new = wgt * v_star + (1.0 - wgt) * vel
+                dp = m * (v_new - vel)
+                vel = v_new
+                wp.atomic_add(impulse, b, dp)
+                wp.atomic_add(moment, b, wp.cross(r, dp))
+    grid_v[i, j, k] = vel
+
+
+@wp.kernel
+def _fold_bodies(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
+    b = wp.tid()
+    s = step[b]
+    total[b] = total[b] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
+    step[b] = wp.vec3(0.0)
+
+
+class BodyColliders:
+    """The bodies of a scene as the particle solvers see them: meshes, poses and velocities on the
+    device, updated by the kernel each substep, and the impulses the particles took from each."""
+
+    def __init__(self, bodies, device: str):
+        self.bodies = list(bodies)
+        self.device = device
+        dev = device
+        self.n = len(self.bodies)
+        self.meshes = [wp.Mesh(points=wp.array(np.asarray(b.mesh.vertices, np.float32), dtype=wp.vec3, device=dev),
+                               indices=wp.array(np.asarray(b.mesh.faces, np.int32).ravel(), dtype=int, device=dev))
+                       for b in self.bodies]
+        self.mesh_ids = wp.array(np.array([m.id for m in self.meshes], np.uint64), dtype=wp.uint64, device=dev)
+        ctr = np.array([b.mesh.bounding_sphere.primitive.center for b in self.bodies], np.float32)
+        rad = np.array([b.mesh.bounding_sphere.primitive.radius for b in self.bodies], np.float32)
+        self.centre = wp.array(ctr, dtype=wp.vec3, device=dev)
+        self.radius = wp.array(rad, dtype=float, device=dev)
+        self.rot = wp.zeros(self.n, dtype=wp.mat33, device=dev)
+        self.pos = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.vlin = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.wang = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.impulse = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.moment = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        self.impulse_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
+        self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
+        self.set_time(0.0, 0.0)
+
+    def set_time(self, t: float, t_next: float) -> None:
+        """Poses at t_next (the end of the substep) and the velocities of the segment from t."""
+        rs, ps, vs, ws = [], [], [], []
+        for b in self.bodies:
+            r, p = b.pose(t_next)
+            v, w = b.velocity(t)
+            rs.append(r), ps.append(p), vs.append(v), ws.append(w)
+        f32 = lambda a: np.asarray(a, np.float32)
+        self.rot.assign(wp.array(f32(rs), dtype=wp.mat33, device=self.device))
+        self.pos.assign(wp.array(f32(ps), dtype=wp.vec3, device=self.device))
+        self.vlin.assign(wp.array(f32(vs), dtype=wp.vec3, device=self.device))
+        self.wang.assign(wp.array(f32(ws), dtype=wp.vec3, device=self.device))
+
+    def _args(self):
+        return [self.mesh_ids, self.rot, self.pos, self.centre, self.radius, self.vlin, self.wang, self.n]
+
+    def particles(self, x, v, mass, n: int, band: float, reset_below: float, reset_to: float, contact) -> None:
+        wp.launch(particle_body_contact, dim=n,
+                  inputs=[x, v, mass] + self._args() + [band, reset_below, reset_to, float(contact.restitution),
+                                                        float(contact.friction), self.impulse, self.moment],
+                  device=self.device)
+
+    def grid(self, mpm, contact) -> None:
+        soft = contact.softness_dx * mpm.dx
+        wp.launch(grid_body_contact, dim=mpm.shape,
+                  inputs=[mpm.grid_m, mpm.grid_v, wp.vec3(*mpm.origin.astype(np.float32)), float(mpm.dx)] + self._args()
+                  + [soft, 2.0 * soft, float(contact.restitution), float(contact.friction), self.impulse, self.moment],
+                  device=self.device)
+
+    def fold(self) -> None:
+        wp.launch(_fold_bodies, dim=self.n, inputs=[self.impulse, self.impulse_total], device=self.device)
+        wp.launch(_fold_bodies, dim=self.n, inputs=[self.moment, self.moment_total], device=self.device)
+
+    def impulses(self) -> dict:
+        """Per body: the impulse it gave the particles (N s) and its moment about the body origin."""
+        j = self.impulse_total.numpy().astype(np.float64)
+        l = self.moment_total.numpy().astype(np.float64)
+        return {b.name: {"impulse": j[i], "moment": l[i]} for i, b in enumerate(self.bodies)}
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.rot.numpy().astype(np.float64), self.pos.numpy().astype(np.float64)

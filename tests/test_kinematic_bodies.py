@@ -1,0 +1,127 @@
+"""Kinematic bodies: prescribed motion, and one-way colliders for MPM and SPH that close the ledger.
+
+The physics checks are Newton's second law on what the bodies carry: a body that holds a load
+at rest supplies M g; one that lifts it at constant speed u brings it to u; and the impulse
+the body gave, as recorded, is exactly what changed the load's momentum besides gravity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from omegaconf import OmegaConf, open_dict
+
+from raf.bodies.kinematic import KinematicBody
+from raf.config import BodyConfig
+from raf.errors import ConfigError
+from raf.kernel.world import World
+
+U = 0.2  # lift speed, m/s
+
+
+def quiet(*_):
+    pass
+
+
+def body(**kw):
+    return OmegaConf.merge(OmegaConf.structured(BodyConfig), kw)
+
+
+def test_keyframes_interpolate_pose_and_velocity():
+    rz = lambda deg: trimesh.transformations.rotation_matrix(np.radians(deg), [0, 0, 1])[:3, :3]
+    b = KinematicBody("b", trimesh.creation.box(), np.array([0.0, 1.0, 2.0]),
+                      np.array([[0, 0, 0], [1.0, 0, 0], [1.0, 2.0, 0]]), np.stack([rz(0), rz(90), rz(90)]))
+    r, p = b.pose(0.5)
+    assert np.allclose(p, [0.5, 0, 0]) and np.allclose(r, rz(45))
+    v, w = b.velocity(0.5)
+    assert np.allclose(v, [1.0, 0, 0]) and np.allclose(w, [0, 0, np.pi / 2])
+    assert np.allclose(b.velocity(1.5)[0], [0, 2.0, 0]) and np.allclose(b.velocity(1.5)[1], 0)
+    # before the first and after the last keyframe the body holds still
+    assert np.allclose(b.pose(5.0)[1], [1.0, 2.0, 0]) and np.allclose(b.velocity(5.0)[0], 0)
+    assert np.allclose(b.pose(-1.0)[1], 0) and np.allclose(b.velocity(-1.0)[0], 0)
+
+
+def test_bad_keyframes_are_errors(compose_cfg):
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"lift": body(keyframes=[{"t": 1.0}, {"t": 0.5}])}
+    with pytest.raises(ConfigError, match=r"scene.bodies.lift.keyframes: times \[1.0, 0.5\] must increase"):
+        World.build(cfg, log=quiet)
+
+
+def _history(w, solver, steps):
+    sol, out = w.solvers[solver], []
+    for _ in range(steps):
+        w.step()
+        v = sol.v.numpy().astype(np.float64)
+        out.append((w.time, v.mean(0), sol.x.numpy()[:, 2].min(), w.ledger()["kinematic_bodies"].copy()))
+    return out
+
+
+def test_platform_lifts_an_elastic_block(compose_cfg):
+    """MPM: a block dropped on a platform that rises at U from t = 0."""
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.static.slab", "scene.duration=0.6"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"lift": body(shape="box", size=[0.2, 0.2, 0.04],
+                                         keyframes=[{"t": 0.0, "position": [0, 0, 0.05]},
+                                                    {"t": 1.0, "position": [0, 0, 0.05 + U]}])}
+    w = World.build(cfg, log=quiet)
+    assert "kinematic_bodies" in w.effects and "body_sdf_impulse_mpm" in w.couplings
+    h = _history(w, "mpm", 12)
+    mass = w.solvers["mpm"].total_mass
+    g = 9.81
+    # carried (t >= 0.3 s): support force = M g (Newton's second law at constant velocity), 2 %:
+    # the block still rings elastically at a few % of U
+    t1, _, _, j1 = h[5]
+    t2, _, _, j2 = h[-1]
+    assert (j2[2] - j1[2]) / (t2 - t1) == pytest.approx(mass * g, rel=0.02)
+    # it moves with the platform: mean vertical velocity over the carried frames within 10 % of U
+    assert np.mean([vm[2] for _, vm, _, _ in h[5:]]) == pytest.approx(U, rel=0.10)
+    # and rests on it: lowest particle above the platform top, within a grid cell of it
+    for t, _, zmin, _ in h[3:]:
+        top = 0.07 + U * t
+        assert top - 1e-4 < zmin < top + w.dx
+
+
+def tank_mesh(path):
+    outer = trimesh.creation.box(extents=[0.1, 0.1, 0.08])
+    cavity = trimesh.creation.box(extents=[0.07, 0.07, 0.08])
+    cavity.apply_translation([0, 0, 0.015])  # 15 mm floor and walls (two fluid spacings at draft)
+    tank = outer.difference(cavity, engine="manifold")
+    tank.export(path)
+    return path
+
+
+def test_tank_holds_and_lifts_fluid(compose_cfg, tmp_path):
+    """SPH: fluid in a tank that rests until 0.3 s and then rises at U. Boundary particles move with
+    the tank, so nothing leaks through its 15 mm walls."""
+    cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "~scene.static.table", "~scene.static.bowl",
+                       "scene.dynamic.water.shape=box", "scene.dynamic.water.size=[0.06,0.06,0.04]",
+                       "scene.dynamic.water.transform.position=[0,0,0.075]", "scene.dynamic.water.velocity=[0,0,0]",
+                       "scene.duration=0.8"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"tank": body(shape="mesh", path=str(tank_mesh(tmp_path / "tank.obj")),
+                                         keyframes=[{"t": 0.0, "position": [0, 0, 0.07]},
+                                                    {"t": 0.3, "position": [0, 0, 0.07]},
+                                                    {"t": 1.3, "position": [0, 0, 0.07 + U]}])}
+    w = World.build(cfg, log=quiet)
+    sph = w.solvers["sph"]
+    assert sph.n_moving_boundary > 0
+    h = _history(w, "sph", 24)
+    mass, g = sph.total_mass, 9.81
+    # at rest (0.1-0.27 s): the tank carries the fluid's weight, 3 % (WCSPH density ripples)
+    (ta, _, _, ja), (tb, _, _, jb) = h[2], h[7]
+    assert (jb[2] - ja[2]) / (tb - ta) == pytest.approx(mass * g, rel=0.03)
+    # ledger closure: M dv = J_tank + J_gravity (no static collider; walls untouched), float32 sums
+    (t1, v1, _, j1), (t2, v2, _, j2) = h[3], h[-1]
+    dp = mass * (v2 - v1)
+    expect = (j2 - j1) + mass * np.array([0, 0, -g]) * (t2 - t1)
+    assert np.linalg.norm(dp - expect) < 1e-4 * mass * g * (t2 - t1)
+    # lifted: the fluid's mean vertical velocity over the last 0.3 s within 15 % of U (it sloshes)
+    assert np.mean([vm[2] for _, vm, _, _ in h[-9:]]) == pytest.approx(U, rel=0.15)
+    # no leak: every particle stays inside the cavity, above its floor, for the whole run
+    for t, _, zmin, _ in h:
+        floor = 0.045 + U * max(0.0, t - 0.3)
+        assert zmin > floor
+    x = sph.x.numpy()
+    assert np.abs(x[:, :2]).max() < 0.035
