@@ -25,7 +25,7 @@ from raf.io.particles_ply import write_particles_ply
 from raf.config import validate
 from raf.errors import SimulationBlowUp
 from raf.io.atomic import atomic_path, write_json
-from raf.io.trajectory import MESH_FILE, Trajectory
+from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
 from raf.logging.recording import Recorder
 from raf.metrics.score import score
@@ -70,6 +70,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         "solvers": world.solver_names, "couplings": world.couplings, "effects": world.effects,
         "gravity": list(map(float, cfg.scene.gravity)), "dx": world.dx, "fps": float(cfg.scene.fps),
         "impulse_sources": sources, "coupling_net": 0.0,
+        "bodies": [b.name for b in (world.bodies.bodies if world.bodies is not None else [])],
         "assets": [{"name": a.name, "kind": a.kind, "solver": a.solver, "particles": a.count, "spacing_m": a.spacing,
                     "model": a.material.model} for a in ps.assets],
         "gaussians": {a.name: len(a.cache.gaussians) for a in ps.assets if a.cache is not None},
@@ -80,8 +81,13 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
 
     if world.static_mesh is not None:
         _save_mesh(world.static_mesh, run_dir / MESH_FILE)
+    bodies = world.bodies.bodies if world.bodies is not None else []
+    for b in bodies:
+        _save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
     rec = Recorder(run_dir / "recording.rrd", run_dir.name, METRIC_NAMES, enabled=out.rerun)
     rec.static_mesh(world.static_mesh)
+    for b in bodies:
+        rec.body_mesh(b.name, b.mesh)
     usd = None
     if out.usd:
         from raf.io.usd_export import UsdSceneWriter
@@ -134,10 +140,18 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                         usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
                         usd.particles(a.name, step, x[a.slice], a.spacing)
+        poses = world.bodies.poses() if world.bodies is not None else None
+        if poses is not None and usd is not None:
+            from raf.assets.gaussians import matrix_to_quat_wxyz
+
+            for bi, b in enumerate(bodies):
+                usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
         imp = world.ledger()
-        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None)
+        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None, poses)
         with timer("logging"):
             rec.set_step(step, world.time)
+            for bi, b in enumerate(bodies):
+                rec.body_pose(b.name, poses[0][bi], poses[1][bi])
             for name, g in displays.items():
                 rec.splats(name, g)
             for ai, a in enumerate(ps.assets):
@@ -168,6 +182,9 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     except SimulationBlowUp as exc:
         failure = exc
     wall = time.perf_counter() - t_start
+    if world.bodies is not None:
+        meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
+                                    for k, v in world.bodies.impulses().items()}
     ci = world.coupling_impulses()
     if ci is not None:
         meta["coupling_net"] = ci["net_max_per_substep"]

@@ -125,3 +125,44 @@ def test_tank_holds_and_lifts_fluid(compose_cfg, tmp_path):
         assert zmin > floor
     x = sph.x.numpy()
     assert np.abs(x[:, :2]).max() < 0.035
+
+
+@pytest.mark.slow
+def test_stir_in_bowl_run_exports_the_spoon(tmp_path):
+    """End to end: the spoon's mesh, its pose per frame (trajectory, USD, recording) and the
+    impulse it gave the fluid reach the run directory; no fluid ends up inside it."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pxr import Usd, UsdGeom
+
+    from raf.io.trajectory import Trajectory
+
+    root = Path(__file__).resolve().parent.parent
+    run = tmp_path / "run"
+    r = subprocess.run([str(Path(sys.executable).parent / "raf-sim"), "scene=stir_in_bowl", "accuracy=draft",
+                        "scene.duration=0.7", f"hydra.run.dir={run}"], cwd=root, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    m = json.loads((run / "metrics.json").read_text())
+    assert "kinematic_bodies" in m["effects"] and m["momentum"]["relative_error"] < 1e-5
+    # the spoon stirred the fluid (a horizontal impulse), and no particle lay inside it
+    # deeper than a quarter of the fluid spacing (the SDF rule resets at s/4)
+    assert m["penetration"]["bodies"]["spoon"] < 0.25 * 0.0075
+    imp = np.array(m["momentum"]["external_impulse_N_s"]["kinematic_bodies"])
+    assert np.linalg.norm(imp[:2]) > 1e-4
+    t = Trajectory.load(run)
+    assert (run / "bodies" / "spoon.ply").is_file() and len(t.body_pos) == len(t.times)
+    # recorded pose = the keyframes' interpolation: at 0.6 s the spoon is at (0, 0.045, 0.085), turned 90 deg
+    i = int(np.argmin(np.abs(np.array(t.times) - 0.6)))
+    assert np.allclose(t.body_pos[i][0], [0.0, 0.045, 0.085], atol=1e-5)
+    assert np.allclose(t.body_rot[i][0] @ [1, 0, 0], [0, 1, 0], atol=1e-5)
+    stage = Usd.Stage.Open(str(run / "scene.usdc"))
+    xf = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Bodies/spoon"))
+    assert stage.GetPrimAtPath("/World/Bodies/spoon/mesh").IsValid()
+    m_usd = np.array(xf.ComputeLocalToWorldTransform(Usd.TimeCode(i)))  # row-vector convention
+    assert np.allclose(m_usd[3, :3], [0.0, 0.045, 0.085], atol=1e-5)
+    assert np.allclose(m_usd[0, :3], [0, 1, 0], atol=1e-5)
+    assert (run / "recording.rrd").stat().st_size > 0

@@ -4,7 +4,8 @@ It holds everything the metrics need and nothing they could not be recomputed fr
 rest particle positions, masses, asset ids and spacings; per output frame the particles'
 positions and velocities, the cumulative external impulses by source; and, for up to
 ``output.eval_gaussians`` Gaussians per 3DGS asset (a fixed random subset), their rest
-centre and covariance and the covariance actually displayed at their place in each frame.
+centre and covariance and the covariance actually displayed at their place in each frame;
+and every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from raf.io.atomic import atomic_path
 
 FILE = "trajectory.npz"
 MESH_FILE = "static_mesh.ply"
+BODIES_DIR = "bodies"  # <name>.ply: each body's mesh in its own frame
 
 
 @dataclass
@@ -36,8 +38,10 @@ class Trajectory:
     eval_rest_centre: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     eval_rest_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     eval_cov: list = field(default_factory=list)  # per frame (E,3,3)
+    body_rot: list = field(default_factory=list)  # per frame (B,3,3), order = meta["bodies"]
+    body_pos: list = field(default_factory=list)  # per frame (B,3)
 
-    def record(self, t: float, x, v, impulses: dict, eval_cov=None) -> None:
+    def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None) -> None:
         src = self.meta["impulse_sources"]
         self.times.append(float(t))
         self.x.append(np.asarray(x, np.float32))
@@ -45,6 +49,9 @@ class Trajectory:
         self.impulses.append(np.array([impulses[s] for s in src], np.float64).reshape(len(src), 3))
         if eval_cov is not None:
             self.eval_cov.append(np.asarray(eval_cov, np.float32))
+        if body_poses is not None:
+            self.body_rot.append(np.asarray(body_poses[0], np.float64))
+            self.body_pos.append(np.asarray(body_poses[1], np.float64))
 
     def save(self, run_dir: Path) -> None:
         with atomic_path(Path(run_dir) / FILE) as tmp:
@@ -55,7 +62,9 @@ class Trajectory:
                     x=np.array(self.x), v=np.array(self.v), impulses=np.array(self.impulses),
                     eval_asset=self.eval_asset, eval_rest_centre=self.eval_rest_centre,
                     eval_rest_cov=self.eval_rest_cov,
-                    eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3), np.float32))
+                    eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3), np.float32),
+                    body_rot=np.array(self.body_rot).reshape(len(self.body_rot), -1, 3, 3),
+                    body_pos=np.array(self.body_pos).reshape(len(self.body_pos), -1, 3))
 
     @classmethod
     def load(cls, run_dir: Path) -> "Trajectory":
@@ -67,5 +76,6 @@ class Trajectory:
         d = np.load(path, allow_pickle=False)
         t = cls(json.loads(str(d["meta"])), d["x_rest"], d["mass"], d["asset_id"], d["spacing"],
                 list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
-                d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], list(d["eval_cov"]))
+                d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], list(d["eval_cov"]),
+                list(d["body_rot"]) if "body_rot" in d else [], list(d["body_pos"]) if "body_pos" in d else [])
         return t

@@ -56,10 +56,10 @@ class UsdSceneWriter:
             lo, hi = lo - pad, hi + pad
         return self.Vt.Vec3fArray([self.Gf.Vec3f(*map(float, lo)), self.Gf.Vec3f(*map(float, hi))])
 
-    def static_mesh(self, mesh) -> None:
+    def static_mesh(self, mesh, prim_path: str = "/World/StaticMesh") -> None:
         if mesh is None:
             return
-        m = self.UsdGeom.Mesh.Define(self.stage, "/World/StaticMesh")
+        m = self.UsdGeom.Mesh.Define(self.stage, prim_path)
         v = np.asarray(mesh.vertices, np.float32)
         m.CreatePointsAttr(self.Vt.Vec3fArray.FromNumpy(v))
         m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, np.int32)))
@@ -152,14 +152,17 @@ class UsdSceneWriter:
         pts.CreateWidthsAttr().Set(self.Vt.FloatArray.FromNumpy(np.full(len(x), width, np.float32)), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
 
-    def body(self, name: str, frame: int, position, quat_wxyz) -> None:
-        """A rigid body's pose: translate then orient ops, sampled per frame."""
+    def body(self, name: str, frame: int, position, quat_wxyz, mesh=None) -> None:
+        """A rigid body's pose: translate then orient ops, sampled per frame; ``mesh`` (in the body
+        frame, given once) becomes its child /World/Bodies/<name>/mesh."""
         key = ("body", name)
         ops = self._prims.get(key)
         if ops is None:
             xf = self.UsdGeom.Xform.Define(self.stage, f"/World/Bodies/{name}")
             ops = (xf.AddTranslateOp(), xf.AddOrientOp())
             self._prims[key] = ops
+            if mesh is not None:
+                self.static_mesh(mesh, f"/World/Bodies/{name}/mesh")
         t = self.Usd.TimeCode(frame)
         self.last_frame = max(self.last_frame, frame)
         w, x, y, z = (float(c) for c in quat_wxyz)

@@ -5,6 +5,7 @@ Entity layout:
   /world/assets/<name>/splats   GaussianSplats3D per output frame (what recoupling shows)
   /world/particles/<name>       Points3D per output frame (physics particles; toggle in the viewer)
   /world/fluids/<name>          Points3D per output frame (fluid particles are the fluid's visual form)
+  /world/bodies/<name>          Mesh3D in the body frame (static) moved by a Transform3D per output frame
   /metrics/<name>               Scalars per kernel step
 Timelines: ``step`` (kernel step index) and ``sim_time`` (simulated seconds).
 Quaternions are converted from RAF's wxyz to Rerun's xyzw here and nowhere else.
@@ -55,6 +56,19 @@ class Recorder:
         self.rec.log("world/static_mesh", self.rr.Mesh3D(
             vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
             vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[170, 170, 180, 255]), static=True)
+
+    def body_mesh(self, name: str, mesh) -> None:
+        """A body's mesh in its own frame, once; :meth:`body_pose` moves it."""
+        if not self.enabled:
+            return
+        self.rec.log(f"world/bodies/{name}", self.rr.Mesh3D(
+            vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
+            vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[200, 160, 90, 255]), static=True)
+
+    def body_pose(self, name: str, rot: np.ndarray, pos: np.ndarray) -> None:
+        if self.enabled:
+            self.rec.log(f"world/bodies/{name}", self.rr.Transform3D(translation=np.asarray(pos, np.float32),
+                                                                      mat3x3=np.asarray(rot, np.float32)))
 
     def set_step(self, step: int, t: float) -> None:
         if self.enabled:

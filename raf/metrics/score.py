@@ -8,6 +8,8 @@ Definitions (../shared/DESIGN.md):
   M_static (also when an ablation simulated without it); max, mean over penetrating
   particles, fraction penetrating, over all frames; max also in units of the particle
   spacing (V_p^(1/3)) of the particle's asset.
+- into bodies: per kinematic body, the largest depth of any particle inside its mesh at its
+  recorded pose, over all frames.
 - inter-body penetration: fraction of one asset's particles closer to another asset's particles
   than the sum of their radii, max over frames, per ordered pair.
 - momentum: e(t) = |P(t) - P(0) - J_ext(t)| / (M |g| t), with J_ext the ledger of gravity,
@@ -32,7 +34,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from raf.io.atomic import write_json
-from raf.io.trajectory import MESH_FILE, Trajectory
+from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 
 K_EMP = 16
 
@@ -55,6 +57,25 @@ def penetration(traj: Trajectory, mesh, device: str = "cpu") -> dict:
     pen = d > 0
     return {"max_m": float(d.max()), "mean_m": float(d[pen].mean()) if pen.any() else 0.0,
             "fraction": float(pen.mean()), "max_spacing": rel_max, "per_frame_max_m": per_frame}
+
+
+def into_bodies(traj: Trajectory, run_dir: Path, device: str = "cpu") -> dict:
+    """Per body: the deepest any particle lay inside it over all frames (m), from the body's mesh
+    (bodies/<name>.ply, in its frame) at its recorded pose."""
+    import trimesh
+
+    from raf.abstraction.static_world import StaticWorld
+
+    out = {}
+    for bi, name in enumerate(traj.meta.get("bodies", [])):
+        mesh = trimesh.load(str(Path(run_dir) / BODIES_DIR / f"{name}.ply"), force="mesh", process=False)
+        world, worst = StaticWorld(mesh, device), 0.0
+        for x, rot, pos in zip(traj.x, traj.body_rot, traj.body_pos):
+            local = (x.astype(np.float64) - pos[bi]) @ rot[bi]  # R^T (x - p), row-wise
+            sdf, _, _ = world.query(local, max_dist=10.0)
+            worst = max(worst, float(max(0.0, -sdf.min())) if len(sdf) else 0.0)
+        out[name] = worst
+    return out
 
 
 def inter_body(traj: Trajectory) -> dict:
@@ -146,7 +167,7 @@ def score(run_dir: Path) -> dict:
         "scene": meta["scene"], "ablation": meta["ablation"], "accuracy": meta["accuracy"], "device": meta["device"],
         "solvers": meta["solvers"], "couplings": meta["couplings"], "effects": meta["effects"],
         "particles": int(len(traj.x_rest)), "gaussians": meta.get("gaussians", {}),
-        "penetration": {**penetration(traj, mesh), "inter_body": inter_body(traj)},
+        "penetration": {**penetration(traj, mesh), "inter_body": inter_body(traj), "bodies": into_bodies(traj, run_dir)},
         "momentum": momentum(traj),
         "covariance": covariance(traj),
         "timing": meta["timing"],
