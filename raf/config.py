@@ -24,6 +24,7 @@ BODY_KINDS = ("kinematic",)
 BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
 SOLVERS = ("mpm", "sph")
+SOLVER_ORDER = ("rigid", "mpm", "sph", "pbd")  # every solver name the kernel knows, in the paper's order
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS}
 
 
@@ -121,6 +122,9 @@ class SceneConfig:
     static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
     bodies: Dict[str, BodyConfig] = field(default_factory=dict)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
+    # scene does not have are skipped, and every solver it has must be listed
+    solver_order: List[str] = field(default_factory=lambda: list(SOLVER_ORDER))
 
 
 @dataclass
@@ -141,6 +145,7 @@ class AccuracyConfig:
     sph_spacing_dx: float = 0.5  # fluid particle spacing in grid cells (SPH support h = 2 spacing)
     sph_variant: str = "wcsph"  # wcsph (Tait EOS) or dfsph (divergence-free + constant-density solves)
     sph_tolerance: float = 5.0e-4  # dfsph: mean relative density error each solve stops at
+    coupling_iterations: int = 1  # passes of each two-way coupling per substep (inter-solver iterations)
 
 
 @dataclass
@@ -210,6 +215,14 @@ def validate(cfg) -> None:
     acc = cfg.accuracy
     if acc.dx <= 0 or acc.cfl <= 0 or acc.cfl > 1 or acc.r_min_dx <= 0:
         raise ConfigError(f"accuracy: need dx > 0, 0 < cfl <= 1, r_min_dx > 0 (got dx={acc.dx}, cfl={acc.cfl}, r_min_dx={acc.r_min_dx})")
+    if acc.coupling_iterations < 1:
+        raise ConfigError(f"accuracy.coupling_iterations: {acc.coupling_iterations}; need >= 1")
+    order = list(sc.solver_order)
+    if len(set(order)) != len(order) or any(o not in SOLVER_ORDER for o in order):
+        raise ConfigError(f"scene.solver_order: {order}; expected distinct names from {list(SOLVER_ORDER)}")
+    missing = sorted({a.solver for a in sc.dynamic.values()} - set(order))
+    if missing:
+        raise ConfigError(f"scene.solver_order: {order} leaves out {missing}, which the scene's assets use")
     cells = [int(round((h - l) / acc.dx)) for l, h in zip(lo, hi)]
     if min(cells) < 8:
         raise ConfigError(f"accuracy.dx={acc.dx} gives only {cells} cells over the scene domain; need >= 8 per axis")

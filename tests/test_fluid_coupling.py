@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import warp as wp
+
+from raf.errors import ConfigError
 
 from raf.kernel.world import World
 
@@ -119,3 +122,58 @@ def test_fluid_stays_in_the_bowl_at_default_accuracy(tmp_path):
     # and it ends in the cavity: the impact splashes ~6 % of it onto the 12 mm-wide rim top
     # (z = 0.09, r = 0.088-0.1), where viscosity and friction hold it; the rest lies below the rim
     assert np.percentile(t.x[-1][:, 2], 90) < 0.09
+
+
+def test_coupling_iterations_converge_and_conserve(compose_cfg):
+    """More passes of the grid exchange in one substep leave less relative momentum between the
+    coupled nodes and the particles on them (Gauss-Seidel toward the fully inelastic state), and
+    every pass conserves momentum."""
+    cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
+                       "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]",
+                       "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
+                       "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"])
+    w = World.build(cfg, log=quiet)
+    for _ in range(2):  # until the sauce is on the donut
+        w.step()
+    mpm, sph, ex = w.solvers["mpm"], w.solvers["sph"], w.coupling
+    out = {}
+
+    def probe():
+        gv, v = wp.clone(mpm.grid_v), wp.clone(sph.v)
+        before = ex.residual()
+        for k in (1, 2, 4, 8):
+            mpm.grid_v.assign(gv)
+            sph.v.assign(v)
+            ex.ledger.zero_()
+            ex.iterations = k
+            ex()
+            out[k] = ex.residual()
+        out[0] = before
+
+    mpm.substep(1e-4, after_grid=probe)
+    assert out[0] > 0
+    # monotone; measured 0.49, 0.34, 0.20, 0.096 of the start after 1, 2, 4, 8 passes (the particles
+    # see a weighted mix of up to 27 nodes, so the passes converge like Jacobi, not in one step)
+    assert out[0] > out[1] > out[2] > out[4] > out[8]
+    assert out[1] < 0.6 * out[0] and out[8] < 0.3 * out[1]
+    assert ex.net_max.numpy()[0] < 1e-6 * np.linalg.norm(ex.total.numpy()[1])
+
+
+def test_solver_order_is_configurable(compose_cfg):
+    base = ["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
+            "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]", "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
+            "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"]
+    w = World.build(compose_cfg(base + ["scene.solver_order=[sph,mpm]"]), log=quiet)
+    assert w.order == ["sph", "mpm"]
+    p0 = total_momentum(w)
+    for _ in range(w.n_steps):
+        w.step()
+    mtot = w.particles.mass.sum()
+    err = np.linalg.norm(total_momentum(w) - p0 - mtot * np.array([0, 0, -G]) * w.time)
+    assert err / (mtot * G * w.time) < 1e-5 and np.linalg.norm(w.coupling_impulses()["to_sph"]) > 1e-3
+    from raf.config import validate
+
+    with pytest.raises(ConfigError, match=r"scene.solver_order: \['mpm'\] leaves out \['sph'\]"):
+        validate(compose_cfg(base + ["scene.solver_order=[mpm]"]))
+    with pytest.raises(ConfigError, match="scene.solver_order"):
+        validate(compose_cfg(base + ["scene.solver_order=[mpm,sph,fem]"]))

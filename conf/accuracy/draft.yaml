@@ -4,3 +4,4 @@ dx: 0.015
 r_min_dx: 0.5
 cfl: 0.5
 max_substeps_per_step: 2000
+coupling_iterations: 1

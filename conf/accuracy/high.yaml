@@ -3,3 +3,4 @@ dx: 0.005
 r_min_dx: 0.5
 cfl: 0.3
 max_substeps_per_step: 5000
+coupling_iterations: 2

@@ -89,8 +89,9 @@ class GridExchange:
 
     name = "mpm_sph_grid_exchange"
 
-    def __init__(self, mpm, sph):
+    def __init__(self, mpm, sph, iterations: int = 1):
         self.mpm, self.sph = mpm, sph
+        self.iterations = int(iterations)
         dev = mpm.device
         self.ext_m = wp.zeros(mpm.shape, dtype=float, device=dev)
         self.ext_mv = wp.zeros(mpm.shape, dtype=wp.vec3, device=dev)
@@ -103,13 +104,31 @@ class GridExchange:
         """Run between the MPM grid update and G2P (MPMSolver.substep's after_grid hook)."""
         mpm, sph, dev = self.mpm, self.sph, self.mpm.device
         o = wp.vec3(*mpm.origin.astype(np.float32))
+        # each pass conserves momentum exactly; repeating it (Gauss-Seidel) drives the particles'
+        # velocities to their nodes' common velocity, which one pass reaches only on average
+        for _ in range(self.iterations):
+            self._splat(o)
+            wp.launch(_exchange, dim=mpm.shape, inputs=[mpm.grid_m, mpm.grid_v, self.ext_m, self.ext_mv, self.dv,
+                                                         self.ledger], device=dev)
+            wp.launch(_feedback, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger],
+                      device=dev)
+        wp.launch(_fold, dim=1, inputs=[self.ledger, self.total, self.net_max], device=dev)
+
+    def _splat(self, o) -> None:
         self.ext_m.zero_()
         self.ext_mv.zero_()
-        wp.launch(_splat_external, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.ext_m, self.ext_mv], device=dev)
-        wp.launch(_exchange, dim=mpm.shape, inputs=[mpm.grid_m, mpm.grid_v, self.ext_m, self.ext_mv, self.dv, self.ledger],
-                  device=dev)
-        wp.launch(_feedback, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger], device=dev)
-        wp.launch(_fold, dim=1, inputs=[self.ledger, self.total, self.net_max], device=dev)
+        wp.launch(_splat_external, dim=self.sph.n_active,
+                  inputs=[self.sph.x, self.sph.v, self.sph.m, o, self.mpm.inv_dx, self.ext_m, self.ext_mv], device=self.mpm.device)
+
+    def residual(self) -> float:
+        """Momentum still to exchange now, sum_g |m_g M_g / (m_g + M_g) (v_g - P_g / M_g)| (N s): zero
+        when every coupled node and the particles on it move together."""
+        self._splat(wp.vec3(*self.mpm.origin.astype(np.float32)))
+        mg, vg = self.mpm.grid_m.numpy().astype(np.float64), self.mpm.grid_v.numpy().astype(np.float64)
+        me, pe = self.ext_m.numpy().astype(np.float64), self.ext_mv.numpy().astype(np.float64)
+        both = (mg > 0) & (me > 0)
+        mu = mg[both] * me[both] / (mg[both] + me[both])
+        return float(np.linalg.norm(mu[:, None] * (vg[both] - pe[both] / me[both][:, None]), axis=1).sum())
 
     def impulses(self) -> dict:
         t = self.total.numpy().astype(np.float64)

@@ -3,9 +3,11 @@
 ``World.build`` runs Stage 1 (particles, visual caches, M_static) and constructs only the
 solvers, colliders and effects that the scene's assets and the ablation need: no MPM grid
 without MPM particles, no SDF cache without a collider. ``World.step`` advances one kernel
-step (one output frame of 1/fps s) in CFL-limited substeps, in the paper's fixed solver
-order (rigid/articulated -> MPM -> SPH -> PBD; only MPM exists so far), and checks the
-state for blow-up before anything of that step can be written out.
+step (one output frame of 1/fps s) in CFL-limited substeps. Each substep moves the kinematic
+bodies, lets nozzles emit, then runs the solvers in ``scene.solver_order`` (the paper's
+rigid/articulated -> MPM -> SPH -> PBD by default; MPM and SPH exist so far), with the MPM-SPH
+exchange ``accuracy.coupling_iterations`` times between MPM's grid update and G2P; after the
+step it checks the state for blow-up before anything of that step can be written out.
 """
 
 from __future__ import annotations
@@ -266,9 +268,10 @@ class World:
                     local.append(boundary_particles(StaticWorld(b.mesh, self.device), lo_b, hi_b, sph.s, 2 * sph.s))
                 sph.attach_bodies(self.bodies, local)
                 log(f"[kernel] sph: {sum(map(len, local))} boundary particles on kinematic bodies")
+        self.order = [name for name in sc.solver_order if name in self.solvers]
         self.coupling = None
         if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
-            self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"])
+            self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"], cfg.accuracy.coupling_iterations)
             self.couplings.insert(0, self.coupling.name)
         for a in ps.assets:
             if a.cache is not None:
@@ -283,8 +286,8 @@ class World:
 
     def step(self) -> None:
         """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state.
-        Per substep, in the paper's order: MPM (with the MPM-SPH exchange between its grid update
-        and G2P), then SPH."""
+        Per substep: bodies to their pose at its end, nozzles, then the solvers in ``self.order``
+        (MPM with moving colliders and the MPM-SPH exchange between its grid update and G2P)."""
         acc = self.cfg.accuracy
         if self.solvers:
             dts = {}
@@ -309,15 +312,15 @@ class World:
                     bodies.set_time(t0, t0 + dt)
                 if sph is not None and sph.emission is not None:
                     sph.emit(t0)
-                if mpm is not None:
-                    with self.timer("mpm"):
-                        mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
-                if sph is not None:
-                    with self.timer("sph"):
-                        sph.substep(dt)
-                        if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
-                            bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s, 0.25 * sph.s,
-                                             0.5 * sph.s, contact)
+                for name in self.order:
+                    with self.timer(name):
+                        if name == "mpm":
+                            mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
+                        elif name == "sph":
+                            sph.substep(dt)
+                            if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
+                                bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s,
+                                                 0.25 * sph.s, 0.5 * sph.s, contact)
                 if bodies is not None:
                     bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
