@@ -104,4 +104,6 @@ def test_hydrostatic_column_dfsph():
     assert np.abs(rho[interior] / 1000 - 1).mean() < 1e-3  # measured 0.07 %
     assert np.abs(sph.v.numpy()).max() < 0.1  # at rest
     it = sph.iterations
-    assert it["steps"] == 250 and it["density"] >= 2 * it["steps"]  # the solver iterated (~74 a step here)
+    assert it["steps"] == 250 and it["density"] >= 2 * it["steps"]  # the solver iterated
+    # the warm start (half of last step's kappa) cuts the density iterations from 74 to 47 a step here
+    assert it["density"] < 60 * it["steps"]

@@ -284,6 +284,21 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
 
 
 @wp.kernel
+def _df_accumulate(kappa: wp.array(dtype=float), total: wp.array(dtype=float)):
+    i = wp.tid()
+    total[i] = total[i] + kappa[i]
+
+
+@wp.kernel
+def _df_halve(total: wp.array(dtype=float), warm: wp.array(dtype=float)):
+    # the warm start of this solve, and the start of its own sum
+    i = wp.tid()
+    w = 0.5 * total[i]
+    warm[i] = w
+    total[i] = w
+
+
+@wp.kernel
 def _move_boundary(local: wp.array(dtype=wp.vec3), body: wp.array(dtype=int), rot: wp.array(dtype=wp.mat33),
                    pos: wp.array(dtype=wp.vec3), vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3),
                    first: int, xb: wp.array(dtype=wp.vec3), vb: wp.array(dtype=wp.vec3)):
@@ -378,6 +393,9 @@ class SPHSolver:
             self.kappa = wp.zeros(self.n, dtype=float, device=dev)
             self.err = wp.zeros(self.n, dtype=float, device=dev)
             self.zero_p = wp.zeros(self.n, dtype=float, device=dev)
+            self.kappa_div = wp.zeros(self.n, dtype=float, device=dev)  # summed kappa of the last solves
+            self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
+            self.kappa_warm = wp.zeros(self.n, dtype=float, device=dev)
         self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
@@ -479,15 +497,25 @@ class SPHSolver:
         """Jacobi-style DFSPH iterations until the mean error is below the tolerance."""
         dev = self.device
         args = [self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h]
+        # warm start (Bender & Koschier 2017): apply half of last step's summed kappa first; kappa
+        # is a pressure over density, so it carries over between steps of different size
+        acc = self.kappa_div if not density_solve else self.kappa_den
+        wp.launch(_df_halve, dim=self.n_active, inputs=[acc, self.kappa_warm], device=dev)
+        self._apply(dt, self.kappa_warm)
         for it in range(1, self.max_iterations + 1):
             wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate], device=dev)
             wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
                                                       self.kappa, self.err], device=dev)
             if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
                 return it
-            wp.launch(_df_apply, dim=self.n_active, inputs=args + [self.rho, self.kappa, dt, self.ledger, self.bbody]
-                      + self._body_arrays(), device=dev)
+            self._apply(dt, self.kappa)
+            wp.launch(_df_accumulate, dim=self.n_active, inputs=[self.kappa, acc], device=dev)
         return self.max_iterations
+
+    def _apply(self, dt: float, kappa) -> None:
+        wp.launch(_df_apply, dim=self.n_active,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h, self.rho, kappa,
+                          dt, self.ledger, self.bbody] + self._body_arrays(), device=self.device)
 
     def _substep_dfsph(self, dt: float) -> None:
         dev = self.device
