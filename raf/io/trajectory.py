@@ -63,8 +63,8 @@ class Trajectory:
                     eval_asset=self.eval_asset, eval_rest_centre=self.eval_rest_centre,
                     eval_rest_cov=self.eval_rest_cov,
                     eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3), np.float32),
-                    body_rot=np.array(self.body_rot).reshape(len(self.body_rot), -1, 3, 3),
-                    body_pos=np.array(self.body_pos).reshape(len(self.body_pos), -1, 3))
+                    body_rot=np.array(self.body_rot) if self.body_rot else np.zeros((len(self.times), 0, 3, 3)),
+                    body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)))
 
     @classmethod
     def load(cls, run_dir: Path) -> "Trajectory":
