@@ -105,7 +105,10 @@ class BodyConfig:
 class ContactConfig:
     restitution: float = 0.0  # e in the impulse rule
     friction: float = 0.5  # Coulomb mu
-    softness_dx: float = 0.25  # epsilon of the contact blend w(d) = min(exp(-d/eps), 1), in grid cells
+    softness_dx: float = 0.25  # epsilon of the contact blend w(d) = min(exp(-d/eps), 1) at MPM nodes, in grid cells
+    # the same blend for SPH particles; 0 (full impulse within the band) by default: a soft blend let
+    # resting fluid reach the reset depth, and the resets kicked it (measured in a lifted tank)
+    fluid_softness_dx: float = 0.0
 
 
 @dataclass

@@ -46,9 +46,11 @@ def test_too_stiff_for_the_substep_budget_is_a_clear_error(compose_cfg):
         w.step()
 
 
-def test_fast_jet_into_a_wall(compose_cfg):
+@pytest.mark.parametrize("fluid_softness", [0.0, 0.25])
+def test_fast_jet_into_a_wall(compose_cfg, fluid_softness):
     """A 6 m/s jet of fluid against a 6 mm wall (less than one particle spacing, 7.5 mm, at draft)
-    that spans the domain: nothing passes through and no energy appears."""
+    that spans the domain: nothing passes through and no energy appears, with a hard or a soft
+    contact blend."""
     from omegaconf import open_dict
 
     from raf.config import StaticSourceConfig, TransformConfig
@@ -56,7 +58,8 @@ def test_fast_jet_into_a_wall(compose_cfg):
     cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut", "~scene.static.table",
                        "~scene.static.plate",
                        "scene.dynamic.sauce.transform.position=[0.0,0.0,0.3]", "scene.dynamic.sauce.velocity=[6.0,0.0,0.0]",
-                       "scene.dynamic.sauce.material.viscosity=0.01", "scene.duration=0.1", "scene.gravity=[0.0,0.0,0.0]"])
+                       "scene.dynamic.sauce.material.viscosity=0.01", "scene.duration=0.1", "scene.gravity=[0.0,0.0,0.0]",
+                       f"scene.contact.fluid_softness_dx={fluid_softness}"])
     with open_dict(cfg.scene.static):
         cfg.scene.static["wall"] = StaticSourceConfig(kind="box", size=[0.006, 0.5, 0.7],  # spans the domain
                                                       transform=TransformConfig(position=[0.103, 0.0, 0.25]))

@@ -6,7 +6,7 @@ queried for its signed distance d and normal there, and compared with the body's
 that point, u = v_b + w_b x (x - p). Within the contact band and approaching (r_n < 0 for the
 relative velocity r = v - u), the relative velocity gets the paper's rule
     r_n* = -e r_n,   r_t* = r_t max(0, 1 - mu |r_n| / |r_t|),
-and v = u + r*. MPM nodes blend it in with w(d) = min(exp(-d/eps), 1) as against M_static; a
+and v = u + r*, blended in with w(d) = min(exp(-d/eps), 1) as against M_static; a
 particle that ends too deep is put back at the band's depth (SPH: at s/2, its rest distance from
 a wall; MPM: on the surface, the safety net behind the grid rule). Every change m dv is summed
 per body, as the impulse J_b the body gave the particles and its moment L_b about p_b, so that a
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import coulomb_tangent
+from raf.solvers.common import contact_blend, coulomb_tangent
 
 
 @wp.func
@@ -47,7 +47,7 @@ def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)
                           centre: wp.array(dtype=wp.vec3), radius: wp.array(dtype=float),
                           vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), n_bodies: int,
                           band: float, reset_below: float, reset_to: float, restitution: float, friction: float,
-                          impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+                          softness: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -63,7 +63,7 @@ def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)
             rn = wp.dot(rel, n)
             before = vi
             if rn < 0.0:
-                vi = u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n
+                vi = contact_blend(u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n, vi, d, softness)
             if d < reset_below:
                 xi = cp + reset_to * n
             dp = mass[i] * (vi - before)
@@ -97,9 +97,7 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
             rel = vel - u
             rn = wp.dot(rel, n)
             if rn < 0.0:
-                v_star = u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n
-                wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
-                v_new = wgt * v_star + (1.0 - wgt) * vel
+                v_new = contact_blend(u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n, vel, d, softness)
                 dp = m * (v_new - vel)
                 vel = v_new
                 wp.atomic_add(impulse, b, dp)
@@ -158,10 +156,11 @@ class BodyColliders:
     def _args(self):
         return [self.mesh_ids, self.rot, self.pos, self.centre, self.radius, self.vlin, self.wang, self.n]
 
-    def particles(self, x, v, mass, n: int, band: float, reset_below: float, reset_to: float, contact) -> None:
+    def particles(self, x, v, mass, n: int, band: float, reset_below: float, reset_to: float, contact,
+                  softness: float = 0.0) -> None:
         wp.launch(particle_body_contact, dim=n,
                   inputs=[x, v, mass] + self._args() + [band, reset_below, reset_to, float(contact.restitution),
-                                                        float(contact.friction), self.impulse, self.moment],
+                                                        float(contact.friction), softness, self.impulse, self.moment],
                   device=self.device)
 
     def grid(self, mpm, contact) -> None:

@@ -242,7 +242,8 @@ class World:
                                             mat.surface_tension, c, xb, lo, hi, self.gravity, self.device,
                                             contact=sc.contact, variant=cfg.accuracy.sph_variant,
                                             tolerance=cfg.accuracy.sph_tolerance,
-                                            emission=emission if poured else None, **coll)
+                                            emission=emission if poured else None,
+                                            softness=sc.contact.fluid_softness_dx * self.dx, **coll)
             sph = self.solvers["sph"]
             log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
                 f"c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
@@ -320,7 +321,7 @@ class World:
                             sph.substep(dt)
                             if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
                                 bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s,
-                                                 0.25 * sph.s, 0.5 * sph.s, contact)
+                                                 0.25 * sph.s, 0.5 * sph.s, contact, sph.softness)
                 if bodies is not None:
                     bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt

@@ -1,4 +1,5 @@
-"""Warp helpers shared by the solvers: the impulse-ledger fold and the Coulomb friction rule."""
+"""Warp helpers shared by the solvers: the impulse-ledger fold, the Coulomb friction rule and the
+contact softness blend."""
 
 import warp as wp
 
@@ -22,3 +23,13 @@ def coulomb_tangent(v: wp.vec3, n: wp.vec3, vn: float, friction: float) -> wp.ve
     if vt_len > 1.0e-12:
         out = vt * wp.max(0.0, 1.0 - friction * wp.abs(vn) / vt_len)
     return out
+
+
+@wp.func
+def contact_blend(v_star: wp.vec3, v: wp.vec3, d: float, softness: float) -> wp.vec3:
+    """Supplement S6.1's soft contact: w(d) v* + (1 - w(d)) v with w = min(exp(-d / eps), 1);
+    eps <= 0 applies v* in full."""
+    w = float(1.0)
+    if softness > 0.0:
+        w = wp.min(wp.exp(-d / softness), 1.0)
+    return w * v_star + (1.0 - w) * v

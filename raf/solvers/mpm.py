@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import coulomb_tangent, fold_ledger
+from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
@@ -150,10 +150,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     n = node_n[i, j, k]
                     vn = wp.dot(vel, n)
                     if vn < 0.0:
-                        vt_new = coulomb_tangent(vel, n, vn, friction)
-                        v_star = vt_new - restitution * vn * n
-                        wgt = wp.min(wp.exp(-d / wp.max(1.0e-9, softness)), 1.0)
-                        v_new = wgt * v_star + (1.0 - wgt) * vel
+                        v_new = contact_blend(coulomb_tangent(vel, n, vn, friction) - restitution * vn * n, vel, d, softness)
                         wp.atomic_add(ledger, 0, m * (v_new - vel))
                         vel = v_new
             # domain walls: free-slip boxes that keep the stencil inside the grid

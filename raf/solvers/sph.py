@@ -35,7 +35,7 @@ import math
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import coulomb_tangent, fold_ledger
+from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
 
@@ -137,7 +137,7 @@ def _make_integrate(collider: int):
     @wp.kernel(module="unique")
     def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
                   m: float, lo: wp.vec3, hi: wp.vec3, mesh: wp.uint64, plane_z: float, band: float,
-                  restitution: float, friction: float, ledger: wp.array(dtype=wp.vec3)):
+                  restitution: float, friction: float, softness: float, ledger: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         vi = v[i] + dt * a[i]
         xi = x[i] + dt * vi
@@ -164,7 +164,7 @@ def _make_integrate(collider: int):
                 vn = wp.dot(vi, n)
                 before = vi
                 if vn < 0.0:
-                    vi = coulomb_tangent(vi, n, vn, friction) - restitution * vn * n
+                    vi = contact_blend(coulomb_tangent(vi, n, vn, friction) - restitution * vn * n, vi, d, softness)
                 if d < 0.5 * band:
                     xi = cp + band * n  # back to the fluid's rest distance from a wall, not onto it
                 wp.atomic_add(ledger, 0, m * (vi - before))
@@ -346,9 +346,10 @@ class SPHSolver:
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
                  speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
                  mesh_id: int | None = None, plane_z: float | None = None, contact=None, variant: str = "wcsph",
-                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None):
+                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None, softness: float = 0.0):
         """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
-        collider on top of the boundary particles; ``contact`` gives restitution and friction.
+        collider on top of the boundary particles; ``contact`` gives restitution and friction,
+        ``softness`` (m) the contact blend's length (0: the full impulse within the band).
         ``emission`` (an EmissionSchedule) says when the last ``emission.total`` particles of ``x``
         enter; until then they are inactive (not simulated, at rest)."""
         self.device = device
@@ -401,6 +402,7 @@ class SPHSolver:
         self.plane_z = float(plane_z or 0.0)
         self.restitution = float(getattr(contact, "restitution", 0.0))
         self.friction = float(getattr(contact, "friction", 0.0))
+        self.softness = float(softness)
         if self.collider not in _INTEGRATE:
             _INTEGRATE[self.collider] = _make_integrate(self.collider)
         self.k_integrate = _INTEGRATE[self.collider]
@@ -537,7 +539,7 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def substep(self, dt: float) -> None:
@@ -557,7 +559,7 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def ledger_numpy(self) -> dict:
