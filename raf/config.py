@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from omegaconf import MISSING
 
@@ -20,7 +20,7 @@ MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
 DYNAMIC_KINDS = ("gaussians", "box", "fluid")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
-BODY_KINDS = ("kinematic",)
+BODY_KINDS = ("kinematic", "rigid")
 BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
 SOLVERS = ("mpm", "sph")
@@ -92,13 +92,19 @@ class KeyframeConfig:
 
 @dataclass
 class BodyConfig:
-    kind: str = "kinematic"  # kinematic: follows its keyframes; a one-way collider for particles
+    kind: str = "kinematic"  # kinematic: follows its keyframes (one-way); rigid: dynamic, stepped by Newton
     shape: str = "box"  # box (size), sphere (radius) centred on the body origin, or mesh (path, scale)
     size: List[float] = _v3(0.1, 0.1, 0.1)  # m
     radius: float = 0.05  # m
     path: str = ""  # mesh file in the body frame
     scale: float = 1.0
-    keyframes: List[KeyframeConfig] = field(default_factory=list)  # pose over time, interpolated
+    keyframes: List[KeyframeConfig] = field(default_factory=list)  # kinematic: pose over time, interpolated
+    transform: TransformConfig = field(default_factory=TransformConfig)  # rigid: initial pose (scale unused)
+    velocity: List[float] = _v3()  # rigid: initial velocity of the centre of mass, m/s
+    angular_velocity: List[float] = _v3()  # rigid: rad/s
+    density: float = 1000.0  # rigid, kg/m^3
+    restitution: Optional[float] = None  # rigid: None takes scene.contact's
+    friction: Optional[float] = None
 
 
 @dataclass
@@ -149,6 +155,8 @@ class AccuracyConfig:
     sph_variant: str = "wcsph"  # wcsph (Tait EOS) or dfsph (divergence-free + constant-density solves)
     sph_tolerance: float = 5.0e-4  # dfsph: mean relative density error each solve stops at
     coupling_iterations: int = 1  # passes of each two-way coupling per substep (inter-solver iterations)
+    rigid_max_dt: float = 2.0e-3  # s: the largest substep Newton's rigid contact solver takes
+    rigid_iterations: int = 10  # Newton XPBD iterations a substep
 
 
 @dataclass
@@ -272,8 +280,11 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
         if b.shape == "mesh" and not resolve_path(b.path).is_file():
             raise ConfigError(f"{key}.path: file '{b.path}' not found (resolved to {resolve_path(b.path)})")
-        if not b.keyframes:
+        if b.kind == "kinematic" and not b.keyframes:
             raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
+        if b.kind == "rigid" and (b.density <= 0 or (b.friction is not None and b.friction < 0)
+                                  or (b.restitution is not None and not 0 <= b.restitution <= 1)):
+            raise ConfigError(f"{key}: a rigid body needs density > 0, friction >= 0, 0 <= restitution <= 1")
 
 
 def _check_source(key: str, src: str) -> None:

@@ -81,3 +81,19 @@ def kinematic_body(name: str, key: str, cfg) -> KinematicBody:
     pos = np.array([list(k.position) for k in cfg.keyframes], np.float64)
     rot = np.stack([euler_xyz_deg_to_matrix(k.rotation_deg) for k in cfg.keyframes])
     return KinematicBody(name, body_mesh(key, cfg), t, pos, rot)
+
+
+def rigid_body(name: str, key: str, cfg, contact):
+    """A dynamic rigid body from its config (``scene.bodies.<name>`` with kind rigid)."""
+    from raf.bodies.rigid import RigidBody
+
+    prim = None
+    if cfg.shape == "box":
+        prim = ("box", [0.5 * float(s) for s in cfg.size])
+    elif cfg.shape == "sphere":
+        prim = ("sphere", float(cfg.radius))
+    return RigidBody(name, body_mesh(key, cfg), euler_xyz_deg_to_matrix(cfg.transform.rotation_deg),
+                     np.asarray(cfg.transform.position, np.float64), np.asarray(cfg.velocity, np.float64),
+                     np.asarray(cfg.angular_velocity, np.float64), float(cfg.density),
+                     float(contact.restitution if cfg.restitution is None else cfg.restitution),
+                     float(contact.friction if cfg.friction is None else cfg.friction), prim)

@@ -138,15 +138,21 @@ class BodyColliders:
         self.moment = wp.zeros(self.n, dtype=wp.vec3, device=dev)
         self.impulse_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
         self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
-        self.set_time(0.0, 0.0)
+        if all(hasattr(b, "pose") for b in self.bodies):
+            self.set_time(0.0, 0.0)
 
     def set_time(self, t: float, t_next: float) -> None:
-        """Poses at t_next (the end of the substep) and the velocities of the segment from t."""
+        """Kinematic bodies only: poses at t_next (the end of the substep) and the velocities of
+        the segment from t."""
         rs, ps, vs, ws = [], [], [], []
         for b in self.bodies:
             r, p = b.pose(t_next)
             v, w = b.velocity(t)
             rs.append(r), ps.append(p), vs.append(v), ws.append(w)
+        self.set_frames(rs, ps, vs, ws)
+
+    def set_frames(self, rs, ps, vs, ws) -> None:
+        """Every body's rotation, origin, origin velocity and angular velocity (RAF body order)."""
         f32 = lambda a: np.asarray(a, np.float32)
         self.rot.assign(wp.array(f32(rs), dtype=wp.mat33, device=self.device))
         self.pos.assign(wp.array(f32(ps), dtype=wp.vec3, device=self.device))

@@ -29,7 +29,8 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.recoupling.gaussians import GaussianRecoupler
-from raf.bodies.kinematic import kinematic_body
+from raf.bodies.kinematic import KinematicBody, kinematic_body, rigid_body
+from raf.bodies.rigid import RigidBodies
 from raf.coupling.body_contact import BodyColliders
 from raf.coupling.grid_exchange import GridExchange
 from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
@@ -75,6 +76,7 @@ class World:
         self.gravity_impulse = np.zeros(3)
         self.nozzles: dict = {}
         self.bodies: BodyColliders | None = None
+        self.rigid: RigidBodies | None = None  # Newton, when a scene has dynamic rigid bodies
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -151,12 +153,43 @@ class World:
                 f"volume {self.static_mesh.volume:.4g} m^3")
 
     def _build_bodies(self, cfg, log):
-        bodies = [kinematic_body(name, f"scene.bodies.{name}", b) for name, b in cfg.scene.bodies.items()]
-        if bodies:
-            self.bodies = BodyColliders(bodies, self.device)
-            for b in bodies:
+        sc = cfg.scene
+        bodies = [kinematic_body(name, f"scene.bodies.{name}", b) if b.kind == "kinematic"
+                  else rigid_body(name, f"scene.bodies.{name}", b, sc.contact) for name, b in sc.bodies.items()]
+        if not bodies:
+            return
+        self.bodies = BodyColliders(bodies, self.device)
+        for b in bodies:
+            if isinstance(b, KinematicBody):
                 log(f"[abstraction] body {b.name}: kinematic, {len(b.mesh.faces)} triangles, "
                     f"{len(b.times)} keyframes over {b.times[0]:.3g}-{b.times[-1]:.3g} s")
+            else:
+                log(f"[abstraction] body {b.name}: rigid, {len(b.mesh.faces)} triangles, density {b.density:g} kg/m^3")
+        if any(not isinstance(b, KinematicBody) for b in bodies):
+            static = self.static_mesh if cfg.ablation.static_mesh else None
+            plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
+            self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device,
+                                     cfg.accuracy.rigid_iterations)
+            self.bodies.set_frames(*self._body_frames(0.0, 0.0))
+            log(f"[kernel] rigid (Newton XPBD): {sum(self.rigid.dynamic)} dynamic, "
+                f"{len(bodies) - sum(self.rigid.dynamic)} kinematic bodies against "
+                f"{'M_static' if static is not None else ('the ground plane' if plane is not None else 'nothing')}")
+
+    def _body_frames(self, t: float, t_next: float):
+        """Every body's (R, p, v, w): kinematic ones from their keyframes (pose at t_next, velocity of
+        the segment from t), rigid ones from Newton's current state."""
+        rot, pos, vel, ang = self.rigid.frames()
+        for i, b in enumerate(self.bodies.bodies):
+            if isinstance(b, KinematicBody):
+                rot[i], pos[i] = b.pose(t_next)
+                vel[i], ang[i] = b.velocity(t)
+        return rot, pos, vel, ang
+
+    @staticmethod
+    def _kinematic_state(body, t: float):
+        r, p = body.pose(t)
+        v, w = body.velocity(t)
+        return r, p, v, w
 
     def _check_domain(self, cfg):
         """A scene whose particles would start outside the simulation grid fails here, early."""
@@ -256,8 +289,11 @@ class World:
                     self.effects.insert(3, "friction")
                 if sc.contact.restitution > 0 and "mpm" in self.solvers:
                     self.effects.append("restitution")
-        if self.bodies is not None and self.solvers:
+        if self.bodies is not None and any(isinstance(b, KinematicBody) for b in self.bodies.bodies):
             self.effects.append("kinematic_bodies")
+        if self.rigid is not None:
+            self.effects.append("rigid_bodies")
+        if self.bodies is not None and self.solvers:
             self.couplings += [f"body_sdf_impulse_{n}" for n in self.solvers]
             if "sph" in self.solvers:
                 sph = self.solvers["sph"]
@@ -269,7 +305,7 @@ class World:
                     local.append(boundary_particles(StaticWorld(b.mesh, self.device), lo_b, hi_b, sph.s, 2 * sph.s))
                 sph.attach_bodies(self.bodies, local)
                 log(f"[kernel] sph: {sum(map(len, local))} boundary particles on kinematic bodies")
-        self.order = [name for name in sc.solver_order if name in self.solvers]
+        self.order = [name for name in sc.solver_order if name in self.solvers or (name == "rigid" and self.rigid)]
         self.coupling = None
         if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
             self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"], cfg.accuracy.coupling_iterations)
@@ -290,8 +326,11 @@ class World:
         Per substep: bodies to their pose at its end, nozzles, then the solvers in ``self.order``
         (MPM with moving colliders and the MPM-SPH exchange between its grid update and G2P)."""
         acc = self.cfg.accuracy
-        if self.solvers:
+        if self.solvers or self.rigid is not None:
             dts = {}
+            if self.rigid is not None:
+                dts["rigid"] = self.rigid.stable_dt(acc.cfl, self.rigid.max_speed() + float(np.linalg.norm(self.gravity))
+                                                    * self.frame_dt, acc.rigid_max_dt)
             for name, solver in self.solvers.items():
                 v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
@@ -306,22 +345,29 @@ class World:
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
             mpm, sph = self.solvers.get("mpm"), self.solvers.get("sph")
-            bodies, contact = self.bodies, self.cfg.scene.contact
+            bodies, contact, rigid = self.bodies, self.cfg.scene.contact, self.rigid
             for k in range(n_sub):
                 t0 = self.time + k * dt
-                if bodies is not None:
+                if rigid is not None:
+                    bodies.set_frames(*self._body_frames(t0, t0 + dt))
+                elif bodies is not None:
                     bodies.set_time(t0, t0 + dt)
                 if sph is not None and sph.emission is not None:
                     sph.emit(t0)
                 for name in self.order:
                     with self.timer(name):
-                        if name == "mpm":
+                        if name == "rigid":
+                            rigid.step(dt, t0, self._kinematic_state)
+                            bodies.set_frames(*self._body_frames(t0, t0 + dt))
+                        elif name == "mpm":
                             mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
                         elif name == "sph":
                             sph.substep(dt)
                             if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
                                 bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s,
                                                  0.25 * sph.s, 0.5 * sph.s, contact, sph.softness)
+                if rigid is not None:
+                    rigid.reaction(bodies, dt)  # what the particles did to the bodies, for the next rigid step
                 if bodies is not None:
                     bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
@@ -345,6 +391,13 @@ class World:
             self.bodies.particles(mpm.x, mpm.v, mpm.mass, mpm.n, 0.0, 0.0, 0.0, self.cfg.scene.contact)
 
     def _check_state(self) -> None:
+        if self.rigid is not None:
+            q = self.rigid.state0.body_q.numpy()
+            qd = self.rigid.state0.body_qd.numpy()
+            bad = ~(np.isfinite(q).all(1) & np.isfinite(qd).all(1))
+            if bad.any():
+                raise SimulationBlowUp("rigid", self.step_index, self.time,
+                                       f"{int(bad.sum())} of {len(q)} bodies have non-finite state")
         for name, sol in self.solvers.items():
             x, v = sol.x.numpy(), sol.v.numpy()
             bad = ~(np.isfinite(x).all(1) & np.isfinite(v).all(1))

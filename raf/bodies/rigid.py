@@ -1,0 +1,186 @@
+"""Rigid bodies stepped by Newton (newton on PyPI), against M_static and each other.
+
+RAF does not write rigid contact dynamics: every body of a scene goes into one Newton model —
+M_static (or the ablation's plane) as a static mesh shape, rigid bodies as dynamic bodies with
+their mesh (or box / sphere primitive) shapes, kinematic bodies as Newton kinematic bodies whose
+pose RAF sets every substep — and Newton's XPBD solver with restitution steps them, with its
+collision pipeline for rigid-rigid and rigid-mesh contact. Choices: XPBD because it handles
+restitution and Coulomb friction in contact, and mesh-mesh contact, on CPU and CUDA alike (the
+bounce and friction tests in tests/test_rigid_bodies.py measure it); Featherstone and MuJoCo-Warp
+are for the articulated robot, not yet here.
+
+What the particles do to a body (body_contact.py sums the impulse J_b the body gave them and its
+moment L_b about the body origin p) comes back as the wrench f = -J_b / dt, tau = -(L_b + (p - c) x J_b) / dt
+about the centre of mass c, applied during the next substep's rigid step (the paper steps rigid
+bodies first): Newton's third law with a lag of one substep.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+import warp as wp
+
+from raf.assets.gaussians import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+
+
+@dataclass
+class RigidBody:
+    name: str
+    mesh: trimesh.Trimesh  # in the body frame
+    rotation: np.ndarray  # (3,3) initial
+    position: np.ndarray  # (3,) initial body-frame origin
+    velocity: np.ndarray  # (3,) initial, of the centre of mass
+    angular_velocity: np.ndarray  # (3,)
+    density: float
+    restitution: float
+    friction: float
+    primitive: tuple | None = None  # ("box", half extents) or ("sphere", radius): exact Newton shapes
+
+
+def _wp_transform(rot: np.ndarray, pos: np.ndarray):
+    w, x, y, z = matrix_to_quat_wxyz(np.asarray(rot, np.float64))
+    return wp.transform(wp.vec3(*map(float, pos)), wp.quat(float(x), float(y), float(z), float(w)))  # Warp: xyzw
+
+
+@wp.kernel
+def _reaction_wrench(impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3), pos: wp.array(dtype=wp.vec3),
+                     newton_index: wp.array(dtype=int), body_q: wp.array(dtype=wp.transform),
+                     body_com: wp.array(dtype=wp.vec3), inv_dt: float, body_f: wp.array(dtype=wp.spatial_vector)):
+    b = wp.tid()
+    k = newton_index[b]
+    if k < 0:
+        return  # kinematic: one-way
+    c = wp.transform_point(body_q[k], body_com[k])
+    j = impulse[b]
+    tau = moment[b] + wp.cross(pos[b] - c, j)
+    body_f[k] = wp.spatial_vector(-j * inv_dt, -tau * inv_dt)
+
+
+class RigidBodies:
+    """The scene's bodies in one Newton model. Body order is RAF's (``names``): kinematic and
+    rigid bodies as the scene lists them."""
+
+    def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
+                 device: str, iterations: int = 10):
+        import newton
+
+        self.newton = newton
+        self.device = device
+        self.bodies = bodies
+        b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=tuple(map(float, gravity)))
+        static_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction), restitution=float(contact.restitution))
+        if static_mesh is not None:
+            b.add_shape_mesh(-1, mesh=newton.Mesh(np.asarray(static_mesh.vertices, np.float32),
+                                                  np.asarray(static_mesh.faces, np.int32).ravel()), cfg=static_cfg)
+        elif plane_z is not None:
+            b.add_ground_plane(height=float(plane_z), cfg=static_cfg)
+        self.index = []  # RAF body -> Newton body
+        self.dynamic = []
+        for body in bodies:
+            rigid = isinstance(body, RigidBody)
+            if rigid:
+                rot, pos = body.rotation, body.position
+                cfg = newton.ModelBuilder.ShapeConfig(density=float(body.density), mu=float(body.friction),
+                                                      restitution=float(body.restitution))
+            else:  # kinematic
+                rot, pos = body.pose(0.0)
+                cfg = newton.ModelBuilder.ShapeConfig(density=1000.0, mu=float(contact.friction),
+                                                      restitution=float(contact.restitution))
+            k = b.add_body(xform=_wp_transform(rot, pos), is_kinematic=not rigid, label=body.name)
+            prim = body.primitive if rigid else None
+            if prim is not None and prim[0] == "box":
+                b.add_shape_box(k, hx=prim[1][0], hy=prim[1][1], hz=prim[1][2], cfg=cfg)
+            elif prim is not None and prim[0] == "sphere":
+                b.add_shape_sphere(k, radius=prim[1], cfg=cfg)
+            else:
+                b.add_shape_mesh(k, mesh=newton.Mesh(np.asarray(body.mesh.vertices, np.float32),
+                                                     np.asarray(body.mesh.faces, np.int32).ravel()), cfg=cfg)
+            self.index.append(k)
+            self.dynamic.append(rigid)
+        self.model = b.finalize(device=device)
+        self.solver = newton.solvers.SolverXPBD(self.model, iterations=iterations, enable_restitution=True)
+        self.state0, self.state1 = self.model.state(), self.model.state()
+        self.control = self.model.control()
+        self.pipeline = newton.CollisionPipeline(self.model)
+        self.contacts = self.pipeline.contacts()
+        qd = self.state0.body_qd.numpy()
+        for body, k in zip(bodies, self.index):
+            if isinstance(body, RigidBody):
+                qd[k, :3] = body.velocity
+                qd[k, 3:] = body.angular_velocity
+        self.state0.body_qd.assign(qd)
+        self.newton_index = wp.array(np.array([k if d else -1 for k, d in zip(self.index, self.dynamic)], np.int32),
+                                     dtype=int, device=device)
+        self.wrench = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)
+        self.com = self.model.body_com.numpy().astype(np.float64)
+        self.mass = self.model.body_mass.numpy().astype(np.float64)
+
+    @property
+    def any_dynamic(self) -> bool:
+        return any(self.dynamic)
+
+    def stable_dt(self, cfl: float, vmax: float, max_dt: float) -> float:
+        """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
+        sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
+        return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in sizes])
+
+    def max_speed(self) -> float:
+        qd = self.state0.body_qd.numpy()
+        idx = [k for k, d in zip(self.index, self.dynamic) if d]
+        if not idx:
+            return 0.0
+        w = np.linalg.norm(qd[idx, 3:], axis=1) * np.array([np.linalg.norm(self.bodies[i].mesh.extents) for i, d in
+                                                              enumerate(self.dynamic) if d])
+        return float(np.max(np.linalg.norm(qd[idx, :3], axis=1) + w))
+
+    def step(self, dt: float, t: float, kinematic_pose) -> None:
+        """One substep from t: kinematic bodies to their pose at t with their velocity, the wrench
+        of the last substep's particle contacts on the dynamic ones, Newton's contacts and step."""
+        q = self.state0.body_q.numpy()
+        qd = self.state0.body_qd.numpy()
+        set_any = False
+        for body, k, d in zip(self.bodies, self.index, self.dynamic):
+            if d:
+                continue
+            rot, pos, v, w = kinematic_pose(body, t)
+            tr = _wp_transform(rot, pos)
+            q[k] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
+            c = rot @ self.com[k]
+            qd[k, :3] = v + np.cross(w, c)  # Newton's linear velocity is the centre of mass's
+            qd[k, 3:] = w
+            set_any = True
+        if set_any:
+            self.state0.body_q.assign(q)
+            self.state0.body_qd.assign(qd)
+        self.state0.clear_forces()
+        wp.copy(self.state0.body_f, self.wrench)
+        self.pipeline.collide(self.state0, self.contacts)
+        self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
+        self.state0, self.state1 = self.state1, self.state0
+        self.wrench.zero_()
+
+    def reaction(self, colliders, dt: float) -> None:
+        """The particles' impulses of this substep (in ``colliders``, before its fold) as next substep's wrench."""
+        wp.launch(_reaction_wrench, dim=len(self.bodies),
+                  inputs=[colliders.impulse, colliders.moment, colliders.pos, self.newton_index, self.state0.body_q,
+                          self.model.body_com, 1.0 / dt, self.wrench], device=self.device)
+
+    def frames(self):
+        """(R, p, v of the frame origin, w) of every body, RAF order, host float64."""
+        q = self.state0.body_q.numpy().astype(np.float64)[self.index]
+        qd = self.state0.body_qd.numpy().astype(np.float64)[self.index]
+        rot = quat_wxyz_to_matrix(q[:, [6, 3, 4, 5]])
+        pos = q[:, :3]
+        w = qd[:, 3:]
+        com_world = np.einsum("bij,bj->bi", rot, self.com[self.index])
+        v_origin = qd[:, :3] - np.cross(w, com_world)
+        return rot, pos, v_origin, w
+
+    def momentum(self) -> np.ndarray:
+        """Linear momentum of the dynamic bodies, N s."""
+        qd = self.state0.body_qd.numpy().astype(np.float64)
+        idx = [k for k, d in zip(self.index, self.dynamic) if d]
+        return (self.mass[idx, None] * qd[idx, :3]).sum(0) if idx else np.zeros(3)

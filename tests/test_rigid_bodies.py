@@ -1,0 +1,88 @@
+"""Rigid bodies (Newton XPBD) in RAF scenes: restitution, Coulomb friction, and statics on an incline.
+
+Analytic references: a ball dropped from h0 with restitution e bounces to h_k = e^(2k) h0; a block
+sliding at v0 on a floor with friction mu stops after v0^2 / (2 mu g); a block on an incline of
+angle theta stays put iff tan(theta) <= mu, else accelerates at g (sin theta - mu cos theta)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf, open_dict
+
+from raf.config import BodyConfig
+from raf.kernel.world import World
+
+G = 9.81
+TOP = 0.0275  # block_drop's slab top
+
+
+def quiet(*_):
+    pass
+
+
+def world_with(compose_cfg, bodies: dict, extra=()):
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
+    with open_dict(cfg):
+        cfg.scene.bodies = {k: OmegaConf.merge(OmegaConf.structured(BodyConfig), v) for k, v in bodies.items()}
+    return World.build(cfg, log=quiet)
+
+
+def body_z(w):
+    return w.rigid.frames()[1][0]
+
+
+def test_bouncing_ball_heights_follow_e_to_the_2k(compose_cfg):
+    e, r, h0 = 0.7, 0.02, 0.2
+    w = world_with(compose_cfg, {"ball": dict(kind="rigid", shape="sphere", radius=r, restitution=e,
+                                              transform={"position": [0, 0, TOP + r + h0]})},
+                   ["scene.fps=250", "scene.duration=1.2", "scene.contact.restitution=0.7"])
+    assert w.effects[:1] == ["rigid_bodies"] and w.order == ["rigid"]
+    z = []
+    for _ in range(w.n_steps):
+        w.step()
+        z.append(body_z(w)[2] - TOP - r)
+    z = np.array(z)
+    apex = [z[i] for i in range(1, len(z) - 1) if z[i] >= z[i - 1] and z[i] > z[i + 1] and z[i] > 1e-3]
+    expect = h0 * e ** (2 * np.arange(1, 4))
+    # the first three bounces within 5 % (+ 1 mm for the 4 ms frame sampling of the apex)
+    assert len(apex) >= 3
+    assert np.all(np.abs(np.array(apex[:3]) - expect) <= 0.05 * expect + 1e-3), (apex[:3], expect)
+
+
+# Sliding and incline run on the ablation's ideal plane (a Newton plane primitive): on a triangle
+# mesh, Newton 1.8's box-vs-triangle contacts at the mesh's internal edges push a small sliding box
+# sideways (measured: 0.11 m slid and 3.7 cm of lateral drift for the 0.170 m of the analytic
+# answer on block_drop's slab); see docs/coupling/bodies.md.
+PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
+
+
+def test_sliding_block_stops_at_v0_squared_over_2_mu_g(compose_cfg):
+    mu, v0, a = 0.3, 1.0, 0.02
+    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=mu,
+                                               transform={"position": [-0.1, 0, a]}, velocity=[v0, 0, 0])},
+                   PLANE + ["scene.fps=50", "scene.duration=0.5", "scene.contact.friction=0.3"])
+    for _ in range(w.n_steps):
+        w.step()
+    rot, pos, v, _ = w.rigid.frames()
+    d = pos[0][0] + 0.1
+    assert d == pytest.approx(v0**2 / (2 * mu * G), rel=0.03)  # 0.170 m; measured 0.6 % short
+    assert abs(pos[0][1]) < 1e-3 and np.linalg.norm(v[0]) < 1e-3
+
+
+@pytest.mark.parametrize("theta_deg", [10.0, 20.0])
+def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg):
+    """The incline as gravity tilted by theta over a level plane (the same statics in the incline's frame)."""
+    mu, a, th = 0.3, 0.02, np.radians(theta_deg)
+    g = [G * np.sin(th), 0.0, -G * np.cos(th)]
+    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=mu,
+                                               transform={"position": [0, 0, a]})},
+                   PLANE + ["scene.fps=50", "scene.duration=0.6", "scene.contact.friction=0.3",
+                            f"scene.gravity=[{g[0]},{g[1]},{g[2]}]"])
+    for _ in range(w.n_steps):
+        w.step()
+    v = np.linalg.norm(w.rigid.frames()[2][0])
+    if np.tan(th) <= mu:
+        assert v < 5e-3  # static friction holds it (XPBD creeps at ~1 mm/s)
+    else:  # it slides down, accelerating at g (sin - mu cos): 0.59 m/s^2 at 20 deg
+        assert v / 0.6 == pytest.approx(G * (np.sin(th) - mu * np.cos(th)), rel=0.1)
