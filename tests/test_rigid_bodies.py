@@ -86,3 +86,39 @@ def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg
         assert v < 5e-3  # static friction holds it (XPBD creeps at ~1 mm/s)
     else:  # it slides down, accelerating at g (sin - mu cos): 0.59 m/s^2 at 20 deg
         assert v / 0.6 == pytest.approx(G * (np.sin(th) - mu * np.cos(th)), rel=0.1)
+
+
+@pytest.mark.parametrize("solver", ["mpm", "sph"])
+def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
+    """A rigid ball thrown at a free elastic block (MPM) or a free blob of water (SPH), no gravity,
+    nothing else in the scene: what the particles gain the ball loses (Newton's third law through
+    the SDF impulse and the reaction wrench). The reaction acts one substep later, so the impulse
+    still pending at the end is counted with the ball."""
+    extra = ["~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]", "scene.duration=0.25", "scene.fps=40",
+             "scene.dynamic.block.transform.position=[0.0,0.0,0.15]"]
+    if solver == "sph":
+        extra += ["scene.dynamic.block.kind=fluid", "scene.dynamic.block.solver=sph",
+                  "scene.dynamic.block.material.model=newtonian", "scene.dynamic.block.material.viscosity=0.05"]
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft"] + extra)
+    with open_dict(cfg):
+        cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="rigid", shape="sphere", radius=0.025, density=1500.0,
+            transform={"position": [-0.1, 0, 0.15]}, velocity=[1.0, 0, 0]))}
+    w = World.build(cfg, log=quiet)
+    assert w.order == ["rigid", solver] and f"body_sdf_impulse_{solver}" in w.couplings
+
+    def total():
+        x, v = w.particle_state()
+        p = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
+        pending = w.rigid.pending.numpy()[w.rigid.index[0], :3].astype(np.float64)
+        return p, w.rigid.momentum() + pending
+
+    p0 = total()[0] + total()[1]
+    for _ in range(w.n_steps):
+        w.step()
+    pp, pb = total()
+    ball0 = w.rigid.mass[w.rigid.index[0]] * 1.0
+    assert np.linalg.norm(pp) > 0.2 * ball0  # they collided: the particles took a good part of it
+    walls = w.ledger()["domain_walls"]  # the pushed block may reach the domain's wall band
+    # float32 state and impulses over ~1e3 substeps: 1e-4 of the ball's momentum
+    assert np.linalg.norm(pp + pb - p0 - walls) < 1e-4 * ball0

@@ -10,9 +10,10 @@ bounce and friction tests in tests/test_rigid_bodies.py measure it); Featherston
 are for the articulated robot, not yet here.
 
 What the particles do to a body (body_contact.py sums the impulse J_b the body gave them and its
-moment L_b about the body origin p) comes back as the wrench f = -J_b / dt, tau = -(L_b + (p - c) x J_b) / dt
-about the centre of mass c, applied during the next substep's rigid step (the paper steps rigid
-bodies first): Newton's third law with a lag of one substep.
+moment L_b about the body origin p) comes back as the impulse -J_b and angular impulse
+-(L_b + (p - c) x J_b) about the centre of mass c, applied as a constant wrench over the next
+substep's rigid step (the paper steps rigid bodies first): Newton's third law, exact in impulse,
+with a lag of one substep.
 """
 
 from __future__ import annotations
@@ -46,9 +47,10 @@ def _wp_transform(rot: np.ndarray, pos: np.ndarray):
 
 
 @wp.kernel
-def _reaction_wrench(impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3), pos: wp.array(dtype=wp.vec3),
-                     newton_index: wp.array(dtype=int), body_q: wp.array(dtype=wp.transform),
-                     body_com: wp.array(dtype=wp.vec3), inv_dt: float, body_f: wp.array(dtype=wp.spatial_vector)):
+def _reaction(impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3), pos: wp.array(dtype=wp.vec3),
+              newton_index: wp.array(dtype=int), body_q: wp.array(dtype=wp.transform),
+              body_com: wp.array(dtype=wp.vec3), pending: wp.array(dtype=wp.spatial_vector)):
+    # the impulse and angular impulse (about the centre of mass) the particles gave back to the body
     b = wp.tid()
     k = newton_index[b]
     if k < 0:
@@ -56,7 +58,15 @@ def _reaction_wrench(impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp
     c = wp.transform_point(body_q[k], body_com[k])
     j = impulse[b]
     tau = moment[b] + wp.cross(pos[b] - c, j)
-    body_f[k] = wp.spatial_vector(-j * inv_dt, -tau * inv_dt)
+    pending[k] = pending[k] + wp.spatial_vector(-j, -tau)
+
+
+@wp.kernel
+def _as_force(pending: wp.array(dtype=wp.spatial_vector), inv_dt: float, body_f: wp.array(dtype=wp.spatial_vector)):
+    # applied over the substep it is taken in, whatever that substep's length: the impulse is exact
+    k = wp.tid()
+    body_f[k] = pending[k] * inv_dt
+    pending[k] = wp.spatial_vector()
 
 
 class RigidBodies:
@@ -114,7 +124,7 @@ class RigidBodies:
         self.state0.body_qd.assign(qd)
         self.newton_index = wp.array(np.array([k if d else -1 for k, d in zip(self.index, self.dynamic)], np.int32),
                                      dtype=int, device=device)
-        self.wrench = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)
+        self.pending = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)  # impulses, N s
         self.com = self.model.body_com.numpy().astype(np.float64)
         self.mass = self.model.body_mass.numpy().astype(np.float64)
 
@@ -156,17 +166,17 @@ class RigidBodies:
             self.state0.body_q.assign(q)
             self.state0.body_qd.assign(qd)
         self.state0.clear_forces()
-        wp.copy(self.state0.body_f, self.wrench)
+        wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f], device=self.device)
         self.pipeline.collide(self.state0, self.contacts)
         self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
         self.state0, self.state1 = self.state1, self.state0
-        self.wrench.zero_()
 
-    def reaction(self, colliders, dt: float) -> None:
-        """The particles' impulses of this substep (in ``colliders``, before its fold) as next substep's wrench."""
-        wp.launch(_reaction_wrench, dim=len(self.bodies),
+    def reaction(self, colliders) -> None:
+        """The particles' impulses of this substep (in ``colliders``, before its fold), pending for the
+        next rigid step."""
+        wp.launch(_reaction, dim=len(self.bodies),
                   inputs=[colliders.impulse, colliders.moment, colliders.pos, self.newton_index, self.state0.body_q,
-                          self.model.body_com, 1.0 / dt, self.wrench], device=self.device)
+                          self.model.body_com, self.pending], device=self.device)
 
     def frames(self):
         """(R, p, v of the frame origin, w) of every body, RAF order, host float64."""

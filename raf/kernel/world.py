@@ -262,9 +262,12 @@ class World:
             lo = np.asarray(sc.domain_lower, float)
             hi = np.asarray(sc.domain_upper, float)
             xb = boundary_particles(self.collider_world, lo, hi, sp, 2 * sp)
-            # 10x the fastest expected flow: free fall over the domain height, or a nozzle's jet
-            v_fast = max([float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))]
-                         + [float(np.linalg.norm(nz.velocity)) for nz in self.nozzles.values()])
+            # 10x the fastest expected flow: free fall over the domain height, a nozzle's jet, what
+            # moves at the start (fluids, rigid bodies), and at least 1 m/s (a still, weightless fluid)
+            v_fast = max([1.0, float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))]
+                         + [float(np.linalg.norm(nz.velocity)) for nz in self.nozzles.values()]
+                         + [float(np.linalg.norm(ps.v[sph_idx], axis=1).max())]
+                         + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
             c = mat.speed_of_sound or 10.0 * v_fast
             coll = {}
             if isinstance(self.collider_world, StaticWorld):
@@ -367,7 +370,7 @@ class World:
                                 bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s,
                                                  0.25 * sph.s, 0.5 * sph.s, contact, sph.softness)
                 if rigid is not None:
-                    rigid.reaction(bodies, dt)  # what the particles did to the bodies, for the next rigid step
+                    rigid.reaction(bodies)  # what the particles did to the bodies, for the next rigid step
                 if bodies is not None:
                     bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
