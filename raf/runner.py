@@ -169,7 +169,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 sdf, _, _ = world.static_world.query(x, max_dist=10.0)
                 pen = float(max(0.0, -sdf.min()))
             rec.scalars({"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
-                         "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step else 0.0,
+                         "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step and mg > 0 else 0.0,
                          "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)})
 
     failure = None

@@ -122,3 +122,37 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
     walls = w.ledger()["domain_walls"]  # the pushed block may reach the domain's wall band
     # float32 state and impulses over ~1e3 substeps: 1e-4 of the ball's momentum
     assert np.linalg.norm(pp + pb - p0 - walls) < 1e-4 * ball0
+
+
+def _run_scene(tmp_path, name, *overrides):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from raf.io.trajectory import Trajectory
+
+    root = Path(__file__).resolve().parent.parent
+    run = tmp_path / name
+    r = subprocess.run([str(Path(sys.executable).parent / "raf-sim"), "scene=fruits_in_basket", "accuracy=draft",
+                        "output.rerun=false", f"hydra.run.dir={run}", *overrides], cwd=root, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return Trajectory.load(run)
+
+
+@pytest.mark.slow
+def test_fruits_come_to_rest_in_the_captured_basket(tmp_path):
+    """Six fruits (spheres, and convex meshes) dropped into the basket whose collision mesh was
+    extracted from its Gaussians: after 2 s every one lies inside it (within the rim, above the
+    floor, below the rim's top) and has stopped; with ablation=no_static_mesh they end on the plane."""
+    t = _run_scene(tmp_path, "none")
+    assert t.meta["bodies"] == ["apple", "orange", "plum", "lemon", "pear", "apricot"]
+    p_end, p_before = np.array(t.body_pos[-1]), np.array(t.body_pos[-4])
+    rim_r, foot, rim_top = 0.14, 0.012, 0.012 + 0.112
+    assert np.all(np.linalg.norm(p_end[:, :2], axis=1) < rim_r - 0.02)
+    assert np.all(p_end[:, 2] > foot + 0.017) and np.all(p_end[:, 2] < rim_top)  # on the floor, below the rim
+    assert np.all(np.linalg.norm(p_end - p_before, axis=1) / 0.1 < 0.01)  # at rest: < 1 cm/s (XPBD creep)
+    # the ablation: the same spheres fall through the basket's place onto the ideal plane z = 0
+    t = _run_scene(tmp_path, "plane", "ablation=no_static_mesh", "~scene.bodies.lemon", "~scene.bodies.pear")
+    radii = np.array([0.035, 0.04, 0.022, 0.025])
+    assert np.allclose(np.array(t.body_pos[-1])[:, 2], radii, atol=2e-3)

@@ -101,7 +101,26 @@ def tabletop(seed: int = 0, n_surface: int = 60000) -> GaussianData:
     return gaussians_from_mesh(mesh, n_surface, 0, lambda p, n: np.tile([0.55, 0.38, 0.22], (len(p), 1)), sh_degree=0, seed=seed)
 
 
-SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop}
+def basket(seed: int = 0, n_surface: int = 80000) -> GaussianData:
+    """A 'captured' wicker basket: the shipped bowl (assets/meshes/bowl.obj) scaled 1.4x, rim radius
+    0.14 m, 0.112 m tall, 17 mm walls, its foot at z = 0; surface Gaussians only, as a capture has."""
+    from raf.assets.meshes import read_mesh
+    from raf.config import PROJECT_ROOT
+
+    mesh = read_mesh(PROJECT_ROOT / "assets" / "meshes" / "bowl.obj")
+    mesh.apply_scale(1.4)
+
+    def paint(p, n):
+        # a woven look: light and dark straw in bands around and up the basket
+        ang = np.arctan2(p[:, 1], p[:, 0])
+        weave = (np.sin(24 * ang) * np.sin(160 * p[:, 2]) > 0)[:, None]
+        return np.where(weave, [0.78, 0.62, 0.36], [0.58, 0.42, 0.22])
+
+    return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=0, seed=seed)
+
+
+SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop,
+                                                      "basket": basket}
 
 
 def load_gaussian_source(source: str, seed: int = 0) -> GaussianData:

@@ -13,7 +13,8 @@ Definitions (../shared/DESIGN.md):
 - inter-body penetration: fraction of one asset's particles closer to another asset's particles
   than the sum of their radii, max over frames, per ordered pair.
 - momentum: e(t) = |P(t) - P(0) - J_ext(t)| / (M |g| t), with J_ext the ledger of gravity,
-  collider and wall impulses; ``relative_error`` is the max over frames with t > 0.
+  collider, wall, body and emitter impulses (without gravity: / (M x 1 m/s); a scene without
+  particles scores 0); ``relative_error`` is the max over frames with t > 0.
   ``coupling_net``: max per-step |sum of coupling impulses| (0 when no coupling exists).
 - covariance: per evaluated Gaussian, relative Frobenius error between the displayed
   covariance and F_emp Sigma_rest F_emp^T, with F_emp the weighted least-squares deformation
@@ -105,7 +106,10 @@ def momentum(traj: Trajectory) -> dict:
     j = np.array([imp.sum(0) for imp in traj.impulses])
     t = np.asarray(traj.times)
     err = np.linalg.norm(p - p[0] - (j - j[0]), axis=1)
-    scale = mtot * g * np.maximum(t - t[0], 1e-12)
+    # M |g| t; without gravity M x (1 m/s); a scene without particles has no particle momentum to check
+    scale = mtot * (g if g > 0 else 1.0) * (np.maximum(t - t[0], 1e-12) if g > 0 else 1.0) * np.ones_like(t)
+    if mtot == 0:
+        scale = np.ones_like(t)
     rel = err[1:] / scale[1:] if len(t) > 1 else np.zeros(0)
     by_source = {s: (traj.impulses[-1][i] - traj.impulses[0][i]).tolist() for i, s in enumerate(traj.meta["impulse_sources"])}
     return {"relative_error": float(rel.max()) if len(rel) else 0.0, "coupling_net": float(traj.meta.get("coupling_net", 0.0)),
