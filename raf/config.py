@@ -18,14 +18,15 @@ from raf.errors import ConfigError
 
 MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
-DYNAMIC_KINDS = ("gaussians", "box", "fluid")
+PBD_MODELS = ("xpbd_cloth",)
+DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
 BODY_KINDS = ("kinematic", "rigid")
 BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
-SOLVERS = ("mpm", "sph")
+SOLVERS = ("mpm", "sph", "pbd")
 SOLVER_ORDER = ("rigid", "mpm", "sph", "pbd")  # every solver name the kernel knows, in the paper's order
-MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS}
+MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS}
 
 
 def _v3(x=0.0, y=0.0, z=0.0):
@@ -42,6 +43,10 @@ class MaterialConfig:
     viscosity: float = 0.0  # Pa s: Kelvin-Voigt damping (mpm) or dynamic viscosity (sph); 0: not compiled in
     surface_tension: float = 0.0  # sph: pairwise cohesion coefficient (1/s^2); 0: not compiled in
     speed_of_sound: float = 0.0  # sph: m/s; 0 picks 10x the free-fall speed over the domain height
+    areal_density: float = 0.2  # pbd cloth: kg/m^2
+    stretch_compliance: float = 1.0e-7  # pbd cloth: XPBD compliance of the distance constraints, m/N
+    bend_compliance: float = 1.0e5  # pbd cloth: XPBD compliance of the isometric bending constraints, 1/(N m)
+    # (the inverse bending stiffness: 1e5 is 1e-5 N m, about cotton)
 
 
 @dataclass
@@ -53,7 +58,8 @@ class TransformConfig:
 
 @dataclass
 class DynamicAssetConfig:
-    kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles
+    kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles;
+    # cloth: a sheet of size[0] x size[1] (in its xy plane before the transform), or the surface mesh at source
     shape: str = "box"  # fluid: box (size) or sphere (radius) at t = 0, or nozzle (rate, velocity, start, pour_duration)
     radius: float = 0.05  # fluid sphere radius, m
     rate: float = 0.0  # nozzle: volume poured per second, m^3/s (the disc area is rate / |velocity|)
@@ -69,6 +75,8 @@ class DynamicAssetConfig:
     fill_interior: bool = True  # also fill cells enclosed by occupied ones (3DGS is surface-heavy)
     rest_covariance: str = "nearest"  # particles' Sigma_rest: nearest Gaussian's, or isotropic
     binding_neighbors: int = 8  # particles that drive each Gaussian in recoupling
+    pin_points: List[List[float]] = field(default_factory=list)  # cloth: vertices within pin_radius of these stay put
+    pin_radius: float = 0.005  # m
 
 
 @dataclass
@@ -155,6 +163,9 @@ class AccuracyConfig:
     sph_variant: str = "wcsph"  # wcsph (Tait EOS) or dfsph (divergence-free + constant-density solves)
     sph_tolerance: float = 5.0e-4  # dfsph: mean relative density error each solve stops at
     coupling_iterations: int = 1  # passes of each two-way coupling per substep (inter-solver iterations)
+    pbd_iterations: int = 10  # XPBD constraint iterations a substep (cloth)
+    pbd_max_dt: float = 1.0e-3  # s: the largest cloth substep (XPBD's stretch error grows with dt^2)
+    cloth_spacing_dx: float = 1.0  # cloth vertex spacing in grid cells (its collision radius is half of it)
     rigid_max_dt: float = 2.0e-3  # s: the largest substep Newton's rigid contact solver takes
     rigid_iterations: int = 10  # Newton XPBD iterations a substep
 
@@ -243,9 +254,9 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
         if a.solver not in SOLVERS:
             raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
-        if (a.kind == "fluid") != (a.solver == "sph"):
-            raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', "
-                              "solids (gaussians, box) solver 'mpm'")
+        if {"fluid": "sph", "cloth": "pbd"}.get(a.kind, "mpm") != a.solver:
+            raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', cloth "
+                              "solver 'pbd', solids (gaussians, box) solver 'mpm'")
         if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
             raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
         m = a.material
@@ -262,6 +273,10 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
         if a.kind == "gaussians":
             _check_source(f"{key}.source", a.source)
+        if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
+            raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
+        if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
+            raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
         if a.rest_covariance not in ("nearest", "isotropic"):
             raise ConfigError(f"{key}.rest_covariance: '{a.rest_covariance}'; expected 'nearest' or 'isotropic'")
         if a.binding_neighbors < 1:

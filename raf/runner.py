@@ -134,9 +134,15 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
                 write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x[act], v[act], ps.asset_id[act],
                                     radius[act])
+            for a in ps.assets:  # a cloth's particles are the vertices of its mesh
+                if a.kind == "cloth" and out.export_ply:
+                    _save_mesh(trimesh.Trimesh(x[a.slice], world.cloth_faces[a.name], process=False),
+                               frames_dir / f"{a.name}_{step:0{digits}d}.ply")
             if usd is not None:
                 for a in ps.assets:
-                    if a.kind == "fluid":
+                    if a.kind == "cloth":
+                        usd.cloth(a.name, step, x[a.slice], world.cloth_faces[a.name])
+                    elif a.kind == "fluid":
                         usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
                         usd.particles(a.name, step, x[a.slice], a.spacing)
@@ -157,6 +163,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             for ai, a in enumerate(ps.assets):
                 if a.kind == "fluid":  # a fluid's particles are its visual form
                     rec.fluid(a.name, x[a.slice][act[a.slice]], 0.5 * a.spacing)
+                elif a.kind == "cloth":
+                    rec.cloth(a.name, x[a.slice], world.cloth_faces[a.name])
                 elif out.log_particles:
                     rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
             m = ps.mass.astype(np.float64)

@@ -5,3 +5,5 @@ r_min_dx: 0.5
 cfl: 0.4
 max_substeps_per_step: 2000
 coupling_iterations: 1
+pbd_iterations: 10
+pbd_max_dt: 0.001

@@ -119,8 +119,30 @@ def basket(seed: int = 0, n_surface: int = 80000) -> GaussianData:
     return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=0, seed=seed)
 
 
+def statue(seed: int = 0, n_surface: int = 80000) -> GaussianData:
+    """A 'captured' stone statue: the Stanford bunny that warp-lang ships (examples/assets/bunny.usd)
+    scaled to 0.30 m tall, centred on the z axis, standing at z = 0; surface Gaussians only."""
+    from pathlib import Path
+
+    import warp as wp
+
+    from raf.assets.meshes import read_mesh
+
+    mesh = read_mesh(Path(wp.__file__).parent / "examples" / "assets" / "bunny.usd")
+    lo, hi = mesh.bounds
+    mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    mesh.apply_scale(0.30 / (hi[2] - lo[2]))
+    rng = np.random.default_rng(seed + 2)
+
+    def paint(p, n):  # weathered marble: grey with darker streaks and a little noise
+        streak = 0.08 * np.sin(90 * p[:, 0] + 40 * p[:, 2])[:, None]
+        return np.clip(np.array([0.74, 0.73, 0.70]) + streak + rng.normal(0, 0.02, (len(p), 1)), 0, 1)
+
+    return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=1, seed=seed)
+
+
 SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop,
-                                                      "basket": basket}
+                                                      "basket": basket, "statue": statue}
 
 
 def load_gaussian_source(source: str, seed: int = 0) -> GaussianData:

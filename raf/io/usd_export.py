@@ -152,6 +152,24 @@ class UsdSceneWriter:
         pts.CreateWidthsAttr().Set(self.Vt.FloatArray.FromNumpy(np.full(len(x), width, np.float32)), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
 
+    def cloth(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """A cloth as one mesh with time-sampled points (topology written once)."""
+        key = ("cloth", name)
+        m = self._prims.get(key)
+        if m is None:
+            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Cloth/{name}")
+            m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+            m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(np.asarray(faces, np.int32).ravel()))
+            m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
+            m.CreateDoubleSidedAttr(True)
+            m.CreateDisplayColorAttr(self.Vt.Vec3fArray([self.Gf.Vec3f(0.35, 0.47, 0.78)]))
+            self._prims[key] = m
+        t = self.Usd.TimeCode(frame)
+        self.last_frame = max(self.last_frame, frame)
+        v = np.asarray(vertices, np.float32)
+        m.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(v), t)
+        m.CreateExtentAttr().Set(self._extent(v), t)
+
     def body(self, name: str, frame: int, position, quat_wxyz, mesh=None) -> None:
         """A rigid body's pose: translate then orient ops, sampled per frame; ``mesh`` (in the body
         frame, given once) becomes its child /World/Bodies/<name>/mesh."""

@@ -34,6 +34,9 @@ from raf.bodies.rigid import RigidBodies
 from raf.coupling.body_contact import BodyColliders
 from raf.coupling.grid_exchange import GridExchange
 from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
+from raf.assets.meshes import read_mesh
+from raf.config import resolve_path
+from raf.solvers.pbd import PBDCloth, cloth_grid
 from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
 
 
@@ -75,6 +78,7 @@ class World:
         self.substeps = 0
         self.gravity_impulse = np.zeros(3)
         self.nozzles: dict = {}
+        self.cloth_faces: dict = {}  # cloth asset -> (F,3) faces over its own vertices
         self.bodies: BodyColliders | None = None
         self.rigid: RigidBodies | None = None  # Newton, when a scene has dynamic rigid bodies
 
@@ -130,6 +134,19 @@ class World:
                     half = 0.5 * np.asarray(a.size) * a.transform.scale
                     x = fluid_block(pos - half, pos + half, sp, sc.domain_lower)
                 vtot = len(x) * sp**3
+                cache_fn = None
+            elif a.kind == "cloth":  # its vertices are its particles; the mesh rides along for output
+                sp = acc.cloth_spacing_dx * acc.dx
+                if a.source:
+                    sheet = read_mesh(resolve_path(a.source))
+                    sheet.apply_scale(a.transform.scale)
+                else:
+                    sheet = cloth_grid([a.size[0] * a.transform.scale, a.size[1] * a.transform.scale], sp)
+                x = np.asarray(sheet.vertices, np.float64) @ rot.T + pos
+                self.cloth_faces[name] = np.asarray(sheet.faces, np.int32)
+                # a sheet one spacing thick: V_p^(1/3) is then about the vertex spacing, m_p = rho_A A / N
+                vtot = float(sheet.area) * sp
+                mat = dataclasses.replace(mat, density=m.areal_density / sp)
                 cache_fn = None
             else:  # box
                 x, vtot = particles_in_box(np.asarray(a.size) * a.transform.scale, acc.dx, r_min, cfg.seed + i)
@@ -219,7 +236,7 @@ class World:
         there is fluid, their coupling only if both exist and the ablation keeps it."""
         sc = cfg.scene
         ps = self.particles
-        self.index = {name: ps.by_solver(name) for name in ("mpm", "sph")}
+        self.index = {name: ps.by_solver(name) for name in ("mpm", "sph", "pbd")}
         # SPH slots: fluids present at t = 0 first, then the nozzles' particles in emission order
         poured = [(self.nozzles[a.name], np.arange(a.start, a.start + a.count)) for a in ps.assets if a.name in self.nozzles]
         emission, emitted_idx = schedule(poured)
@@ -284,6 +301,8 @@ class World:
             log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, h = {sph.h * 1e3:.2f} mm, "
                 f"c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
             self.effects += [e for e in sph.effects if e not in self.effects] + [sph.variant]
+        if len(self.index["pbd"]):
+            self._build_cloth(cfg, log)
         if self.solvers:
             self.effects = ["gravity", "domain_walls"] + self.effects
             if self.collider_kind:
@@ -307,7 +326,7 @@ class World:
                     lo_b, hi_b = b.mesh.bounds[0] - sph.s, b.mesh.bounds[1] + sph.s
                     local.append(boundary_particles(StaticWorld(b.mesh, self.device), lo_b, hi_b, sph.s, 2 * sph.s))
                 sph.attach_bodies(self.bodies, local)
-                log(f"[kernel] sph: {sum(map(len, local))} boundary particles on kinematic bodies")
+                log(f"[kernel] sph: {sum(map(len, local))} boundary particles on bodies")
         self.order = [name for name in sc.solver_order if name in self.solvers or (name == "rigid" and self.rigid)]
         self.coupling = None
         if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
@@ -318,6 +337,37 @@ class World:
                 # the binding holds ParticleSet indices; the MPM arrays hold only the MPM particles
                 local = dataclasses.replace(a.cache, bind_idx=np.searchsorted(mpm_idx, a.cache.bind_idx).astype(np.int32))
                 self.recouplers[a.name] = GaussianRecoupler(local, ps.x[mpm_idx], self.device)
+
+    def _build_cloth(self, cfg, log):
+        sc, ps = cfg.scene, self.particles
+        cloths = [a for a in ps.assets if a.solver == "pbd"]
+        if len({(a.material.density, cfg.scene.dynamic[a.name].material.stretch_compliance,
+                 cfg.scene.dynamic[a.name].material.bend_compliance) for a in cloths}) > 1:
+            raise ConfigError("scene.dynamic: all cloth assets of a scene share one cloth material for now")
+        idx = self.index["pbd"]
+        faces, pinned, start = [], np.zeros(len(idx), bool), 0
+        for a in cloths:
+            faces.append(self.cloth_faces[a.name] + start)
+            ac = sc.dynamic[a.name]
+            xa = ps.x[a.slice]
+            for pt in ac.pin_points:
+                pinned[start:start + a.count] |= np.linalg.norm(xa - np.asarray(pt, float), axis=1) <= ac.pin_radius
+            start += a.count
+        m = sc.dynamic[cloths[0].name].material
+        coll = {}
+        if isinstance(self.collider_world, StaticWorld):
+            coll = {"mesh_id": self.collider_world.wp_mesh.id}
+        elif isinstance(self.collider_world, GroundPlane):
+            coll = {"plane_z": self.collider_world.z0}
+        sp = cfg.accuracy.cloth_spacing_dx * self.dx
+        self.solvers["pbd"] = PBDCloth(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned,
+                                       m.stretch_compliance, m.bend_compliance, 0.5 * sp, cfg.accuracy.pbd_iterations,
+                                       self.gravity, sc.domain_lower, sc.domain_upper, self.device, sc.contact.friction,
+                                       max_dt=cfg.accuracy.pbd_max_dt, **coll)
+        pbd = self.solvers["pbd"]
+        log(f"[kernel] pbd (XPBD cloth): {pbd.n} vertices ({int(pinned.sum())} pinned), {len(pbd.edges_np)} distance and "
+            f"{pbd.n_bend} bending constraints, {cfg.accuracy.pbd_iterations} iterations, collision radius {pbd.radius * 1e3:.1f} mm")
+        self.effects += [e for e in pbd.effects if e not in self.effects]
 
     # ------------------------------------------------------------------------------------
     @property
@@ -364,6 +414,12 @@ class World:
                             bodies.set_frames(*self._body_frames(t0, t0 + dt))
                         elif name == "mpm":
                             mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
+                        elif name == "pbd":
+                            pbd = self.solvers["pbd"]
+                            pbd.substep(dt)
+                            if bodies is not None:  # position correction against bodies, reaction to them
+                                bodies.particles(pbd.x, pbd.v, pbd.mass, pbd.n, pbd.radius, pbd.radius, pbd.radius,
+                                                 contact)
                         elif name == "sph":
                             sph.substep(dt)
                             if bodies is not None:  # fluid at the body's rest distance s/2, as at walls

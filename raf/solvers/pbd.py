@@ -1,0 +1,307 @@
+"""XPBD cloth (Macklin et al. 2016; small steps, Macklin et al. 2019) in Warp.
+
+A cloth is a triangle mesh whose vertices are particles (mass m_i, inverse mass w_i, 0 when
+pinned). Per substep of size dt:
+  v_i += dt g;  p_i = x_i + dt v_i
+  for each iteration, for each constraint colour (Gauss-Seidel across colours, Jacobi within one,
+  where no two constraints share a vertex):
+    dlambda = (-C - alpha~ lambda) / (sum_i w_i |grad_i C|^2 + alpha~),   alpha~ = alpha / dt^2
+    p_i += w_i grad_i C dlambda,   lambda += dlambda
+  collision with M_static: a vertex closer than the cloth's collision radius r is put at r along the
+  normal, and Coulomb friction in position form takes back the tangential part of its motion this
+  substep up to mu times the normal correction (Macklin et al. 2014, eq. 24-25); the projection
+  gives it no outward speed (v_n = max(0, v_n before the projection): inelastic contact)
+  v_i = (p_i - x_i) / dt;  x_i = p_i
+Constraints:
+  distance   C = |p_i - p_j| - L_ij, compliance alpha_s (m/N)
+  isometric bending (Bergou et al. 2006, as a PBD constraint in Bender et al.'s PBD library): for
+  each interior edge (x0, x1) with opposite vertices x2, x3, C = 1/2 sum_ij Q_ij p_i . p_j with the
+  4x4 cotangent matrix Q = 3/(A0 + A1) K K^T, K = (c03 + c04, c01 + c02, -c01 - c03, -c02 - c04)
+  (c0k the cotangents of the angles at x0, c03/c04 at x1, between the edge e0 = x1 - x0 and the
+  edges to x2, x3);
+  grad_i C = sum_j Q_ij p_j; zero for the flat rest state, compliance alpha_b.
+Each velocity change of a collision, m_i (v_i - (p_i - x_i)/dt before it), is added to the ledger
+(static collider; the domain box's clamp under domain_walls, together with it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+import warp as wp
+
+from raf.solvers.common import fold_ledger
+
+PBD_LEDGER = {"static_collider": 0}
+
+
+@wp.kernel
+def _predict(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), g: wp.vec3, dt: float,
+             p: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    vi = v[i]
+    if w[i] > 0.0:
+        vi = vi + dt * g
+    else:
+        vi = wp.vec3(0.0)
+    v[i] = vi
+    p[i] = x[i] + dt * vi
+
+
+@wp.kernel
+def _distance(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), edges: wp.array(dtype=wp.vec2i),
+              rest: wp.array(dtype=float), lam: wp.array(dtype=float), alpha: float, idx: wp.array(dtype=int)):
+    k = idx[wp.tid()]
+    e = edges[k]
+    i = e[0]
+    j = e[1]
+    d = p[i] - p[j]
+    l = wp.length(d)
+    wsum = w[i] + w[j]
+    if l < 1.0e-12 or wsum == 0.0:
+        return
+    n = d / l
+    c = l - rest[k]
+    dl = (-c - alpha * lam[k]) / (wsum + alpha)
+    lam[k] = lam[k] + dl
+    p[i] = p[i] + w[i] * dl * n
+    p[j] = p[j] - w[j] * dl * n
+
+
+@wp.kernel
+def _bending(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), quads: wp.array(dtype=wp.vec4i),
+             q: wp.array(dtype=wp.mat44), lam: wp.array(dtype=float), alpha: float, idx: wp.array(dtype=int)):
+    k = idx[wp.tid()]
+    v = quads[k]
+    qk = q[k]
+    c = float(0.0)
+    g0 = wp.vec3(0.0)
+    g1 = wp.vec3(0.0)
+    g2 = wp.vec3(0.0)
+    g3 = wp.vec3(0.0)
+    # relative to x0 (exact: the rows of Q sum to zero), so float32 does not lose C to cancellation
+    o = p[v[0]]
+    for a in range(4):
+        for b in range(4):
+            c += 0.5 * qk[a, b] * wp.dot(p[v[a]] - o, p[v[b]] - o)
+    for b in range(4):
+        pb = p[v[b]] - o
+        g0 += qk[0, b] * pb
+        g1 += qk[1, b] * pb
+        g2 += qk[2, b] * pb
+        g3 += qk[3, b] * pb
+    den = w[v[0]] * wp.dot(g0, g0) + w[v[1]] * wp.dot(g1, g1) + w[v[2]] * wp.dot(g2, g2) + w[v[3]] * wp.dot(g3, g3)
+    if den < 1.0e-12:
+        return
+    dl = (-c - alpha * lam[k]) / (den + alpha)
+    lam[k] = lam[k] + dl
+    p[v[0]] = p[v[0]] + w[v[0]] * dl * g0
+    p[v[1]] = p[v[1]] + w[v[1]] * dl * g1
+    p[v[2]] = p[v[2]] + w[v[2]] * dl * g2
+    p[v[3]] = p[v[3]] + w[v[3]] * dl * g3
+
+
+def _make_collide(collider: int):
+    """collider: 0 none, 1 M_static (wp.Mesh), 2 the ideal plane z = plane_z."""
+
+    @wp.kernel(module="unique")
+    def collide(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                w: wp.array(dtype=float), m: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
+                friction: float, dt: float, lo: wp.vec3, hi: wp.vec3, ledger: wp.array(dtype=wp.vec3)):
+        i = wp.tid()
+        if w[i] == 0.0:
+            v[i] = wp.vec3(0.0)
+            p[i] = x[i]
+            return
+        pi = p[i]
+        v_pred = (pi - x[i]) / dt  # what the constraints left it
+        contact_n = wp.vec3(0.0)
+        if wp.static(collider > 0):
+            d = float(1.0e6)
+            n = wp.vec3(0.0, 0.0, 1.0)
+            cp = pi
+            if wp.static(collider == 1):
+                q = wp.mesh_query_point_sign_normal(mesh, pi, 1.0)
+                if q.result:
+                    cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+                    dist = wp.length(pi - cp)
+                    d = dist * wp.sign(q.sign)
+                    if dist > 1.0e-9:
+                        n = wp.normalize(pi - cp) * wp.sign(q.sign)
+                    else:
+                        n = wp.mesh_eval_face_normal(mesh, q.face)
+            else:
+                d = pi[2] - plane_z
+                cp = wp.vec3(pi[0], pi[1], plane_z)
+            if d < radius:
+                before = pi
+                pen = radius - d
+                pi = pi + pen * n
+                # position-based Coulomb friction on this substep's tangential motion
+                dx = pi - x[i]
+                dt_ = dx - wp.dot(dx, n) * n
+                lt = wp.length(dt_)
+                if lt > 1.0e-12:
+                    if lt < friction * pen:
+                        pi = pi - dt_
+                    else:
+                        pi = pi - dt_ * wp.min(friction * pen / lt, 1.0)
+                contact_n = n
+        before = pi
+        pi = wp.min(wp.max(pi, lo), hi)
+        vi = (pi - x[i]) / dt
+        if wp.length_sq(contact_n) > 0.0:
+            # the projection puts it back on the surface but gives it no outward speed (a vertex that
+            # a constraint pulled deep into a thin feature would otherwise be shot off): inelastic
+            vn = wp.dot(vi, contact_n)
+            vi = vi - (vn - wp.max(wp.dot(v_pred, contact_n), 0.0)) * contact_n
+        wp.atomic_add(ledger, 0, m[i] * (vi - v_pred))
+        v[i] = vi
+        x[i] = pi
+        p[i] = pi
+
+    return collide
+
+
+_COLLIDE: dict = {}
+
+
+def _cot(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.dot(a, b) / max(np.linalg.norm(np.cross(a, b)), 1e-12))
+
+
+def bending_quads(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """(E,4) vertex stencils (edge x0-x1, opposite x2 and x3) of the interior edges and their
+    isometric bending matrices Q (E,4,4) at rest (Bergou et al. 2006)."""
+    quads, qs = [], []
+    x = np.asarray(mesh.vertices, np.float64)
+    faces = np.asarray(mesh.faces)
+    for (f0, f1), (a, b) in zip(mesh.face_adjacency, mesh.face_adjacency_edges):
+        c = [v for v in faces[f0] if v not in (a, b)][0]
+        d = [v for v in faces[f1] if v not in (a, b)][0]
+        x0, x1, x2, x3 = x[a], x[b], x[c], x[d]
+        e0, e1, e2, e3, e4 = x1 - x0, x2 - x0, x3 - x0, x2 - x1, x3 - x1
+        c01, c02, c03, c04 = _cot(e0, e1), _cot(e0, e2), _cot(-e0, e3), _cot(-e0, e4)
+        k = np.array([c03 + c04, c01 + c02, -c01 - c03, -c02 - c04])  # sums to 0: K^T X = 0 when flat
+        area = 0.5 * (np.linalg.norm(np.cross(e0, e1)) + np.linalg.norm(np.cross(e0, e2)))
+        quads.append([a, b, c, d])
+        qs.append(3.0 / area * np.outer(k, k))
+    return np.array(quads, np.int32).reshape(-1, 4), np.array(qs).reshape(-1, 4, 4)
+
+
+def colour(constraints: np.ndarray, n_vertices: int) -> list[np.ndarray]:
+    """Greedy colouring: constraints of one colour share no vertex (so they can run in parallel)."""
+    used = [set() for _ in range(n_vertices)]
+    colours: list[list[int]] = []
+    for k, verts in enumerate(constraints):
+        taken = set().union(*(used[v] for v in verts))
+        c = 0
+        while c in taken:
+            c += 1
+        if c == len(colours):
+            colours.append([])
+        colours[c].append(k)
+        for v in verts:
+            used[v].add(c)
+    return [np.array(c, np.int32) for c in colours]
+
+
+def cloth_grid(size, spacing: float) -> trimesh.Trimesh:
+    """A rectangular cloth in the xy plane, centred on the origin, triangulated with alternating diagonals."""
+    nx, ny = (max(2, int(round(s / spacing)) + 1) for s in size)
+    xs, ys = np.linspace(-size[0] / 2, size[0] / 2, nx), np.linspace(-size[1] / 2, size[1] / 2, ny)
+    v = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+    v = np.column_stack([v, np.zeros(len(v))])
+    f = []
+    for i in range(nx - 1):
+        for j in range(ny - 1):
+            a, b, c, d = i * ny + j, (i + 1) * ny + j, (i + 1) * ny + j + 1, i * ny + j + 1
+            f += [[a, b, c], [a, c, d]] if (i + j) % 2 == 0 else [[a, b, d], [b, c, d]]
+    return trimesh.Trimesh(v, np.array(f), process=False)
+
+
+class PBDCloth:
+    """The cloths of a scene (one material) as one XPBD particle system on one device."""
+
+    name = "pbd"
+
+    def __init__(self, x, v, mass, faces, pinned, stretch_compliance: float, bend_compliance: float, radius: float,
+                 iterations: int, gravity, domain_lower, domain_upper, device: str, friction: float,
+                 mesh_id: int | None = None, plane_z: float | None = None, max_dt: float = 1.0e-3):
+        dev = device
+        self.device = dev
+        self.n = len(x)
+        f32 = lambda a: np.ascontiguousarray(a, np.float32)
+        self.x = wp.array(f32(x), dtype=wp.vec3, device=dev)
+        self.v = wp.array(f32(v), dtype=wp.vec3, device=dev)
+        self.p = wp.zeros(self.n, dtype=wp.vec3, device=dev)
+        inv = np.where(pinned, 0.0, 1.0 / np.asarray(mass, np.float64))
+        self.w = wp.array(f32(inv), dtype=float, device=dev)
+        self.mass = wp.array(f32(mass), dtype=float, device=dev)
+        self.total_mass = float(np.asarray(mass)[~np.asarray(pinned, bool)].sum())
+        mesh = trimesh.Trimesh(np.asarray(x), np.asarray(faces), process=False)
+        edges = np.asarray(mesh.edges_unique, np.int32)
+        self.edges = wp.array(edges, dtype=wp.vec2i, device=dev)
+        self.rest = wp.array(f32(np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)), dtype=float, device=dev)
+        self.lam_d = wp.zeros(len(edges), dtype=float, device=dev)
+        self.d_colours = [wp.array(c, dtype=int, device=dev) for c in colour(edges, self.n)]
+        quads, q = bending_quads(mesh)
+        self.n_bend = len(quads)
+        self.quads = wp.array(quads if len(quads) else np.zeros((1, 4), np.int32), dtype=wp.vec4i, device=dev)
+        self.q = wp.array(f32(q if len(q) else np.zeros((1, 4, 4))), dtype=wp.mat44, device=dev)
+        self.lam_b = wp.zeros(max(len(quads), 1), dtype=float, device=dev)
+        self.b_colours = [wp.array(c, dtype=int, device=dev) for c in colour(quads, self.n)] if len(quads) else []
+        self.alpha_s, self.alpha_b = float(stretch_compliance), float(bend_compliance)
+        self.radius = float(radius)
+        self.iterations = int(iterations)
+        self.max_dt = float(max_dt)
+        self.gravity = np.asarray(gravity, np.float64)
+        self.friction = float(friction)
+        self.lo = np.asarray(domain_lower, np.float64)
+        self.hi = np.asarray(domain_upper, np.float64)
+        self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
+        self.mesh_id = wp.uint64(mesh_id or 0)
+        self.plane_z = float(plane_z or 0.0)
+        if self.collider not in _COLLIDE:
+            _COLLIDE[self.collider] = _make_collide(self.collider)
+        self.k_collide = _COLLIDE[self.collider]
+        self.ledger = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3, device=dev)
+        self.ledger_total = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3d, device=dev)
+        self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+
+    @property
+    def effects(self) -> list[str]:
+        return ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else [])
+
+    def stable_dt(self, cfl: float, vmax: float) -> float:
+        # small steps: a vertex moves at most cfl x its collision radius a substep (no tunnelling),
+        # and at most max_dt (the stretch left by a fixed number of iterations grows with dt^2)
+        return min(cfl * self.radius / (vmax + 1e-3), self.max_dt)
+
+    def substep(self, dt: float) -> None:
+        dev = self.device
+        wp.launch(_predict, dim=self.n, inputs=[self.x, self.v, self.w, wp.vec3(*self.gravity.astype(np.float32)), dt,
+                                                self.p], device=dev)
+        self.lam_d.zero_()
+        self.lam_b.zero_()
+        a_s, a_b = self.alpha_s / (dt * dt), self.alpha_b / (dt * dt)
+        for _ in range(self.iterations):
+            for c in self.d_colours:
+                wp.launch(_distance, dim=len(c), inputs=[self.p, self.w, self.edges, self.rest, self.lam_d, a_s, c], device=dev)
+            for c in self.b_colours:
+                wp.launch(_bending, dim=len(c), inputs=[self.p, self.w, self.quads, self.q, self.lam_b, a_b, c], device=dev)
+        wp.launch(self.k_collide, dim=self.n,
+                  inputs=[self.x, self.p, self.v, self.w, self.mass, self.mesh_id, self.plane_z, self.radius, self.friction,
+                          dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.ledger],
+                  device=dev)
+        wp.launch(fold_ledger, dim=len(PBD_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+
+    def strain(self) -> np.ndarray:
+        """Per edge: current length / rest length - 1."""
+        x = self.x.numpy().astype(np.float64)
+        e = self.edges_np
+        return np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) / self.rest_np - 1.0
+
+    def ledger_numpy(self) -> dict:
+        led = self.ledger_total.numpy().astype(np.float64)
+        return {k: led[i] for k, i in PBD_LEDGER.items()}
