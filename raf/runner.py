@@ -196,7 +196,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     ci = world.coupling_impulses()
     if ci is not None:
         meta["coupling_net"] = ci["net_max_per_substep"]
-        meta["coupling_impulse_N_s"] = {"to_mpm": ci["to_mpm"].tolist(), "to_sph": ci["to_sph"].tolist()}
+        meta["coupling_impulse_N_s"] = {"to_mpm": ci["to_mpm"].tolist(), "to_particles": ci["to_particles"].tolist()}
     meta["timing"] = {"wall_s": wall, "sim_time_s": world.time, "steps": world.step_index, "substeps": world.substeps,
                       "wall_s_per_sim_s": wall / max(world.time, 1e-12),
                       "stages_s": {k: round(v, 4) for k, v in timer.totals.items()}}

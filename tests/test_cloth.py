@@ -121,3 +121,34 @@ def test_cloth_on_statue_drapes_and_the_ablation_falls_through(tmp_path):
     m, t, _ = run(tmp_path, "plane", "ablation=no_static_mesh")
     assert m["penetration"]["max_m"] > 0.05  # the scorer, against the real M_static, sees it inside the statue
     assert np.all(t.x[i][:, 2] < 0.03)
+
+
+def test_cloth_and_mpm_exchange_momentum_through_the_grid(compose_cfg):
+    """A cloth thrown down onto an elastic MPM block, no static world and no gravity: the grid
+    exchange's two sides cancel to float precision and the total momentum stays what it was."""
+    from omegaconf import OmegaConf, open_dict
+
+    from raf.config import DynamicAssetConfig
+
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]",
+                       "scene.duration=0.15", "scene.dynamic.block.transform.position=[0.0,0.0,0.15]"])
+    with open_dict(cfg):
+        cfg.scene.dynamic["sheet"] = OmegaConf.merge(OmegaConf.structured(DynamicAssetConfig), dict(
+            kind="cloth", solver="pbd", size=[0.12, 0.12, 0.0], transform={"position": [0.0, 0.0, 0.22]},
+            velocity=[0.0, 0.0, -1.5], material={"model": "xpbd_cloth", "areal_density": 2.0}))
+    w = World.build(cfg, log=quiet)
+    assert w.couplings[0] == "mpm_pbd_grid_exchange" and w.order == ["mpm", "pbd"]
+
+    def momentum():
+        _, v = w.particle_state()
+        return (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
+
+    p0 = momentum()
+    for _ in range(w.n_steps):
+        w.step()
+    ci = w.coupling_impulses()
+    exchanged = np.linalg.norm(ci["to_particles"])
+    assert exchanged > 0.2 * np.linalg.norm(p0)  # the block stopped a good part of the cloth's momentum
+    assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
+    # float32 velocities summed over ~1e3 particles and ~100 substeps: 1e-4 of the initial momentum
+    assert np.linalg.norm(momentum() - p0 - w.ledger()["domain_walls"]) < 1e-4 * np.linalg.norm(p0)

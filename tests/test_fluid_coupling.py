@@ -39,10 +39,10 @@ def test_coupling_conserves_momentum(compose_cfg):
     for _ in range(w.n_steps):
         w.step()
     ci = w.coupling_impulses()
-    exchanged = np.linalg.norm(ci["to_sph"])
+    exchanged = np.linalg.norm(ci["to_particles"])
     assert exchanged > 1e-3  # they did collide: the sauce lost momentum to the donut
     # Newton's third law through the grid: what the SPH side gains the MPM side loses
-    assert np.linalg.norm(ci["to_mpm"] + ci["to_sph"]) < 1e-6 * exchanged
+    assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
     assert ci["net_max_per_substep"] < 1e-6 * exchanged
     led = w.ledger()
     assert not led["domain_walls"].any()  # no external contact at all
@@ -170,7 +170,7 @@ def test_solver_order_is_configurable(compose_cfg):
         w.step()
     mtot = w.particles.mass.sum()
     err = np.linalg.norm(total_momentum(w) - p0 - mtot * np.array([0, 0, -G]) * w.time)
-    assert err / (mtot * G * w.time) < 1e-5 and np.linalg.norm(w.coupling_impulses()["to_sph"]) > 1e-3
+    assert err / (mtot * G * w.time) < 1e-5 and np.linalg.norm(w.coupling_impulses()["to_particles"]) > 1e-3
     from raf.config import validate
 
     with pytest.raises(ConfigError, match=r"scene.solver_order: \['mpm'\] leaves out \['sph'\]"):

@@ -83,5 +83,5 @@ def test_fluid_much_lighter_or_denser_than_the_soft_body(compose_cfg, density):
     x, v = w.particle_state()
     assert np.isfinite(x).all() and np.isfinite(v).all()
     ci = w.coupling_impulses()
-    assert np.linalg.norm(ci["to_sph"]) > 0  # they met
-    assert ci["net_max_per_substep"] < 1e-6 * max(np.linalg.norm(ci["to_sph"]), 1e-12)
+    assert np.linalg.norm(ci["to_particles"]) > 0  # they met
+    assert ci["net_max_per_substep"] < 1e-6 * max(np.linalg.norm(ci["to_particles"]), 1e-12)

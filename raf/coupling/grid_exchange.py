@@ -1,4 +1,4 @@
-"""Grid-mediated momentum exchange between MPM and Lagrangian particles (SPH; later PBD).
+"""Grid-mediated momentum exchange between MPM and Lagrangian particles (SPH fluid, PBD cloth).
 
 Paper supplement S6.3, with the correction the fluids issue asks for. Each substep, after the
 MPM grid update and before G2P, the external particles i are splatted onto the MPM grid with the
@@ -26,9 +26,10 @@ def _inside(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
 
 
 @wp.kernel
-def _splat_external(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, origin: wp.vec3, inv_dx: float,
-                    ext_m: wp.array3d(dtype=float), ext_mv: wp.array3d(dtype=wp.vec3)):
+def _splat_external(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float), origin: wp.vec3,
+                    inv_dx: float, ext_m: wp.array3d(dtype=float), ext_mv: wp.array3d(dtype=wp.vec3)):
     p = wp.tid()
+    m = mass[p]
     base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
     if not _inside(base, ext_m.shape[0], ext_m.shape[1], ext_m.shape[2]):
         return
@@ -57,9 +58,10 @@ def _exchange(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=wp.vec3)
 
 
 @wp.kernel
-def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), m: float, origin: wp.vec3, inv_dx: float,
-              dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
+def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float), origin: wp.vec3,
+              inv_dx: float, dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
     p = wp.tid()
+    m = mass[p]
     base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
     if not _inside(base, dv_per_mass.shape[0], dv_per_mass.shape[1], dv_per_mass.shape[2]):
         return
@@ -85,12 +87,13 @@ def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d), net_ma
 
 
 class GridExchange:
-    """MPM <-> SPH coupling through the MPM grid (built only when a scene has both)."""
+    """MPM <-> Lagrangian particles (SPH fluid, PBD cloth) through the MPM grid, built only when a
+    scene has MPM and at least one of them. ``external``: objects with x, v, a per-particle ``mass``
+    array and ``n_active``; all of them are splatted together, so they also exchange momentum with
+    each other where they share nodes with MPM material."""
 
-    name = "mpm_sph_grid_exchange"
-
-    def __init__(self, mpm, sph, iterations: int = 1):
-        self.mpm, self.sph = mpm, sph
+    def __init__(self, mpm, external: list, iterations: int = 1):
+        self.mpm, self.external = mpm, list(external)
         self.iterations = int(iterations)
         dev = mpm.device
         self.ext_m = wp.zeros(mpm.shape, dtype=float, device=dev)
@@ -100,9 +103,13 @@ class GridExchange:
         self.total = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.net_max = wp.zeros(1, dtype=wp.float64, device=dev)
 
+    @property
+    def name(self) -> str:
+        return "mpm_" + "_".join(e.name for e in self.external) + "_grid_exchange"
+
     def __call__(self) -> None:
         """Run between the MPM grid update and G2P (MPMSolver.substep's after_grid hook)."""
-        mpm, sph, dev = self.mpm, self.sph, self.mpm.device
+        mpm, dev = self.mpm, self.mpm.device
         o = wp.vec3(*mpm.origin.astype(np.float32))
         # each pass conserves momentum exactly; repeating it (Gauss-Seidel) drives the particles'
         # velocities to their nodes' common velocity, which one pass reaches only on average
@@ -110,15 +117,17 @@ class GridExchange:
             self._splat(o)
             wp.launch(_exchange, dim=mpm.shape, inputs=[mpm.grid_m, mpm.grid_v, self.ext_m, self.ext_mv, self.dv,
                                                          self.ledger], device=dev)
-            wp.launch(_feedback, dim=sph.n_active, inputs=[sph.x, sph.v, sph.m, o, mpm.inv_dx, self.dv, self.ledger],
-                      device=dev)
+            for e in self.external:
+                wp.launch(_feedback, dim=e.n_active, inputs=[e.x, e.v, e.mass, o, mpm.inv_dx, self.dv, self.ledger],
+                          device=dev)
         wp.launch(_fold, dim=1, inputs=[self.ledger, self.total, self.net_max], device=dev)
 
     def _splat(self, o) -> None:
         self.ext_m.zero_()
         self.ext_mv.zero_()
-        wp.launch(_splat_external, dim=self.sph.n_active,
-                  inputs=[self.sph.x, self.sph.v, self.sph.m, o, self.mpm.inv_dx, self.ext_m, self.ext_mv], device=self.mpm.device)
+        for e in self.external:
+            wp.launch(_splat_external, dim=e.n_active, inputs=[e.x, e.v, e.mass, o, self.mpm.inv_dx, self.ext_m,
+                                                               self.ext_mv], device=self.mpm.device)
 
     def residual(self) -> float:
         """Momentum still to exchange now, sum_g |m_g M_g / (m_g + M_g) (v_g - P_g / M_g)| (N s): zero
@@ -132,4 +141,4 @@ class GridExchange:
 
     def impulses(self) -> dict:
         t = self.total.numpy().astype(np.float64)
-        return {"to_mpm": t[0], "to_sph": t[1], "net_max_per_substep": float(self.net_max.numpy()[0])}
+        return {"to_mpm": t[0], "to_particles": t[1], "net_max_per_substep": float(self.net_max.numpy()[0])}

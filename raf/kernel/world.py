@@ -319,7 +319,6 @@ class World:
             self.couplings += [f"body_sdf_impulse_{n}" for n in self.solvers]
             if "sph" in self.solvers:
                 sph = self.solvers["sph"]
-                self._sph_mass = wp.full(sph.n, sph.m, dtype=float, device=self.device)
                 # boundary particles in each body's frame, on a lattice of the fluid spacing, to 2 s deep
                 local = []
                 for b in self.bodies.bodies:
@@ -329,8 +328,9 @@ class World:
                 log(f"[kernel] sph: {sum(map(len, local))} boundary particles on bodies")
         self.order = [name for name in sc.solver_order if name in self.solvers or (name == "rigid" and self.rigid)]
         self.coupling = None
-        if "mpm" in self.solvers and "sph" in self.solvers and cfg.ablation.coupling:
-            self.coupling = GridExchange(self.solvers["mpm"], self.solvers["sph"], cfg.accuracy.coupling_iterations)
+        external = [self.solvers[n] for n in ("sph", "pbd") if n in self.solvers]
+        if "mpm" in self.solvers and external and cfg.ablation.coupling:
+            self.coupling = GridExchange(self.solvers["mpm"], external, cfg.accuracy.coupling_iterations)
             self.couplings.insert(0, self.coupling.name)
         for a in ps.assets:
             if a.cache is not None:
@@ -423,7 +423,7 @@ class World:
                         elif name == "sph":
                             sph.substep(dt)
                             if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
-                                bodies.particles(sph.x, sph.v, self._sph_mass, sph.n_active, 0.5 * sph.s,
+                                bodies.particles(sph.x, sph.v, sph.mass, sph.n_active, 0.5 * sph.s,
                                                  0.25 * sph.s, 0.5 * sph.s, contact, sph.softness)
                 if rigid is not None:
                     rigid.reaction(bodies)  # what the particles did to the bodies, for the next rigid step

@@ -270,6 +270,10 @@ class PBDCloth:
         self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
 
     @property
+    def n_active(self) -> int:
+        return self.n
+
+    @property
     def effects(self) -> list[str]:
         return ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else [])
 

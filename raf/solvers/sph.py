@@ -362,6 +362,7 @@ class SPHSolver:
         self.h = 2.0 * self.s
         self.rho0 = float(rho0)
         self.m = self.rho0 * self.s**3
+        self.mass = wp.full(self.n, self.m, dtype=float, device=device)  # per particle, for the couplings
         self.mu = float(viscosity)
         self.tension = float(surface_tension)
         self.c = float(speed_of_sound)
