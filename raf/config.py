@@ -19,7 +19,7 @@ from raf.errors import ConfigError
 MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
 PBD_MODELS = ("xpbd_cloth",)
-DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth")
+DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth", "mesh")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
 BODY_KINDS = ("kinematic", "rigid")
 BODY_SHAPES = ("box", "sphere", "mesh")
@@ -59,13 +59,14 @@ class TransformConfig:
 @dataclass
 class DynamicAssetConfig:
     kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles;
-    # cloth: a sheet of size[0] x size[1] (in its xy plane before the transform), or the surface mesh at source
+    # cloth: a sheet of size[0] x size[1] (in its xy plane before the transform), or the surface mesh at source;
+    # mesh: a soft body from the watertight mesh file at source (MPM), its template skinned back per frame
     shape: str = "box"  # fluid: box (size) or sphere (radius) at t = 0, or nozzle (rate, velocity, start, pour_duration)
     radius: float = 0.05  # fluid sphere radius, m
     rate: float = 0.0  # nozzle: volume poured per second, m^3/s (the disc area is rate / |velocity|)
     start: float = 0.0  # nozzle: when it opens, s
     pour_duration: float = 0.0  # nozzle: how long it pours, s
-    source: str = ""  # gaussians: a .ply path or "synthetic:<name>"
+    source: str = ""  # gaussians: a .ply path or "synthetic:<name>"; mesh / cloth: a mesh file
     size: List[float] = _v3(0.1, 0.1, 0.1)  # box extents, m
     transform: TransformConfig = field(default_factory=TransformConfig)
     velocity: List[float] = _v3()  # initial velocity (a nozzle's exit velocity), m/s
@@ -275,6 +276,8 @@ def validate(cfg) -> None:
             _check_source(f"{key}.source", a.source)
         if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
             raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
+        if a.kind == "mesh" and not (a.source and resolve_path(a.source).is_file()):
+            raise ConfigError(f"{key}.source: mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
         if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
             raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
         if a.rest_covariance not in ("nearest", "isotropic"):

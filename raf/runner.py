@@ -122,6 +122,14 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     # what is displayed where each evaluated Gaussian should be is the splat
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
+        meshes = {}  # deforming meshes: a cloth's vertices are its particles; a soft body's are skinned
+        with timer("recoupling"):
+            for a in ps.assets:
+                if a.kind == "cloth":
+                    meshes[a.name] = (x[a.slice], world.cloth_faces[a.name])
+                elif a.name in world.skins:
+                    sk = world.skins[a.name]
+                    meshes[a.name] = (sk.skin(x[a.slice]).astype(np.float32), sk.faces)
         with timer("export"):
             for name, g in displays.items():
                 if out.export_ply:
@@ -134,14 +142,15 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
                 write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x[act], v[act], ps.asset_id[act],
                                     radius[act])
-            for a in ps.assets:  # a cloth's particles are the vertices of its mesh
-                if a.kind == "cloth" and out.export_ply:
-                    _save_mesh(trimesh.Trimesh(x[a.slice], world.cloth_faces[a.name], process=False),
-                               frames_dir / f"{a.name}_{step:0{digits}d}.ply")
+            for name, (verts, faces) in meshes.items():
+                if out.export_ply:
+                    _save_mesh(trimesh.Trimesh(verts, faces, process=False), frames_dir / f"{name}_{step:0{digits}d}.ply")
+                if usd is not None:
+                    usd.deforming_mesh(name, step, verts, faces)
             if usd is not None:
                 for a in ps.assets:
-                    if a.kind == "cloth":
-                        usd.cloth(a.name, step, x[a.slice], world.cloth_faces[a.name])
+                    if a.kind in ("cloth", "mesh"):
+                        continue
                     elif a.kind == "fluid":
                         usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
@@ -163,10 +172,10 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             for ai, a in enumerate(ps.assets):
                 if a.kind == "fluid":  # a fluid's particles are its visual form
                     rec.fluid(a.name, x[a.slice][act[a.slice]], 0.5 * a.spacing)
-                elif a.kind == "cloth":
-                    rec.cloth(a.name, x[a.slice], world.cloth_faces[a.name])
                 elif out.log_particles:
                     rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
+            for name, (verts, faces) in meshes.items():
+                rec.deforming_mesh(name, verts, faces)
             m = ps.mass.astype(np.float64)
             pm = (m[:, None] * v).sum(0)
             p0 = pm if p0 is None else p0

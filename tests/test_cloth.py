@@ -116,7 +116,7 @@ def test_cloth_on_statue_drapes_and_the_ablation_falls_through(tmp_path):
     from pxr import Usd
 
     stage = Usd.Stage.Open(str(run_dir / "scene.usdc"))
-    assert stage.GetPrimAtPath("/World/Cloth/cloth").IsValid()
+    assert stage.GetPrimAtPath("/World/Meshes/cloth").IsValid()
     # no_static_mesh: the statue is not there for the cloth; it lands flat on the ideal plane
     m, t, _ = run(tmp_path, "plane", "ablation=no_static_mesh")
     assert m["penetration"]["max_m"] > 0.05  # the scorer, against the real M_static, sees it inside the statue

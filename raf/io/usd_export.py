@@ -152,12 +152,12 @@ class UsdSceneWriter:
         pts.CreateWidthsAttr().Set(self.Vt.FloatArray.FromNumpy(np.full(len(x), width, np.float32)), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
 
-    def cloth(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray) -> None:
-        """A cloth as one mesh with time-sampled points (topology written once)."""
-        key = ("cloth", name)
+    def deforming_mesh(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """A cloth or skinned soft body as one mesh with time-sampled points (topology written once)."""
+        key = ("mesh", name)
         m = self._prims.get(key)
         if m is None:
-            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Cloth/{name}")
+            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Meshes/{name}")
             m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
             m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(np.asarray(faces, np.int32).ravel()))
             m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)

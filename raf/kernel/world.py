@@ -22,6 +22,7 @@ import trimesh
 import warp as wp
 
 from raf.abstraction.emitters import make_nozzle, schedule
+from raf.abstraction.meshes import bind_skin, particles_in_mesh
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
 from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh
@@ -79,6 +80,7 @@ class World:
         self.gravity_impulse = np.zeros(3)
         self.nozzles: dict = {}
         self.cloth_faces: dict = {}  # cloth asset -> (F,3) faces over its own vertices
+        self.skins: dict = {}  # mesh soft body -> SkinBinding (template vertices from its particles)
         self.bodies: BodyColliders | None = None
         self.rigid: RigidBodies | None = None  # Newton, when a scene has dynamic rigid bodies
 
@@ -135,6 +137,14 @@ class World:
                     x = fluid_block(pos - half, pos + half, sp, sc.domain_lower)
                 vtot = len(x) * sp**3
                 cache_fn = None
+            elif a.kind == "mesh":  # a virtual mesh soft body: particles inside, the template skinned back
+                template = read_mesh(resolve_path(a.source))
+                template.apply_scale(a.transform.scale)
+                template.apply_transform(np.block([[rot, pos[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
+                x, vtot = particles_in_mesh(template, acc.dx, r_min, cfg.seed + i, self.device,
+                                            f"scene.dynamic.{name}.source ({a.source})")
+                self.skins[name] = bind_skin(template, x, a.binding_neighbors)
+                cache_fn = None
             elif a.kind == "cloth":  # its vertices are its particles; the mesh rides along for output
                 sp = acc.cloth_spacing_dx * acc.dx
                 if a.source:
@@ -158,6 +168,7 @@ class World:
             asset = self.particles.add(name, a.kind, a.solver, mat, x, v0, vtot, cache_fn)
             log(f"[abstraction] {name}: {asset.count} particles (V_total = {vtot:.4g} m^3, spacing {asset.spacing * 1e3:.2f} mm)"
                 + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else "")
+                + (f", {len(self.skins[name].rest_vertices)} template vertices skinned" if name in self.skins else "")
                 + (f", poured by a nozzle of radius {self.nozzles[name].radius * 1e3:.1f} mm in {len(self.nozzles[name].times)} "
                    f"layers of {len(self.nozzles[name].layer)} at {self.nozzles[name].rate:.4g} m^3/s" if name in self.nozzles else ""))
 

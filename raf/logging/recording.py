@@ -6,7 +6,8 @@ Entity layout:
   /world/particles/<name>       Points3D per output frame (physics particles; toggle in the viewer)
   /world/fluids/<name>          Points3D per output frame (fluid particles are the fluid's visual form)
   /world/bodies/<name>          Mesh3D in the body frame (static) moved by a Transform3D per output frame
-  /world/cloth/<name>           Mesh3D per output frame (a cloth's vertices are its particles)
+  /world/meshes/<name>          Mesh3D per output frame: a cloth (its vertices are its particles) or a
+                                skinned mesh soft body
   /metrics/<name>               Scalars per kernel step
 Timelines: ``step`` (kernel step index) and ``sim_time`` (simulated seconds).
 Quaternions are converted from RAF's wxyz to Rerun's xyzw here and nowhere else.
@@ -66,14 +67,14 @@ class Recorder:
             vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
             vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[200, 160, 90, 255]), static=True)
 
-    def cloth(self, name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
-        """A cloth's deformed mesh (its particles are its vertices), per output frame."""
+    def deforming_mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """A cloth's or a skinned soft body's mesh, per output frame."""
         if not self.enabled:
             return
         import trimesh
 
         mesh = trimesh.Trimesh(vertices, faces, process=False)
-        self.rec.log(f"world/cloth/{name}", self.rr.Mesh3D(
+        self.rec.log(f"world/meshes/{name}", self.rr.Mesh3D(
             vertex_positions=np.asarray(vertices, np.float32), triangle_indices=np.asarray(faces, np.uint32),
             vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[90, 120, 200, 255]))
 
