@@ -30,6 +30,7 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.recoupling.gaussians import GaussianRecoupler
+from raf.bodies.articulated import KinematicArm, RobotLink
 from raf.bodies.kinematic import KinematicBody, kinematic_body, rigid_body
 from raf.bodies.rigid import RigidBodies
 from raf.coupling.body_contact import BodyColliders
@@ -182,12 +183,24 @@ class World:
 
     def _build_bodies(self, cfg, log):
         sc = cfg.scene
-        bodies = [kinematic_body(name, f"scene.bodies.{name}", b) if b.kind == "kinematic"
-                  else rigid_body(name, f"scene.bodies.{name}", b, sc.contact) for name, b in sc.bodies.items()]
+        bodies = []
+        for name, b in sc.bodies.items():
+            key = f"scene.bodies.{name}"
+            if b.kind == "kinematic":
+                bodies.append(kinematic_body(name, key, b))
+            elif b.kind == "rigid":
+                bodies.append(rigid_body(name, key, b, sc.contact))
+            else:  # robot: one kinematic body per link, posed by the robot's forward kinematics
+                arm = KinematicArm(name, key, b)
+                bodies += arm.bodies()
+                log(f"[abstraction] robot {name}: {len(arm.links)} links with collision meshes, {arm.n_dof} joints, "
+                    f"{len(arm.times)} joint keyframes")
         if not bodies:
             return
         self.bodies = BodyColliders(bodies, self.device)
         for b in bodies:
+            if isinstance(b, RobotLink):
+                continue
             if isinstance(b, KinematicBody):
                 log(f"[abstraction] body {b.name}: kinematic, {len(b.mesh.faces)} triangles, "
                     f"{len(b.times)} keyframes over {b.times[0]:.3g}-{b.times[-1]:.3g} s")

@@ -1,0 +1,158 @@
+"""Kinematically driven robots: a URDF (e.g. the Franka Emika Panda that pybullet ships) whose
+joints follow keyframes, each link a kinematic body (a one-way collider for rigid bodies,
+particles and cloth).
+
+Newton imports the URDF and evaluates the forward kinematics (``newton.eval_fk``) of the joint
+state q(t), interpolated linearly between joint-space keyframes, with q'(t) the segment's slope,
+so every link gets its pose and its exact rigid velocity. A link collides as the convex hull of
+its URDF collision meshes (watertight, as the SDF queries of the particle contacts need; the
+Panda's collision meshes are near-convex already).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import trimesh
+import warp as wp
+
+from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from raf.bodies.kinematic import KinematicBody
+from raf.errors import ConfigError
+
+COLLIDE_FLAG = 2  # Newton's ShapeFlags.COLLIDE_SHAPES
+
+
+def resolve_urdf(path: str, key: str) -> Path:
+    """``pybullet:<relative path>`` (in pybullet_data) or a file path."""
+    from raf.config import resolve_path
+
+    if path.startswith("pybullet:"):
+        try:
+            import pybullet_data
+        except ImportError as exc:
+            raise ConfigError(f"{key}: '{path}' needs pybullet (pip install -e '.[robots]')") from exc
+        p = Path(pybullet_data.getDataPath()) / path.split(":", 1)[1]
+    else:
+        p = resolve_path(path)
+    if not p.is_file():
+        raise ConfigError(f"{key}: URDF '{path}' not found (resolved to {p})")
+    return p
+
+
+def _patched_urdf(p: Path) -> str:
+    # "package://<dir>/..." relative to the URDF's own folder, which Newton cannot resolve alone
+    text = p.read_text()
+    for pkg in {seg.split("/", 1)[0] for seg in text.split("package://")[1:]}:
+        text = text.replace(f"package://{pkg}/", f"{p.parent / pkg}/")
+    fd, name = tempfile.mkstemp(suffix=".urdf", prefix="raf_")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    return name
+
+
+class KinematicArm:
+    def __init__(self, name: str, key: str, cfg):
+        import newton
+
+        self.newton = newton
+        self.name = name
+        urdf = resolve_urdf(cfg.path, f"{key}.path")
+        patched = _patched_urdf(urdf)
+        try:
+            b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, 0.0))
+            rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
+            w, x, y, z = matrix_to_quat_wxyz(rot)
+            base = wp.transform(wp.vec3(*map(float, cfg.transform.position)), wp.quat(float(x), float(y), float(z), float(w)))
+            b.add_urdf(patched, xform=base, floating=False, enable_self_collisions=False)
+        finally:
+            os.unlink(patched)
+        self.model = b.finalize(device="cpu")  # FK of a dozen links: the host is fastest
+        self.state = self.model.state()
+        self.n_dof = self.model.joint_dof_count
+        frames = cfg.joint_keyframes
+        if not frames:
+            raise ConfigError(f"{key}.joint_keyframes: a robot needs at least one keyframe (t, q)")
+        self.times = np.array([float(k.t) for k in frames])
+        if np.any(np.diff(self.times) <= 0):
+            raise ConfigError(f"{key}.joint_keyframes: times {self.times.tolist()} must increase strictly")
+        q = [list(k.q) for k in frames]
+        bad = [i for i, qi in enumerate(q) if len(qi) != self.n_dof]
+        if bad:
+            raise ConfigError(f"{key}.joint_keyframes[{bad[0]}].q: {len(q[bad[0]])} values; {urdf.name} has "
+                              f"{self.n_dof} joint coordinates")
+        self.q = np.array(q, np.float64)
+        lo, hi = self.model.joint_limit_lower.numpy(), self.model.joint_limit_upper.numpy()
+        out = np.argwhere((self.q < lo - 1e-6) | (self.q > hi + 1e-6))
+        if len(out):
+            k, j = out[0]
+            raise ConfigError(f"{key}.joint_keyframes[{k}].q[{j}] = {self.q[k, j]:.4g} is outside the joint's limits "
+                              f"[{lo[j]:.4g}, {hi[j]:.4g}]")
+        self.labels = list(b.body_label)
+        self.com = self.model.body_com.numpy().astype(np.float64)
+        shape_body = np.asarray(b.shape_body)
+        flags = np.asarray(b.shape_flags)
+        self.links = []  # (Newton body index, link name, convex hull in the link frame)
+        for bi, label in enumerate(self.labels):
+            pts = []
+            for si in np.flatnonzero((shape_body == bi) & ((flags & COLLIDE_FLAG) != 0)):
+                src = b.shape_source[si]
+                if src is None:
+                    continue
+                tf = b.shape_transform[si]
+                r = quat_wxyz_to_matrix(np.array([tf.q[3], tf.q[0], tf.q[1], tf.q[2]]))
+                v = np.asarray(src.vertices, np.float64) * np.asarray(b.shape_scale[si], np.float64)
+                pts.append(v @ r.T + np.array([tf.p[0], tf.p[1], tf.p[2]]))
+            if pts:
+                self.links.append((bi, label.split("/")[-1], trimesh.convex.convex_hull(np.concatenate(pts))))
+        self._cache: dict = {}
+
+    def _fk(self, t: float):
+        # every link asks for the pose at t_next and the velocity at t each substep: keep both
+        if t in self._cache:
+            return self._cache[t]
+        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 1))
+        if k >= len(self.times) - 1 or t < self.times[0]:
+            q, qd = self.q[k], np.zeros(self.n_dof)
+        else:
+            s = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+            q = (1 - s) * self.q[k] + s * self.q[k + 1]
+            qd = (self.q[k + 1] - self.q[k]) / (self.times[k + 1] - self.times[k])
+        self.model.joint_q.assign(q.astype(np.float32))
+        self.model.joint_qd.assign(qd.astype(np.float32))
+        self.newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
+        if len(self._cache) > 4:
+            self._cache.clear()
+        self._cache[t] = (self.state.body_q.numpy().astype(np.float64), self.state.body_qd.numpy().astype(np.float64))
+        return self._cache[t]
+
+    def link_pose(self, bi: int, t: float):
+        q = self._fk(t)[0][bi]
+        return quat_wxyz_to_matrix(q[[6, 3, 4, 5]]), q[:3]
+
+    def link_velocity(self, bi: int, t: float):
+        body_q, body_qd = self._fk(t)
+        r = quat_wxyz_to_matrix(body_q[bi][[6, 3, 4, 5]])
+        w = body_qd[bi][3:]
+        return body_qd[bi][:3] - np.cross(w, r @ self.com[bi]), w  # Newton's linear velocity is the COM's
+
+    def bodies(self) -> list:
+        return [RobotLink(f"{self.name}/{label}", hull, self.times, np.zeros((len(self.times), 3)),
+                          np.tile(np.eye(3), (len(self.times), 1, 1)), self, bi) for bi, label, hull in self.links]
+
+
+class RobotLink(KinematicBody):
+    """One link of a kinematic robot: a kinematic body whose pose comes from the robot's FK."""
+
+    def __init__(self, name, mesh, times, positions, rotations, arm: KinematicArm, index: int):
+        super().__init__(name, mesh, times, positions, rotations)
+        self.arm, self.index = arm, index
+
+    def pose(self, t: float):
+        return self.arm.link_pose(self.index, t)
+
+    def velocity(self, t: float):
+        return self.arm.link_velocity(self.index, t)
