@@ -156,3 +156,24 @@ def test_fruits_come_to_rest_in_the_captured_basket(tmp_path):
     t = _run_scene(tmp_path, "plane", "ablation=no_static_mesh", "~scene.bodies.lemon", "~scene.bodies.pear")
     radii = np.array([0.035, 0.04, 0.022, 0.025])
     assert np.allclose(np.array(t.body_pos[-1])[:, 2], radii, atol=2e-3)
+
+
+@pytest.mark.parametrize("speed", [10.0, 30.0])
+def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
+    """Hard case: a 4 cm ball at 10 and 30 m/s against a 6 mm static wall, default accuracy. The CFL
+    bound on the ball's size sets the substep (it moves 8 mm a substep), and Newton's contact margin
+    catches it: it ends on the near side, in front of the wall's face."""
+    from raf.config import StaticSourceConfig, TransformConfig
+
+    cfg = compose_cfg(["scene=block_drop", "~scene.dynamic.block", "~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]",
+                       "scene.fps=50", "scene.duration=0.1"])
+    with open_dict(cfg):
+        cfg.scene.static["wall"] = StaticSourceConfig(kind="box", size=[0.006, 0.3, 0.4],
+                                                      transform=TransformConfig(position=[0.1, 0.0, 0.15]))
+        cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="rigid", shape="sphere", radius=0.02, transform={"position": [-0.1, 0, 0.15]}, velocity=[speed, 0, 0]))}
+    w = World.build(cfg, log=quiet)
+    for _ in range(w.n_steps):
+        w.step()
+        x = w.rigid.frames()[1][0][0]
+        assert x < 0.097 - 0.02 + 2e-3  # never past the wall's near face (minus its radius, 2 mm margin)

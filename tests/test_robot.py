@@ -75,3 +75,33 @@ def test_arm_pushes_the_cube_across_the_table(compose_cfg):
     assert np.all(np.abs(np.array(z) - (table_top + 0.025)) < 2e-3)
     # and never inside a link of the gripper or arm by more than 3 mm (XPBD contact is soft by a margin)
     assert worst < 3e-3
+
+
+@pytest.mark.slow
+def test_arm_pressing_the_cube_into_the_table_stays_stable(compose_cfg):
+    """Hard case: the kinematic tool is driven 14 mm into the top of the cube that lies on the
+    table (an infinite-mass body squeezing a rigid one against a static one: no solution exists),
+    held there, then lifted. The run stays finite; the cube is not shot away (speed < 0.5 m/s),
+    sinks into the table by less than the imposed 14 mm (XPBD shares the overlap between the two
+    contacts: measured 8 mm) and is back at its resting height within 2 mm once the arm has lifted."""
+    from omegaconf import open_dict
+
+    from raf.bodies.articulated import tool_keyframes
+    from raf.config import JointKeyframeConfig
+
+    cfg = compose_cfg(["scene=robot_arm_cube", "accuracy=draft", "scene.duration=1.3"])
+    a = arm([{"t": 0.0, "q": READY}], base=(-0.35, 0.0, 0.014))
+    frames = tool_keyframes(a, "panda/panda_grasptarget",  # starts above the cube
+                            [(0.0, [0.105, 0.0, 0.15]), (0.4, [0.105, 0.0, 0.05]), (0.8, [0.105, 0.0, 0.05]),
+                             (1.1, [0.105, 0.0, 0.15])], READY)
+    with open_dict(cfg):
+        cfg.scene.bodies.panda.joint_keyframes = [JointKeyframeConfig(t=t, q=q) for t, q in frames]
+    w = World.build(cfg, log=lambda *a: None)
+    ci = [b.name for b in w.bodies.bodies].index("cube")
+    rest = 0.039
+    for _ in range(w.n_steps):
+        w.step()
+        _, pos, vel, _ = w.rigid.frames()
+        assert np.isfinite(pos).all() and np.linalg.norm(vel[ci]) < 0.5
+        assert rest - 0.014 < pos[ci][2] < rest + 5e-3
+    assert abs(w.rigid.frames()[1][ci][2] - rest) < 2e-3

@@ -156,3 +156,36 @@ class RobotLink(KinematicBody):
 
     def velocity(self, t: float):
         return self.arm.link_velocity(self.index, t)
+
+
+def tool_keyframes(arm: KinematicArm, tool_link: str, targets, q_start) -> list[tuple[float, list[float]]]:
+    """Joint keyframes that put ``tool_link`` at each (t, position) target pointing straight down
+    (its z axis along -z, its x axis in the xz plane), by least squares on the arm's forward
+    kinematics, each solve starting from, and kept near, the previous keyframe (the Panda is
+    redundant). The finger coordinates keep the values of ``q_start``."""
+    from scipy.optimize import least_squares
+
+    tool = arm.labels.index(tool_link)
+    n = 7 if arm.n_dof > 7 else arm.n_dof
+    lo, hi = arm.model.joint_limit_lower.numpy()[:n], arm.model.joint_limit_upper.numpy()[:n]
+    rest = list(q_start[n:])
+    saved = arm.q, arm.times
+
+    def pose(qa):
+        arm.q, arm.times = np.array([list(qa) + rest]), np.array([0.0])
+        arm._cache.clear()
+        return arm.link_pose(tool, 0.0)
+
+    frames, q = [], np.array(q_start[:n], np.float64)
+    try:
+        for t, target in targets:
+            def residual(qa, q_prev=q.copy(), target=np.asarray(target, float)):
+                r, p = pose(qa)
+                return np.concatenate([p - target, 0.3 * (r[:, 2] - [0, 0, -1]), 0.3 * r[1, 0:1], 0.01 * (qa - q_prev)])
+
+            q = least_squares(residual, q, bounds=(lo, hi), diff_step=1e-4).x  # the FK runs in float32
+            frames.append((round(float(t), 3), list(map(float, q)) + rest))
+    finally:
+        arm.q, arm.times = saved
+        arm._cache.clear()
+    return frames
