@@ -152,3 +152,39 @@ def test_cloth_and_mpm_exchange_momentum_through_the_grid(compose_cfg):
     assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
     # float32 velocities summed over ~1e3 particles and ~100 substeps: 1e-4 of the initial momentum
     assert np.linalg.norm(momentum() - p0 - w.ledger()["domain_walls"]) < 1e-4 * np.linalg.norm(p0)
+
+
+def test_rigid_ball_is_caught_by_a_cloth_hammock(compose_cfg):
+    """Two-way rigid-cloth coupling by position correction: a 295 g ball dropped into a light cloth
+    (44 g) pinned at its four corners. Inside the XPBD iterations the vertices are pushed out of the
+    ball and the ball back by its inverse-mass share, and it takes that as its reaction, so the cloth
+    catches it and throws it back up (the nearly inextensible cloth is an undamped trampoline):
+    it never gets through the cloth or near the floor, and each rebound is lower than the last.
+    Without the reaction the ball fell straight through to the floor (measured before it existed)."""
+    from omegaconf import OmegaConf, open_dict
+
+    from raf.config import BodyConfig
+
+    corners = [[sx * 0.15, sy * 0.15, 0.3] for sx in (-1, 1) for sy in (-1, 1)]
+    cfg = cloth_cfg(compose_cfg, ["accuracy=draft", "scene.dynamic.cloth.size=[0.3,0.3,0.0]",
+                                  "scene.dynamic.cloth.transform.position=[0.0,0.0,0.3]",
+                                  "scene.dynamic.cloth.transform.rotation_deg=[0.0,0.0,0.0]",
+                                  "scene.dynamic.cloth.material.areal_density=0.5",
+                                  f"scene.dynamic.cloth.pin_points={corners}", "scene.dynamic.cloth.pin_radius=0.01",
+                                  "scene.duration=1.2"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="rigid", shape="sphere", radius=0.04, density=1100.0, transform={"position": [0.0, 0.0, 0.4]}))}
+    w = World.build(cfg, log=quiet)
+    assert w.order == ["rigid", "pbd"] and "body_position_correction_pbd" in w.couplings
+    z = []
+    for _ in range(w.n_steps):
+        w.step()
+        _, pos, _, _ = w.rigid.frames()
+        x = w.solvers["pbd"].x.numpy()
+        z.append(pos[0][2])
+        assert pos[0][2] > 0.15  # caught well above the floor (the ball's bottom would be at 0.04 on it)
+        assert pos[0][2] - 0.04 > x[:, 2].min() - 0.01  # on the cloth, not through it
+    z = np.array(z)
+    apex = [z[i] for i in range(1, len(z) - 1) if z[i] >= z[i - 1] and z[i] > z[i + 1]]
+    assert len(apex) >= 2 and np.all(np.diff(apex) < 0) and apex[0] < 0.4

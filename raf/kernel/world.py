@@ -340,7 +340,14 @@ class World:
         if self.rigid is not None:
             self.effects.append("rigid_bodies")
         if self.bodies is not None and self.solvers:
-            self.couplings += [f"body_sdf_impulse_{n}" for n in self.solvers]
+            self.couplings += [f"body_sdf_impulse_{n}" for n in self.solvers if n != "pbd"]
+            if "pbd" in self.solvers:
+                self.couplings.append("body_position_correction_pbd")
+                masses = np.zeros(len(self.bodies.bodies))
+                if self.rigid is not None:
+                    for i, (k, d) in enumerate(zip(self.rigid.index, self.rigid.dynamic)):
+                        masses[i] = self.rigid.mass[k] if d else 0.0
+                self.solvers["pbd"].attach_bodies(self.bodies, masses)
             if "sph" in self.solvers:
                 sph = self.solvers["sph"]
                 # boundary particles in each body's frame, on a lattice of the fluid spacing, to 2 s deep

@@ -20,6 +20,12 @@ Constraints:
   (c0k the cotangents of the angles at x0, c03/c04 at x1, between the edge e0 = x1 - x0 and the
   edges to x2, x3);
   grad_i C = sum_j Q_ij p_j; zero for the flat rest state, compliance alpha_b.
+Bodies (kinematic and rigid) are position constraints inside the iterations: a vertex closer than
+r to a body is pushed out by w_i / (w_i + w_b) of the penetration and the body moves back by
+w_b / (w_i + w_b) of it (summed over the vertices touching it, normalised by the sum of those
+fractions where it exceeds one); the body's total move this
+substep, as -m_b dx_b / dt, is the impulse it gave the cloth, and the body takes the reaction
+(Newton's third law) in the next rigid step.
 Each velocity change of a collision, m_i (v_i - (p_i - x_i)/dt before it), is added to the ledger
 (static collider; the domain box's clamp under domain_walls, together with it).
 """
@@ -99,6 +105,68 @@ def _bending(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), quads: wp.arr
     p[v[1]] = p[v[1]] + w[v[1]] * dl * g1
     p[v[2]] = p[v[2]] + w[v[2]] * dl * g2
     p[v[3]] = p[v[3]] + w[v[3]] * dl * g3
+
+
+@wp.kernel
+def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes: wp.array(dtype=wp.uint64),
+                   rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), centre: wp.array(dtype=wp.vec3),
+                   radius_b: wp.array(dtype=float), inv_mass: wp.array(dtype=float), n_bodies: int, radius: float,
+                   offset_in: wp.array(dtype=wp.vec3), offset_out: wp.array(dtype=wp.vec3),
+                   share: wp.array(dtype=float), moment: wp.array(dtype=wp.vec3)):
+    # vertex-body penetration as a position constraint inside the XPBD iterations, split by inverse
+    # mass (vertex w, body 1/m_b; 0 for kinematic bodies): the body's share accumulates as a
+    # translation of it for this substep (offset), which the kernel turns into its reaction impulse
+    i = wp.tid()
+    wi = w[i]
+    if wi == 0.0:
+        return
+    for b in range(n_bodies):
+        pb = pos[b] + offset_in[b]
+        c = rot[b] * centre[b] + pb
+        pi = p[i]
+        if wp.length(pi - c) > radius_b[b] + radius:
+            continue
+        xl = wp.transpose(rot[b]) * (pi - pb)
+        q = wp.mesh_query_point_sign_normal(meshes[b], xl, radius_b[b] * 2.0 + radius)
+        if q.result:
+            cl = wp.mesh_eval_position(meshes[b], q.face, q.u, q.v)
+            dist = wp.length(xl - cl)
+            d = dist * wp.sign(q.sign)
+            nl = wp.mesh_eval_face_normal(meshes[b], q.face)
+            if dist > 1.0e-9:
+                nl = wp.normalize(xl - cl) * wp.sign(q.sign)
+            if d < radius:
+                n = rot[b] * nl
+                lam = (radius - d) / (wi + inv_mass[b])
+                p[i] = pi + wi * lam * n
+                wb = inv_mass[b]
+                if wb > 0.0:
+                    wp.atomic_add(offset_out, b, -wb * lam * n)
+                    wp.atomic_add(share, b, wb / (wi + wb))
+                    wp.atomic_add(moment, b, wp.cross(pi - pb, -lam * n))  # angular impulse x dt, about p_b
+
+
+@wp.kernel
+def _apply_offsets(offset_out: wp.array(dtype=wp.vec3), share: wp.array(dtype=float), offset: wp.array(dtype=wp.vec3)):
+    # Jacobi over the vertices touching one body: their corrections add up, normalised by the sum of
+    # the body's shares w_b / (w_i + w_b) once that exceeds one (many contacts that each would move
+    # it the whole way must not move it many times over; light vertices on a heavy body add up)
+    b = wp.tid()
+    offset[b] = offset[b] + offset_out[b] / wp.max(share[b], 1.0)
+    offset_out[b] = wp.vec3(0.0)
+    share[b] = 0.0
+
+
+@wp.kernel
+def _offsets_to_impulse(offset: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float), moment_acc: wp.array(dtype=wp.vec3),
+                        inv_dt: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+    # the impulse the body gave the cloth is minus what moved it: -m_b offset / dt
+    b = wp.tid()
+    j = -mass[b] * offset[b] * inv_dt
+    impulse[b] = impulse[b] + j
+    moment[b] = moment[b] - moment_acc[b] * inv_dt
+    offset[b] = wp.vec3(0.0)
+    moment_acc[b] = wp.vec3(0.0)
 
 
 def _make_collide(collider: int):
@@ -268,6 +336,21 @@ class PBDCloth:
         self.ledger = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3d, device=dev)
         self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+        self.bodies = None
+
+    def attach_bodies(self, bodies, mass: np.ndarray) -> None:
+        """Bodies (BodyColliders) that the cloth meets inside its iterations, with their masses
+        (0: kinematic, it does not give way)."""
+        dev = self.device
+        self.bodies = bodies
+        m = np.asarray(mass, np.float64)
+        self.body_mass = wp.array(m.astype(np.float32), dtype=float, device=dev)
+        self.body_inv_mass = wp.array(np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0).astype(np.float32), dtype=float,
+                                      device=dev)
+        self.body_offset = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
+        self.body_offset_new = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
+        self.body_share = wp.zeros(bodies.n, dtype=float, device=dev)
+        self.body_moment = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
 
     @property
     def n_active(self) -> int:
@@ -289,11 +372,23 @@ class PBDCloth:
         self.lam_d.zero_()
         self.lam_b.zero_()
         a_s, a_b = self.alpha_s / (dt * dt), self.alpha_b / (dt * dt)
+        bc = self.bodies
         for _ in range(self.iterations):
             for c in self.d_colours:
                 wp.launch(_distance, dim=len(c), inputs=[self.p, self.w, self.edges, self.rest, self.lam_d, a_s, c], device=dev)
             for c in self.b_colours:
                 wp.launch(_bending, dim=len(c), inputs=[self.p, self.w, self.quads, self.q, self.lam_b, a_b, c], device=dev)
+            if bc is not None:
+                wp.launch(_body_contacts, dim=self.n,
+                          inputs=[self.p, self.w, bc.mesh_ids, bc.rot, bc.pos, bc.centre, bc.radius, self.body_inv_mass,
+                                  bc.n, self.radius, self.body_offset, self.body_offset_new, self.body_share,
+                                  self.body_moment], device=dev)
+                wp.launch(_apply_offsets, dim=bc.n, inputs=[self.body_offset_new, self.body_share, self.body_offset],
+                          device=dev)
+        if bc is not None:
+            m_b = self.body_mass
+            wp.launch(_offsets_to_impulse, dim=bc.n, inputs=[self.body_offset, m_b, self.body_moment, 1.0 / dt,
+                                                               bc.impulse, bc.moment], device=dev)
         wp.launch(self.k_collide, dim=self.n,
                   inputs=[self.x, self.p, self.v, self.w, self.mass, self.mesh_id, self.plane_z, self.radius, self.friction,
                           dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.ledger],
