@@ -21,7 +21,7 @@ SPH_MODELS = ("newtonian",)
 PBD_MODELS = ("xpbd_cloth",)
 DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth", "mesh")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
-BODY_KINDS = ("kinematic", "rigid", "robot")
+BODY_KINDS = ("kinematic", "rigid", "robot", "articulated")
 BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
 SOLVERS = ("mpm", "sph", "pbd")
@@ -108,7 +108,8 @@ class JointKeyframeConfig:
 @dataclass
 class BodyConfig:
     kind: str = "kinematic"  # kinematic: follows its keyframes (one-way); rigid: dynamic, stepped by Newton;
-    # robot: a URDF at path ("pybullet:<file>" for pybullet_data) placed by transform, driven by joint_keyframes
+    # robot: a URDF at path ("pybullet:<file>" for pybullet_data) placed by transform, driven by joint_keyframes;
+    # articulated: a URDF that Newton simulates (joints, gravity, contacts), starting at joint_q
     shape: str = "box"  # box (size), sphere (radius) centred on the body origin, or mesh (path, scale)
     size: List[float] = _v3(0.1, 0.1, 0.1)  # m
     radius: float = 0.05  # m
@@ -122,6 +123,8 @@ class BodyConfig:
     restitution: Optional[float] = None  # rigid: None takes scene.contact's
     friction: Optional[float] = None
     joint_keyframes: List[JointKeyframeConfig] = field(default_factory=list)  # robot: q over time, interpolated
+    joint_q: List[float] = field(default_factory=list)  # articulated: initial joint coordinates (URDF order)
+    floating: bool = False  # articulated: a free base (else fixed to the world at transform)
 
 
 @dataclass
@@ -302,8 +305,8 @@ def validate(cfg) -> None:
         key = f"scene.bodies.{name}"
         if b.kind not in BODY_KINDS:
             raise ConfigError(f"{key}.kind: unknown body kind '{b.kind}'; expected one of {list(BODY_KINDS)}")
-        if b.kind == "robot":
-            continue  # the URDF, its joints and limits are checked when the robot is loaded
+        if b.kind in ("robot", "articulated"):
+            continue  # the URDF, its joints and limits are checked when it is loaded
         if b.shape not in BODY_SHAPES:
             raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
         if b.shape == "mesh" and not resolve_path(b.path).is_file():

@@ -177,3 +177,30 @@ def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
         w.step()
         x = w.rigid.frames()[1][0][0]
         assert x < 0.097 - 0.02 + 2e-3  # never past the wall's near face (minus its radius, 2 mm margin)
+
+
+def test_articulated_pendulum_period(compose_cfg):
+    """A URDF pendulum (assets/robots/pendulum.urdf: a 4 cm bob 0.3 m below a hinge) that Newton
+    simulates as an articulation, released from 5 degrees: its period is the physical pendulum's
+    T = 2 pi sqrt((L^2 + 2/5 r^2) / (g L)) = 1.0997 s (small-angle error at 5 deg: 0.05 %), 1 %."""
+    cfg = compose_cfg(["scene=block_drop", "~scene.dynamic.block", "~scene.static.slab", "scene.fps=100",
+                       "scene.duration=3.4", "scene.domain_upper=[0.15,0.15,0.8]"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"pendulum": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="articulated", path="assets/robots/pendulum.urdf", transform={"position": [0, 0, 0.6]},
+            joint_q=[float(np.radians(5.0))]))}
+    w = World.build(cfg, log=quiet)
+    names = [b.name for b in w.bodies.bodies]
+    assert names == ["pendulum/bob"] and "rigid_bodies" in w.effects
+    ang = []
+    for _ in range(w.n_steps):
+        w.step()
+        rot = w.rigid.frames()[0][0]
+        ang.append(np.arctan2(rot[0, 2], rot[2, 2]))  # rotation about y
+    ang = np.array(ang)
+    assert abs(ang.max() - np.radians(5.0)) < np.radians(0.5)
+    up = np.flatnonzero((ang[:-1] < 0) & (ang[1:] >= 0))
+    t = np.array(w.frame_dt * (up + 1 - ang[up + 1] / (ang[up + 1] - ang[up])))  # interpolated crossings
+    period = np.diff(t).mean()
+    L, r = 0.3, 0.02
+    assert period == pytest.approx(2 * np.pi * np.sqrt((L * L + 0.4 * r * r) / (G * L)), rel=0.01)

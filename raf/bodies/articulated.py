@@ -54,6 +54,35 @@ def _patched_urdf(p: Path) -> str:
     return name
 
 
+def link_hulls(b, body_indices) -> list:
+    """(Newton body index, link name, convex hull of its collision shapes in the link frame) for the
+    bodies of a Newton ModelBuilder that have collision shapes (meshes, or Newton's primitives)."""
+    from newton import GeoType as GEO
+
+    shape_body = np.asarray(b.shape_body)
+    flags = np.asarray(b.shape_flags)
+    out = []
+    for bi in body_indices:
+        pts = []
+        for si in np.flatnonzero((shape_body == bi) & ((flags & COLLIDE_FLAG) != 0)):
+            src = b.shape_source[si]
+            scale = np.asarray(b.shape_scale[si], np.float64)
+            if src is not None:
+                v = np.asarray(src.vertices, np.float64) * scale
+            elif int(b.shape_type[si]) == int(GEO.SPHERE):  # radius in scale[0]
+                v = np.asarray(trimesh.creation.icosphere(subdivisions=2, radius=scale[0]).vertices)
+            elif int(b.shape_type[si]) == int(GEO.BOX):  # half extents in scale
+                v = np.asarray(trimesh.creation.box(extents=2 * scale).vertices)
+            else:
+                continue
+            tf = b.shape_transform[si]
+            r = quat_wxyz_to_matrix(np.array([tf.q[3], tf.q[0], tf.q[1], tf.q[2]]))
+            pts.append(v @ r.T + np.array([tf.p[0], tf.p[1], tf.p[2]]))
+        if pts:
+            out.append((bi, str(b.body_label[bi]).split("/")[-1], trimesh.convex.convex_hull(np.concatenate(pts))))
+    return out
+
+
 class KinematicArm:
     def __init__(self, name: str, key: str, cfg):
         import newton
@@ -93,21 +122,7 @@ class KinematicArm:
                               f"[{lo[j]:.4g}, {hi[j]:.4g}]")
         self.labels = list(b.body_label)
         self.com = self.model.body_com.numpy().astype(np.float64)
-        shape_body = np.asarray(b.shape_body)
-        flags = np.asarray(b.shape_flags)
-        self.links = []  # (Newton body index, link name, convex hull in the link frame)
-        for bi, label in enumerate(self.labels):
-            pts = []
-            for si in np.flatnonzero((shape_body == bi) & ((flags & COLLIDE_FLAG) != 0)):
-                src = b.shape_source[si]
-                if src is None:
-                    continue
-                tf = b.shape_transform[si]
-                r = quat_wxyz_to_matrix(np.array([tf.q[3], tf.q[0], tf.q[1], tf.q[2]]))
-                v = np.asarray(src.vertices, np.float64) * np.asarray(b.shape_scale[si], np.float64)
-                pts.append(v @ r.T + np.array([tf.p[0], tf.p[1], tf.p[2]]))
-            if pts:
-                self.links.append((bi, label.split("/")[-1], trimesh.convex.convex_hull(np.concatenate(pts))))
+        self.links = link_hulls(b, range(b.body_count))  # (Newton body index, link name, hull in its frame)
         self._cache: dict = {}
 
     def _fk(self, t: float):

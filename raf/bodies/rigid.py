@@ -24,7 +24,8 @@ import numpy as np
 import trimesh
 import warp as wp
 
-from raf.assets.gaussians import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from raf.errors import ConfigError
 
 
 @dataclass
@@ -69,17 +70,28 @@ def _as_force(pending: wp.array(dtype=wp.spatial_vector), inv_dt: float, body_f:
     pending[k] = wp.spatial_vector()
 
 
+@dataclass
+class ArticulatedLink:
+    """A link of a dynamic articulation (a URDF Newton simulates), as RAF's colliders see it."""
+
+    name: str
+    mesh: trimesh.Trimesh  # convex hull of its collision shapes, in the link frame
+
+
 class RigidBodies:
-    """The scene's bodies in one Newton model. Body order is RAF's (``names``): kinematic and
-    rigid bodies as the scene lists them."""
+    """The scene's bodies in one Newton model. Body order is RAF's (``bodies``): kinematic and
+    rigid bodies as the scene lists them, then the links of dynamic articulations."""
 
     def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
-                 device: str, iterations: int = 10):
+                 device: str, iterations: int = 10, articulations: list | None = None):
+        """``articulations``: (name, key, cfg) of ``kind: articulated`` bodies (URDF, base transform,
+        initial joint_q, floating)."""
         import newton
 
         self.newton = newton
         self.device = device
-        self.bodies = bodies
+        self.bodies = list(bodies)
+        self.static_kind = (static_mesh, plane_z)  # what the bodies collide with, for the log
         b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=tuple(map(float, gravity)))
         static_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction), restitution=float(contact.restitution))
         if static_mesh is not None:
@@ -113,6 +125,30 @@ class RigidBodies:
                     b.add_shape_mesh(k, mesh=nm, cfg=cfg)
             self.index.append(k)
             self.dynamic.append(rigid)
+        joint_q0 = []  # (first joint coordinate, initial values) per articulation
+        for name, key, cfg in articulations or []:
+            from raf.bodies.articulated import _patched_urdf, link_hulls, resolve_urdf
+
+            n0, c0 = b.body_count, b.joint_coord_count
+            patched = _patched_urdf(resolve_urdf(cfg.path, f"{key}.path"))
+            try:
+                rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
+                b.default_shape_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction),
+                                                                      restitution=float(contact.restitution))
+                b.add_urdf(patched, xform=_wp_transform(rot, np.asarray(cfg.transform.position, float)),
+                           floating=bool(cfg.floating), enable_self_collisions=False)
+            finally:
+                import os
+
+                os.unlink(patched)
+            n_coords = b.joint_coord_count - c0
+            if cfg.joint_q and len(cfg.joint_q) != n_coords:
+                raise ConfigError(f"{key}.joint_q: {len(cfg.joint_q)} values; the URDF has {n_coords} joint coordinates")
+            joint_q0.append((c0, list(cfg.joint_q)))
+            for k, label, hull in link_hulls(b, range(n0, b.body_count)):
+                self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
+                self.index.append(k)
+                self.dynamic.append(True)
         self.model = b.finalize(device=device)
         self.solver = newton.solvers.SolverXPBD(self.model, iterations=iterations, enable_restitution=True)
         self.state0, self.state1 = self.model.state(), self.model.state()
@@ -125,6 +161,12 @@ class RigidBodies:
                 qd[k, :3] = body.velocity
                 qd[k, 3:] = body.angular_velocity
         self.state0.body_qd.assign(qd)
+        if any(q for _, q in joint_q0):  # articulations start at their joint_q
+            jq = self.model.joint_q.numpy()
+            for c0, q in joint_q0:
+                jq[c0:c0 + len(q)] = q
+            self.model.joint_q.assign(jq)
+            newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state0)
         self.newton_index = wp.array(np.array([k if d else -1 for k, d in zip(self.index, self.dynamic)], np.int32),
                                      dtype=int, device=device)
         self.pending = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)  # impulses, N s

@@ -32,7 +32,7 @@ from raf.errors import ConfigError, SimulationBlowUp
 from raf.recoupling.gaussians import GaussianRecoupler
 from raf.bodies.articulated import KinematicArm, RobotLink
 from raf.bodies.kinematic import KinematicBody, kinematic_body, rigid_body
-from raf.bodies.rigid import RigidBodies
+from raf.bodies.rigid import ArticulatedLink, RigidBodies
 from raf.coupling.body_contact import BodyColliders
 from raf.coupling.grid_exchange import GridExchange
 from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
@@ -183,10 +183,12 @@ class World:
 
     def _build_bodies(self, cfg, log):
         sc = cfg.scene
-        bodies = []
+        bodies, articulations = [], []
         for name, b in sc.bodies.items():
             key = f"scene.bodies.{name}"
-            if b.kind == "kinematic":
+            if b.kind == "articulated":
+                articulations.append((name, key, b))
+            elif b.kind == "kinematic":
                 bodies.append(kinematic_body(name, key, b))
             elif b.kind == "rigid":
                 bodies.append(rigid_body(name, key, b, sc.contact))
@@ -195,8 +197,14 @@ class World:
                 bodies += arm.bodies()
                 log(f"[abstraction] robot {name}: {len(arm.links)} links with collision meshes, {arm.n_dof} joints, "
                     f"{len(arm.times)} joint keyframes")
-        if not bodies:
+        if not bodies and not articulations:
             return
+        if articulations or any(not isinstance(b, KinematicBody) for b in bodies):
+            static = self.static_mesh if cfg.ablation.static_mesh else None
+            plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
+            self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device,
+                                     cfg.accuracy.rigid_iterations, articulations)
+            bodies = self.rigid.bodies  # with the articulations' links
         self.bodies = BodyColliders(bodies, self.device)
         for b in bodies:
             if isinstance(b, RobotLink):
@@ -204,13 +212,12 @@ class World:
             if isinstance(b, KinematicBody):
                 log(f"[abstraction] body {b.name}: kinematic, {len(b.mesh.faces)} triangles, "
                     f"{len(b.times)} keyframes over {b.times[0]:.3g}-{b.times[-1]:.3g} s")
+            elif isinstance(b, ArticulatedLink):
+                log(f"[abstraction] body {b.name}: articulated link, {len(b.mesh.faces)} hull triangles")
             else:
                 log(f"[abstraction] body {b.name}: rigid, {len(b.mesh.faces)} triangles, density {b.density:g} kg/m^3")
-        if any(not isinstance(b, KinematicBody) for b in bodies):
-            static = self.static_mesh if cfg.ablation.static_mesh else None
-            plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
-            self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device,
-                                     cfg.accuracy.rigid_iterations)
+        if self.rigid is not None:
+            static, plane = self.rigid.static_kind
             self.bodies.set_frames(*self._body_frames(0.0, 0.0))
             log(f"[kernel] rigid (Newton XPBD): {sum(self.rigid.dynamic)} dynamic, "
                 f"{len(bodies) - sum(self.rigid.dynamic)} kinematic bodies against "
