@@ -109,7 +109,8 @@ class JointKeyframeConfig:
 class BodyConfig:
     kind: str = "kinematic"  # kinematic: follows its keyframes (one-way); rigid: dynamic, stepped by Newton;
     # robot: a URDF at path ("pybullet:<file>" for pybullet_data) placed by transform, driven by joint_keyframes;
-    # articulated: a URDF that Newton simulates (joints, gravity, contacts), starting at joint_q
+    # articulated: a URDF (or MJCF .xml; "newton:<file>" for Newton's assets) that Newton simulates
+    # (joints, gravity, contacts), starting at joint_q
     shape: str = "box"  # box (size), sphere (radius) centred on the body origin, or mesh (path, scale)
     size: List[float] = _v3(0.1, 0.1, 0.1)  # m
     radius: float = 0.05  # m

@@ -204,3 +204,25 @@ def test_articulated_pendulum_period(compose_cfg):
     period = np.diff(t).mean()
     L, r = 0.3, 0.02
     assert period == pytest.approx(2 * np.pi * np.sqrt((L * L + 0.4 * r * r) / (G * L)), rel=0.01)
+
+
+def test_mjcf_ant_lands_on_the_plane(compose_cfg):
+    """MJCF import: Newton's nv_ant.xml (a free-floating torso and eight hinged leg links) dropped from
+    0.3 m onto the ablation's plane: all nine collide, it stays finite and ends resting on its legs
+    (torso above the plane, nothing below it by more than 5 mm)."""
+    cfg = compose_cfg(["scene=block_drop", "~scene.dynamic.block", "ablation=no_static_mesh", "scene.fps=50",
+                       "scene.duration=1.0", "scene.domain_lower=[-1,-1,-0.1]", "scene.domain_upper=[1,1,1]"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"ant": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="articulated", path="newton:nv_ant.xml", transform={"position": [0, 0, 0.3]}))}
+    w = World.build(cfg, log=quiet)
+    assert len(w.bodies.bodies) == 9
+    for _ in range(w.n_steps):
+        w.step()
+    rot, pos, vel, _ = w.rigid.frames()
+    torso = [b.name for b in w.bodies.bodies].index("ant/torso")
+    assert np.isfinite(pos).all() and pos[torso][2] > 0.1
+    for (r, p), b in zip(zip(rot, pos), w.bodies.bodies):
+        lowest = (np.asarray(b.mesh.vertices) @ r.T + p)[:, 2].min()
+        assert lowest > -5e-3, b.name
+    assert np.linalg.norm(vel[torso]) < 0.1  # settled

@@ -27,10 +27,15 @@ COLLIDE_FLAG = 2  # Newton's ShapeFlags.COLLIDE_SHAPES
 
 
 def resolve_urdf(path: str, key: str) -> Path:
-    """``pybullet:<relative path>`` (in pybullet_data) or a file path."""
+    """A robot description (URDF, or MJCF .xml for articulated bodies): ``pybullet:<relative path>``
+    (in pybullet_data), ``newton:<file>`` (Newton's example assets) or a file path."""
     from raf.config import resolve_path
 
-    if path.startswith("pybullet:"):
+    if path.startswith("newton:"):
+        import newton.examples
+
+        p = Path(newton.examples.get_asset(path.split(":", 1)[1]))
+    elif path.startswith("pybullet:"):
         try:
             import pybullet_data
         except ImportError as exc:
@@ -39,7 +44,7 @@ def resolve_urdf(path: str, key: str) -> Path:
     else:
         p = resolve_path(path)
     if not p.is_file():
-        raise ConfigError(f"{key}: URDF '{path}' not found (resolved to {p})")
+        raise ConfigError(f"{key}: robot description '{path}' not found (resolved to {p})")
     return p
 
 
@@ -73,6 +78,12 @@ def link_hulls(b, body_indices) -> list:
                 v = np.asarray(trimesh.creation.icosphere(subdivisions=2, radius=scale[0]).vertices)
             elif int(b.shape_type[si]) == int(GEO.BOX):  # half extents in scale
                 v = np.asarray(trimesh.creation.box(extents=2 * scale).vertices)
+            elif int(b.shape_type[si]) == int(GEO.CAPSULE):  # radius, half height; along the shape's z
+                v = np.asarray(trimesh.creation.capsule(height=2 * scale[1], radius=scale[0], count=[12, 12]).vertices)
+            elif int(b.shape_type[si]) == int(GEO.CYLINDER):
+                v = np.asarray(trimesh.creation.cylinder(radius=scale[0], height=2 * scale[1], sections=16).vertices)
+            elif int(b.shape_type[si]) == int(GEO.ELLIPSOID):
+                v = np.asarray(trimesh.creation.icosphere(subdivisions=2, radius=1.0).vertices) * scale
             else:
                 continue
             tf = b.shape_transform[si]

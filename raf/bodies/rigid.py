@@ -130,17 +130,21 @@ class RigidBodies:
             from raf.bodies.articulated import _patched_urdf, link_hulls, resolve_urdf
 
             n0, c0 = b.body_count, b.joint_coord_count
-            patched = _patched_urdf(resolve_urdf(cfg.path, f"{key}.path"))
-            try:
-                rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
-                b.default_shape_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction),
-                                                                      restitution=float(contact.restitution))
-                b.add_urdf(patched, xform=_wp_transform(rot, np.asarray(cfg.transform.position, float)),
-                           floating=bool(cfg.floating), enable_self_collisions=False)
-            finally:
-                import os
+            source = resolve_urdf(cfg.path, f"{key}.path")
+            rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
+            xform = _wp_transform(rot, np.asarray(cfg.transform.position, float))
+            b.default_shape_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction),
+                                                                  restitution=float(contact.restitution))
+            if source.suffix.lower() == ".xml":  # MJCF: its own free or fixed root joint decides floating
+                b.add_mjcf(str(source), xform=xform, parse_mujoco_options=False, enable_self_collisions=False)
+            else:
+                patched = _patched_urdf(source)
+                try:
+                    b.add_urdf(patched, xform=xform, floating=bool(cfg.floating), enable_self_collisions=False)
+                finally:
+                    import os
 
-                os.unlink(patched)
+                    os.unlink(patched)
             n_coords = b.joint_coord_count - c0
             if cfg.joint_q and len(cfg.joint_q) != n_coords:
                 raise ConfigError(f"{key}.joint_q: {len(cfg.joint_q)} values; the URDF has {n_coords} joint coordinates")
