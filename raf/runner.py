@@ -202,6 +202,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     if world.bodies is not None:
         meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
                                     for k, v in world.bodies.impulses().items()}
+    if world.rigid is not None:  # inferred from each body's momentum change: Newton's XPBD reports none
+        meta["rigid_contact_impulse_N_s"] = {k: v.tolist() for k, v in world.rigid.contact_impulses().items()}
     ci = world.coupling_impulses()
     if ci is not None:
         meta["coupling_net"] = ci["net_max_per_substep"]

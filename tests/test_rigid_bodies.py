@@ -226,3 +226,18 @@ def test_mjcf_ant_lands_on_the_plane(compose_cfg):
         lowest = (np.asarray(b.mesh.vertices) @ r.T + p)[:, 2].min()
         assert lowest > -5e-3, b.name
     assert np.linalg.norm(vel[torso]) < 0.1  # settled
+
+
+def test_resting_ball_contact_impulse_is_its_weight(compose_cfg):
+    """Bookkeeping of the inferred rigid-contact impulses (Newton's XPBD reports none, so RAF takes
+    each body's momentum change less gravity and the particles' reaction): for a ball resting on the
+    plane for 0.5 s it must be M g t, upward, with nothing sideways. This checks the signs, the
+    gravity term and that the contact really holds the ball; it is not an independent measurement."""
+    w = world_with(compose_cfg, {"ball": dict(kind="rigid", shape="sphere", radius=0.02,
+                                              transform={"position": [0, 0, 0.02]})},
+                   PLANE + ["scene.fps=50", "scene.duration=0.5"])
+    for _ in range(w.n_steps):
+        w.step()
+    j = w.rigid.contact_impulses()["ball"]
+    m = w.rigid.mass[w.rigid.index[0]]
+    assert j == pytest.approx([0.0, 0.0, m * G * 0.5], abs=1e-3 * m * G * 0.5)

@@ -176,6 +176,8 @@ class RigidBodies:
         self.pending = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)  # impulses, N s
         self.com = self.model.body_com.numpy().astype(np.float64)
         self.mass = self.model.body_mass.numpy().astype(np.float64)
+        self.gravity = np.asarray(gravity, np.float64)
+        self.contact_impulse = np.zeros((self.model.body_count, 3))  # per Newton body, N s (inferred)
 
     @property
     def any_dynamic(self) -> bool:
@@ -215,10 +217,16 @@ class RigidBodies:
             self.state0.body_q.assign(q)
             self.state0.body_qd.assign(qd)
         self.state0.clear_forces()
+        applied = self.pending.numpy()[:, :3].astype(np.float64)  # the particles' reaction, taken now
+        v_before = self.state0.body_qd.numpy()[:, :3].astype(np.float64)
         wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f], device=self.device)
         self.pipeline.collide(self.state0, self.contacts)
         self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
         self.state0, self.state1 = self.state1, self.state0
+        # Newton's XPBD does not report contact impulses; what the contacts and joints gave each body is
+        # its momentum change less gravity and the particles' reaction (inferred, not measured)
+        dp = self.mass[:, None] * (self.state0.body_qd.numpy()[:, :3].astype(np.float64) - v_before)
+        self.contact_impulse += dp - self.mass[:, None] * self.gravity * dt - applied
 
     def reaction(self, colliders) -> None:
         """The particles' impulses of this substep (in ``colliders``, before its fold), pending for the
@@ -237,6 +245,11 @@ class RigidBodies:
         com_world = np.einsum("bij,bj->bi", rot, self.com[self.index])
         v_origin = qd[:, :3] - np.cross(w, com_world)
         return rot, pos, v_origin, w
+
+    def contact_impulses(self) -> dict:
+        """Per dynamic body (RAF name): the impulse of its contacts (M_static, other bodies) and joints
+        so far, inferred from its momentum change (Newton's XPBD reports no contact forces)."""
+        return {b.name: self.contact_impulse[k].copy() for b, k, d in zip(self.bodies, self.index, self.dynamic) if d}
 
     def momentum(self) -> np.ndarray:
         """Linear momentum of the dynamic bodies, N s."""
