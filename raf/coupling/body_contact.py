@@ -18,27 +18,14 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import contact_blend, coulomb_tangent
+from raf.solvers.common import contact_blend, coulomb_tangent, mesh_distance
 
 
 @wp.func
 def _body_hit(mesh: wp.uint64, rot: wp.mat33, pos: wp.vec3, xw: wp.vec3, reach: float):
     """Signed distance, world normal and world closest point of xw against one body."""
-    xl = wp.transpose(rot) * (xw - pos)
-    d = float(1.0e6)
-    n = wp.vec3(0.0, 0.0, 1.0)
-    cp = xw
-    q = wp.mesh_query_point_sign_normal(mesh, xl, reach)
-    if q.result:
-        cl = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-        dist = wp.length(xl - cl)
-        d = dist * wp.sign(q.sign)
-        nl = wp.mesh_eval_face_normal(mesh, q.face)
-        if dist > 1.0e-9:
-            nl = wp.normalize(xl - cl) * wp.sign(q.sign)
-        n = rot * nl
-        cp = rot * cl + pos
-    return d, n, cp
+    d, nl, cl = mesh_distance(mesh, wp.transpose(rot) * (xw - pos), reach)
+    return d, rot * nl, rot * cl + pos
 
 
 @wp.kernel

@@ -1,5 +1,5 @@
-"""Warp helpers shared by the solvers: the impulse-ledger fold, the Coulomb friction rule and the
-contact softness blend."""
+"""Warp helpers shared by the solvers: the impulse-ledger fold, the Coulomb friction rule, the
+contact softness blend and the signed distance to a collider mesh."""
 
 import warp as wp
 
@@ -33,3 +33,37 @@ def contact_blend(v_star: wp.vec3, v: wp.vec3, d: float, softness: float) -> wp.
     if softness > 0.0:
         w = wp.min(wp.exp(-d / softness), 1.0)
     return w * v_star + (1.0 - w) * v
+
+
+@wp.func
+def mesh_distance(mesh: wp.uint64, x: wp.vec3, max_dist: float):
+    """Signed distance (negative inside), outward normal and closest point of x against a closed
+    wp.Mesh; (1e6, +z, x) when nothing lies within max_dist."""
+    d = float(1.0e6)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    cp = x
+    q = wp.mesh_query_point_sign_normal(mesh, x, max_dist)
+    if q.result:
+        cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
+        dist = wp.length(x - cp)
+        d = dist * wp.sign(q.sign)
+        if dist > 1.0e-9:
+            n = wp.normalize(x - cp) * wp.sign(q.sign)
+        else:
+            n = wp.mesh_eval_face_normal(mesh, q.face)
+    return d, n, cp
+
+
+@wp.func
+def collider_distance(kind: int, mesh: wp.uint64, plane_z: float, x: wp.vec3):
+    """Against the collider of kind 1 (M_static as a wp.Mesh; within 1 m, so also deep inside) or 2
+    (the ablation's plane z = plane_z)."""
+    d = float(1.0e6)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    cp = x
+    if kind == 1:
+        d, n, cp = mesh_distance(mesh, x, 1.0)
+    elif kind == 2:
+        d = x[2] - plane_z
+        cp = wp.vec3(x[0], x[1], plane_z)
+    return d, n, cp

@@ -36,7 +36,7 @@ import numpy as np
 import trimesh
 import warp as wp
 
-from raf.solvers.common import fold_ledger
+from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
 
 PBD_LEDGER = {"static_collider": 0}
 
@@ -126,24 +126,16 @@ def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes:
         pi = p[i]
         if wp.length(pi - c) > radius_b[b] + radius:
             continue
-        xl = wp.transpose(rot[b]) * (pi - pb)
-        q = wp.mesh_query_point_sign_normal(meshes[b], xl, radius_b[b] * 2.0 + radius)
-        if q.result:
-            cl = wp.mesh_eval_position(meshes[b], q.face, q.u, q.v)
-            dist = wp.length(xl - cl)
-            d = dist * wp.sign(q.sign)
-            nl = wp.mesh_eval_face_normal(meshes[b], q.face)
-            if dist > 1.0e-9:
-                nl = wp.normalize(xl - cl) * wp.sign(q.sign)
-            if d < radius:
-                n = rot[b] * nl
-                lam = (radius - d) / (wi + inv_mass[b])
-                p[i] = pi + wi * lam * n
-                wb = inv_mass[b]
-                if wb > 0.0:
-                    wp.atomic_add(offset_out, b, -wb * lam * n)
-                    wp.atomic_add(share, b, wb / (wi + wb))
-                    wp.atomic_add(moment, b, wp.cross(pi - pb, -lam * n))  # angular impulse x dt, about p_b
+        d, nl, cl = mesh_distance(meshes[b], wp.transpose(rot[b]) * (pi - pb), radius_b[b] * 2.0 + radius)
+        if d < radius:
+            n = rot[b] * nl
+            lam = (radius - d) / (wi + inv_mass[b])
+            p[i] = pi + wi * lam * n
+            wb = inv_mass[b]
+            if wb > 0.0:
+                wp.atomic_add(offset_out, b, -wb * lam * n)
+                wp.atomic_add(share, b, wb / (wi + wb))
+                wp.atomic_add(moment, b, wp.cross(pi - pb, -lam * n))  # angular impulse x dt, about p_b
 
 
 @wp.kernel
@@ -185,22 +177,7 @@ def _make_collide(collider: int):
         v_pred = (pi - x[i]) / dt  # what the constraints left it
         contact_n = wp.vec3(0.0)
         if wp.static(collider > 0):
-            d = float(1.0e6)
-            n = wp.vec3(0.0, 0.0, 1.0)
-            cp = pi
-            if wp.static(collider == 1):
-                q = wp.mesh_query_point_sign_normal(mesh, pi, 1.0)
-                if q.result:
-                    cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-                    dist = wp.length(pi - cp)
-                    d = dist * wp.sign(q.sign)
-                    if dist > 1.0e-9:
-                        n = wp.normalize(pi - cp) * wp.sign(q.sign)
-                    else:
-                        n = wp.mesh_eval_face_normal(mesh, q.face)
-            else:
-                d = pi[2] - plane_z
-                cp = wp.vec3(pi[0], pi[1], plane_z)
+            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi)
             if d < radius:
                 before = pi
                 pen = radius - d

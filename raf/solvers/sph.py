@@ -35,7 +35,7 @@ import math
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
 
@@ -144,22 +144,7 @@ def _make_integrate(collider: int):
         if wp.static(collider > 0):
             # SDF impulse (supplement S6.1, v_r = 0) for a particle inside or within ``band`` of
             # the collider and moving inward; one that ended inside is put back on the surface
-            d = float(1.0e6)
-            n = wp.vec3(0.0, 0.0, 1.0)
-            cp = xi
-            if wp.static(collider == 1):
-                q = wp.mesh_query_point_sign_normal(mesh, xi, 1.0)  # within 1 m: also deep inside
-                if q.result:
-                    cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
-                    dist = wp.length(xi - cp)
-                    d = dist * wp.sign(q.sign)
-                    if dist > 1.0e-9:
-                        n = wp.normalize(xi - cp) * wp.sign(q.sign)
-                    else:
-                        n = wp.mesh_eval_face_normal(mesh, q.face)
-            else:
-                d = xi[2] - plane_z
-                cp = wp.vec3(xi[0], xi[1], plane_z)
+            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, xi)
             if d < band:
                 vn = wp.dot(vi, n)
                 before = vi
