@@ -18,3 +18,6 @@ hydra:
     subdir: ${hydra.job.num}_${ablation.name}_${accuracy.name}
   job:
     chdir: false
+  callbacks:
+    multirun_table:   # <sweep dir>/summary.csv and summary.md, rewritten as each job ends
+      _target_: raf.experiments.callbacks.MultirunTable

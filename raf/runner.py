@@ -193,9 +193,15 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     try:
         emit(0)
         log(f"[kernel] {world.n_steps} steps of {world.frame_dt:.4g} s ...")
+        every = max(1, world.n_steps // 10)
+        t_loop = time.perf_counter()
         for s in range(1, world.n_steps + 1):
             world.step()
             emit(s)
+            if s % every == 0 or s == world.n_steps:  # progress: a tenth of the run at a time
+                el = time.perf_counter() - t_loop
+                log(f"[kernel] step {s}/{world.n_steps}, t = {world.time:.3f} s, {el:.1f} s elapsed, "
+                    f"ETA {el / s * (world.n_steps - s):.1f} s")
     except SimulationBlowUp as exc:
         failure = exc
     wall = time.perf_counter() - t_start

@@ -95,3 +95,21 @@ def test_real_donut_through_the_same_path(tmp_path, real_donut):
          f"hydra.run.dir={tmp_path}/run"], cwd=ROOT)
     m, g = check_run_dir(tmp_path / "run", 7)
     assert m["gaussians"]["donut"] == 45624 == len(g)
+
+
+@pytest.mark.slow
+def test_multirun_writes_one_summary_table_and_shows_progress(tmp_path):
+    """A two-job sweep: the MultirunTable callback leaves summary.csv / summary.md with one row per
+    finished job (read back with pandas), and the log shows the progress lines with an ETA."""
+    import pandas as pd
+
+    sweep = tmp_path / "sweep"
+    r = subprocess.run([str(Path(sys.executable).parent / "raf-sim"), "-m", "scene=block_drop", "accuracy=draft",
+                        "scene.duration=0.1", "ablation=none,no_recoupling", "output.rerun=false", "output.usd=false",
+                        f"hydra.sweep.dir={sweep}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    t = pd.read_csv(sweep / "summary.csv")
+    assert sorted(t["ablation"]) == ["no_recoupling", "none"] and (t["substeps"] > 0).all()
+    assert (sweep / "summary.md").read_text().startswith("| job")
+    log = (sweep / "0_none_draft" / "app.log").read_text()
+    assert "step 2/2" in log and "ETA" in log
