@@ -84,7 +84,9 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     bodies = world.bodies.bodies if world.bodies is not None else []
     for b in bodies:
         _save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
-    rec = Recorder(run_dir / "recording.rrd", run_dir.name, METRIC_NAMES, enabled=out.rerun)
+    # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
+    run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
+    rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
     rec.static_mesh(world.static_mesh)
     for b in bodies:
         rec.body_mesh(b.name, b.mesh)
@@ -188,6 +190,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             rec.scalars({"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
                          "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step and mg > 0 else 0.0,
                          "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)})
+            rec.timing(timer.totals)
 
     failure = None
     try:

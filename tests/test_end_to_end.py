@@ -58,8 +58,10 @@ def test_default_scene(tmp_path):
     assert m["momentum"]["relative_error"] < 1e-4
     # the recording opens with Rerun's own reader and holds the entities the README lists
     r = raf(["rerun", "rrd", "print", str(d / "recording.rrd")], cwd=ROOT)
-    for entity in ("world/static_mesh", "world/assets/donut/splats", "world/particles/donut", "metrics/momentum_error"):
+    for entity in ("world/static_mesh", "world/assets/donut/splats", "world/particles/donut", "metrics/momentum_error",
+                   "timing/mpm", "timing/recoupling"):
         assert entity in r.stdout + r.stderr, entity
+    assert f'"gs_drop | none | default | {d.name}"' in r.stdout + r.stderr  # the recording names its run
     # raf-score recomputes the same metrics.json from the trajectory alone
     before = (d / "metrics.json").read_text()
     raf(["raf-score", str(d)], cwd=ROOT)

@@ -9,6 +9,7 @@ Entity layout:
   /world/meshes/<name>          Mesh3D per output frame: a cloth (its vertices are its particles) or a
                                 skinned mesh soft body
   /metrics/<name>               Scalars per kernel step
+  /timing/<stage>               cumulative wall seconds per stage, per kernel step
 Timelines: ``step`` (kernel step index) and ``sim_time`` (simulated seconds).
 Quaternions are converted from RAF's wxyz to Rerun's xyzw here and nowhere else.
 """
@@ -32,7 +33,8 @@ def _blueprint(metric_names: list[str]):
             # physics particles start hidden (they cover the splats); tick them on in the tree
             rrb.Spatial3DView(origin="/world", name="scene",
                               overrides={"/world/particles": rrb.EntityBehavior(visible=False)}),
-            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in metric_names]),
+            rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/metrics/{m}", name=m) for m in metric_names],
+                         rrb.TimeSeriesView(origin="/timing", name="wall seconds by stage")),
             column_shares=[3, 1],
         ),
         collapse_panels=True,
@@ -118,6 +120,13 @@ class Recorder:
             return
         for k, v in values.items():
             self.rec.log(f"metrics/{k}", self.rr.Scalars(float(v)))
+
+    def timing(self, stages: dict) -> None:
+        """Cumulative wall seconds per stage (abstraction, each solver, recoupling, export, logging)."""
+        if not self.enabled:
+            return
+        for k, v in stages.items():
+            self.rec.log(f"timing/{k}", self.rr.Scalars(float(v)))
 
     def close(self) -> None:
         """Flush and move the recording into place (a failed run keeps its partial file aside)."""
