@@ -1,0 +1,127 @@
+"""``raf-report``: a multirun (or several run directories) -> ``results/<experiment>/``.
+
+    raf-report multirun/gs_drop/<time> --out results/accuracy_vs_time/gs_drop
+
+Writes ``report.md`` (a table: preset, dx, substeps, device, wall seconds per simulated second,
+penetration, momentum and covariance errors and the trajectory error against the reference run),
+``report.csv``, and plots: ``pareto.png`` (trajectory error against wall time per simulated
+second), ``convergence_dx.png`` and ``convergence_substeps.png``. The reference is ``--reference``,
+else the run with accuracy=reference, else the finest dx (the report says which).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _runs(paths) -> list[Path]:
+    runs = []
+    for p in map(Path, paths):
+        if (p / "metrics.json").is_file():
+            runs.append(p)
+        else:
+            runs += sorted(q.parent for q in p.glob("*/metrics.json"))
+    return runs
+
+
+def build_table(runs: list[Path], reference: Path | None):
+    import pandas as pd
+
+    from raf.metrics.reference import trajectory_error
+
+    metrics = {r: json.loads((r / "metrics.json").read_text()) for r in runs}
+    dx = {r: float(_meta(r)["dx"]) for r in runs}
+    if reference is None:
+        refs = [r for r in runs if metrics[r]["accuracy"] == "reference"]
+        reference = refs[0] if refs else min(runs, key=lambda r: dx[r])
+    rows = []
+    for r in runs:
+        m = metrics[r]
+        err = {"chamfer_mean_m": 0.0, "com_max_m": 0.0} if r.resolve() == Path(reference).resolve() \
+            else trajectory_error(r, reference)
+        rows.append({"run": r.name, "scene": m["scene"], "ablation": m["ablation"], "accuracy": m["accuracy"],
+                     "dx_m": dx[r], "substeps": m["timing"]["substeps"], "device": m["device"],
+                     "wall_s": round(m["timing"]["wall_s"], 2), "wall_s_per_sim_s": round(m["timing"]["wall_s_per_sim_s"], 2),
+                     "penetration_max_m": m["penetration"]["max_m"], "momentum_error": m["momentum"]["relative_error"],
+                     "covariance_error_mean": m["covariance"]["relative_error_mean"],
+                     "chamfer_mean_m": err["chamfer_mean_m"], "com_max_m": err["com_max_m"]})
+    return pd.DataFrame(rows).sort_values("dx_m", ascending=False), Path(reference)
+
+
+def _meta(run: Path) -> dict:
+    with np.load(run / "trajectory.npz", allow_pickle=False) as d:
+        return json.loads(str(d["meta"]))
+
+
+def _plot(table, x, y, path: Path, title: str, logx=True) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
+    t = table[table[y] > 0]
+    ax.plot(t[x], t[y], "o-")
+    for _, r in t.iterrows():
+        ax.annotate(r["accuracy"], (r[x], r[y]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    if logx:
+        ax.set_xscale("log")
+    if len(t):
+        ax.set_yscale("log")
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_report(table, reference: Path, out: Path, name: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "report.csv", index=False)
+    scene = ", ".join(sorted(set(table["scene"])))
+    _plot(table, "wall_s_per_sim_s", "chamfer_mean_m", out / "pareto.png", f"{scene}: error against time")
+    _plot(table, "dx_m", "chamfer_mean_m", out / "convergence_dx.png", f"{scene}: error against dx")
+    _plot(table, "substeps", "chamfer_mean_m", out / "convergence_substeps.png", f"{scene}: error against substeps")
+    devices = ", ".join(sorted(set(table["device"])))
+    text = [f"# {name}: what accuracy costs in time ({scene})", "",
+            f"Reference run: `{reference.name}` (accuracy {table[table['run'] == reference.name]['accuracy'].iloc[0]}). "
+            f"Device: {devices}. Trajectory errors (raf/metrics/reference.py): `chamfer_mean_m` is the mean over "
+            "frames of the symmetric Chamfer distance of each asset's Gaussian centres (or particles) to the "
+            "reference's, the worst asset; `com_max_m` the largest centre-of-mass (or body origin) distance.", "",
+            table.to_markdown(index=False), "", "![error against time](pareto.png)", "",
+            "![error against dx](convergence_dx.png) ![error against substeps](convergence_substeps.png)", ""]
+    (out / "report.md").write_text("\n".join(text))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="raf-report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("runs", nargs="+", help="multirun directories or run directories")
+    ap.add_argument("--reference", type=Path, help="the reference run directory (default: accuracy=reference, else finest dx)")
+    ap.add_argument("--out", type=Path, required=True, help="results folder to write, e.g. results/accuracy_vs_time/gs_drop")
+    ap.add_argument("--name", default="accuracy_vs_time", help="the experiment's name in the report's title")
+    args = ap.parse_args(argv)
+    from raf.errors import RafError
+
+    runs = _runs(args.runs)
+    if not runs:
+        print(f"raf-report: error: no run directory with a metrics.json under {args.runs}", file=sys.stderr)
+        return 1
+    try:
+        table, ref = build_table(runs, args.reference)
+    except RafError as exc:
+        print(f"raf-report: error: {exc}", file=sys.stderr)
+        return 1
+    write_report(table, ref, args.out, args.name)
+    print(f"raf-report: {len(table)} runs, reference {ref.name} -> {args.out}/report.md")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
