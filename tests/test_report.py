@@ -39,6 +39,7 @@ def test_accuracy_experiment_and_report(tmp_path):
     assert t.loc["default", "chamfer_mean_m"] == 0.0
     assert 0 < t.loc["draft", "chamfer_mean_m"] < 0.02 and np.isfinite(t.loc["draft", "com_max_m"])
     assert t.loc["draft", "wall_s_per_sim_s"] < t.loc["default", "wall_s_per_sim_s"]  # coarser is cheaper
+    assert t.loc["default", "mpm_s"] > 0 and "abstraction_s" in t.columns  # the per-stage breakdown
     for f in ("report.md", "pareto.png", "convergence_dx.png", "convergence_substeps.png"):
         assert (out / f).stat().st_size > 0
     assert "| draft" in (out / "report.md").read_text()

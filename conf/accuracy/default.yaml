@@ -7,3 +7,9 @@ max_substeps_per_step: 2000
 coupling_iterations: 1
 pbd_iterations: 10
 pbd_max_dt: 0.001
+sph_spacing_dx: 0.5
+sph_variant: wcsph
+sph_tolerance: 0.0005
+cloth_spacing_dx: 1.0
+rigid_max_dt: 0.002
+rigid_iterations: 10

@@ -6,3 +6,9 @@ max_substeps_per_step: 5000
 coupling_iterations: 2
 pbd_iterations: 15
 pbd_max_dt: 0.0005
+sph_spacing_dx: 0.5
+sph_variant: dfsph
+sph_tolerance: 0.0002
+cloth_spacing_dx: 1.0
+rigid_max_dt: 0.001
+rigid_iterations: 15

@@ -2,8 +2,9 @@
 
     raf-report multirun/gs_drop/<time> --out results/accuracy_vs_time/gs_drop
 
-Writes ``report.md`` (a table: preset, dx, substeps, device, wall seconds per simulated second,
-penetration, momentum and covariance errors and the trajectory error against the reference run),
+Writes ``report.md`` (a table: preset, dx, substeps, device, wall seconds per simulated second and
+per stage, penetration, momentum and covariance errors and the trajectory error against the
+reference run),
 ``report.csv``, and plots: ``pareto.png`` (trajectory error against wall time per simulated
 second), ``convergence_dx.png`` and ``convergence_substeps.png``. The reference is ``--reference``,
 else the run with accuracy=reference, else the finest dx (the report says which).
@@ -49,7 +50,9 @@ def build_table(runs: list[Path], reference: Path | None):
                      "wall_s": round(m["timing"]["wall_s"], 2), "wall_s_per_sim_s": round(m["timing"]["wall_s_per_sim_s"], 2),
                      "penetration_max_m": m["penetration"]["max_m"], "momentum_error": m["momentum"]["relative_error"],
                      "covariance_error_mean": m["covariance"]["relative_error_mean"],
-                     "chamfer_mean_m": err["chamfer_mean_m"], "com_max_m": err["com_max_m"]})
+                     "chamfer_mean_m": err["chamfer_mean_m"], "com_max_m": err["com_max_m"],
+                     # the per-stage breakdown of the wall time (abstraction, each solver, recoupling, ...)
+                     **{f"{k}_s": round(v, 2) for k, v in m["timing"].get("stages_s", {}).items()}})
     return pd.DataFrame(rows).sort_values("dx_m", ascending=False), Path(reference)
 
 
