@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from raf.solvers.common import contact_blend, coulomb_tangent, mesh_distance
+from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance
 
 
 @wp.func
@@ -92,14 +92,6 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
     grid_v[i, j, k] = vel
 
 
-@wp.kernel
-def _fold_bodies(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
-    b = wp.tid()
-    s = step[b]
-    total[b] = total[b] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
-    step[b] = wp.vec3(0.0)
-
-
 class BodyColliders:
     """The bodies of a scene as the particle solvers see them: meshes, poses and velocities on the
     device, updated by the kernel each substep, and the impulses the particles took from each."""
@@ -164,8 +156,8 @@ class BodyColliders:
                   device=self.device)
 
     def fold(self) -> None:
-        wp.launch(_fold_bodies, dim=self.n, inputs=[self.impulse, self.impulse_total], device=self.device)
-        wp.launch(_fold_bodies, dim=self.n, inputs=[self.moment, self.moment_total], device=self.device)
+        wp.launch(fold_ledger, dim=self.n, inputs=[self.impulse, self.impulse_total], device=self.device)
+        wp.launch(fold_ledger, dim=self.n, inputs=[self.moment, self.moment_total], device=self.device)
 
     def impulses(self) -> dict:
         """Per body: the impulse it gave the particles (N s) and its moment about the body origin."""

@@ -56,17 +56,22 @@ class UsdSceneWriter:
             lo, hi = lo - pad, hi + pad
         return self.Vt.Vec3fArray([self.Gf.Vec3f(*map(float, lo)), self.Gf.Vec3f(*map(float, hi))])
 
+    def _mesh_prim(self, prim_path: str, faces: np.ndarray, rgb):
+        """A triangle mesh prim with its topology and colour (points are set by the caller)."""
+        m = self.UsdGeom.Mesh.Define(self.stage, prim_path)
+        m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
+        m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(np.asarray(faces, np.int32).ravel()))
+        m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
+        m.CreateDisplayColorAttr(self.Vt.Vec3fArray([self.Gf.Vec3f(*map(float, rgb))]))
+        return m
+
     def static_mesh(self, mesh, prim_path: str = "/World/StaticMesh") -> None:
         if mesh is None:
             return
-        m = self.UsdGeom.Mesh.Define(self.stage, prim_path)
+        m = self._mesh_prim(prim_path, mesh.faces, (0.67, 0.67, 0.7))
         v = np.asarray(mesh.vertices, np.float32)
         m.CreatePointsAttr(self.Vt.Vec3fArray.FromNumpy(v))
-        m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, np.int32)))
-        m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(np.asarray(mesh.faces, np.int32).ravel()))
         m.CreateExtentAttr(self._extent(v))
-        m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
-        m.CreateDisplayColorAttr(self.Vt.Vec3fArray([self.Gf.Vec3f(0.67, 0.67, 0.7)]))
 
     def gaussians(self, name: str, frame: int, g: GaussianData) -> None:
         t = self.Usd.TimeCode(frame)
@@ -157,12 +162,8 @@ class UsdSceneWriter:
         key = ("mesh", name)
         m = self._prims.get(key)
         if m is None:
-            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Meshes/{name}")
-            m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
-            m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(np.asarray(faces, np.int32).ravel()))
-            m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
-            m.CreateDoubleSidedAttr(True)
-            m.CreateDisplayColorAttr(self.Vt.Vec3fArray([self.Gf.Vec3f(0.35, 0.47, 0.78)]))
+            m = self._mesh_prim(f"/World/Meshes/{name}", faces, (0.35, 0.47, 0.78))
+            m.CreateDoubleSidedAttr(True)  # a cloth is seen from both sides
             self._prims[key] = m
         t = self.Usd.TimeCode(frame)
         self.last_frame = max(self.last_frame, frame)
