@@ -148,7 +148,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 if out.export_ply:
                     _save_mesh(trimesh.Trimesh(verts, faces, process=False), frames_dir / f"{name}_{step:0{digits}d}.ply")
                 if usd is not None:
-                    usd.deforming_mesh(name, step, verts, faces)
+                    usd.mesh(name, step, verts, faces)
             if usd is not None:
                 for a in ps.assets:
                     if a.kind in ("cloth", "mesh"):

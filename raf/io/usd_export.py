@@ -127,23 +127,6 @@ class UsdSceneWriter:
         pts.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(x), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
 
-    def mesh(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray | None = None) -> None:
-        """A deforming mesh: topology once (first call), points per frame."""
-        key = ("mesh", name)
-        m = self._prims.get(key)
-        if m is None:
-            m = self.UsdGeom.Mesh.Define(self.stage, f"/World/Meshes/{name}")
-            faces = np.asarray(faces, np.int32)
-            m.CreateFaceVertexCountsAttr(self.Vt.IntArray.FromNumpy(np.full(len(faces), 3, np.int32)))
-            m.CreateFaceVertexIndicesAttr(self.Vt.IntArray.FromNumpy(faces.ravel()))
-            m.CreateSubdivisionSchemeAttr(self.UsdGeom.Tokens.none)
-            self._prims[key] = m
-        t = self.Usd.TimeCode(frame)
-        self.last_frame = max(self.last_frame, frame)
-        v = np.asarray(vertices, np.float32)
-        m.CreatePointsAttr().Set(self.Vt.Vec3fArray.FromNumpy(v), t)
-        m.CreateExtentAttr().Set(self._extent(v), t)
-
     def fluid(self, name: str, frame: int, x: np.ndarray, width: float) -> None:
         key = ("fluid", name)
         pts = self._prims.get(key)
@@ -157,8 +140,8 @@ class UsdSceneWriter:
         pts.CreateWidthsAttr().Set(self.Vt.FloatArray.FromNumpy(np.full(len(x), width, np.float32)), t)
         pts.CreateExtentAttr().Set(self._extent(x, 0.5 * width), t)
 
-    def deforming_mesh(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray) -> None:
-        """A cloth or skinned soft body as one mesh with time-sampled points (topology written once)."""
+    def mesh(self, name: str, frame: int, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """A deforming mesh (a cloth, a skinned soft body): topology once, points per frame."""
         key = ("mesh", name)
         m = self._prims.get(key)
         if m is None:
