@@ -10,7 +10,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 
 from raf.config import register_configs
-from raf.errors import RafError
+from raf.errors import RafError, SimulationBlowUp
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
@@ -30,6 +30,8 @@ def _main(cfg) -> None:
         logging.getLogger("raf").error(f"{type(exc).__name__}: {exc}")
         print(f"raf-sim: error: {exc}", file=sys.stderr)
         print(f"raf-sim: partial outputs (if any) are in {run_dir}", file=sys.stderr)
+        if str(HydraConfig.get().mode) == "RunMode.MULTIRUN" and isinstance(exc, SimulationBlowUp):
+            return  # a sweep goes on past a job that blew up (failure.json says how); raf-report maps it
         sys.exit(1)
     t = m["timing"]
     log(f"done: {t['steps']} steps, {t['substeps']} substeps, {t['wall_s']:.1f} s wall "

@@ -172,6 +172,7 @@ class AccuracyConfig:
     r_min_dx: float = 0.5  # Poisson-disk minimum distance, in grid cells
     cfl: float = 0.4  # dt <= cfl * dx / (c_elastic + |v|max)
     max_substeps_per_step: int = 2000  # a step needing more is reported as a blow-up
+    dt_scale: float = 1.0  # substep = dt_scale x the CFL rule's; > 1 only to map where stability ends
     sph_spacing_dx: float = 0.5  # fluid particle spacing in grid cells (SPH support h = 2 spacing)
     sph_variant: str = "wcsph"  # wcsph (Tait EOS) or dfsph (divergence-free + constant-density solves)
     sph_tolerance: float = 5.0e-4  # dfsph: mean relative density error each solve stops at
@@ -250,6 +251,8 @@ def validate(cfg) -> None:
     acc = cfg.accuracy
     if acc.dx <= 0 or acc.cfl <= 0 or acc.cfl > 1 or acc.r_min_dx <= 0:
         raise ConfigError(f"accuracy: need dx > 0, 0 < cfl <= 1, r_min_dx > 0 (got dx={acc.dx}, cfl={acc.cfl}, r_min_dx={acc.r_min_dx})")
+    if acc.dt_scale <= 0:
+        raise ConfigError(f"accuracy.dt_scale: {acc.dt_scale}; need > 0 (1 = the CFL rule's step)")
     if acc.coupling_iterations < 1:
         raise ConfigError(f"accuracy.coupling_iterations: {acc.coupling_iterations}; need >= 1")
     order = list(sc.solver_order)

@@ -50,3 +50,22 @@ def test_accuracy_experiment_and_report(tmp_path):
     r = subprocess.run([str(BIN / "raf-report"), str(sweep), "--reference", str(other), "--out", str(out)],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "is scene 'block_drop', its reference" in r.stderr
+
+
+@pytest.mark.slow
+def test_stability_map_sweep(tmp_path):
+    """A sweep past the CFL limit: at 4x the rule's substep the elastic block blows up, and that is
+    detected, reported (failure.json) and mapped as 'stopped' instead of crashing the sweep (it
+    used to read outside the grid and segfault); at the rule's own substep it is stable."""
+    sweep, out = tmp_path / "sweep", tmp_path / "map"
+    r = subprocess.run([str(BIN / "raf-sim"), "-m", "+experiment=stability_map",
+                        "scene.dynamic.block.material.youngs_modulus=1e5", "accuracy.dt_scale=1.0,4.0",
+                        f"hydra.sweep.dir={sweep}"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    r = subprocess.run([str(BIN / "raf-report"), str(sweep), "--stability", "scene.dynamic.block.material.youngs_modulus",
+                        "accuracy.dt_scale", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    t = pd.read_csv(out / "stability.csv").set_index("accuracy.dt_scale")
+    assert t.loc[1.0, "outcome"] == "stable" and t.loc[4.0, "outcome"] == "stopped"
+    assert t.loc[4.0, "detail"].startswith("mpm at step")
+    assert (out / "stability_map.png").stat().st_size > 0

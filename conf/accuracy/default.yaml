@@ -13,3 +13,4 @@ sph_tolerance: 0.0005
 cloth_spacing_dx: 1.0
 rigid_max_dt: 0.002
 rigid_iterations: 10
+dt_scale: 1.0

@@ -12,3 +12,4 @@ sph_tolerance: 0.0002
 cloth_spacing_dx: 1.0
 rigid_max_dt: 0.001
 rigid_iterations: 15
+dt_scale: 1.0

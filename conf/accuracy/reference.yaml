@@ -13,3 +13,4 @@ sph_tolerance: 0.0001
 cloth_spacing_dx: 1.0
 rigid_max_dt: 0.0005
 rigid_iterations: 20
+dt_scale: 1.0

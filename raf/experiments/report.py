@@ -109,9 +109,23 @@ def main(argv=None) -> int:
     ap.add_argument("--reference", type=Path, help="the reference run directory (default: accuracy=reference, else finest dx)")
     ap.add_argument("--out", type=Path, required=True, help="results folder to write, e.g. results/accuracy_vs_time/gs_drop")
     ap.add_argument("--name", default="accuracy_vs_time", help="the experiment's name in the report's title")
+    ap.add_argument("--stability", nargs=2, metavar=("X_KEY", "Y_KEY"),
+                    help="a stability map over two swept config keys instead (e.g. "
+                         "scene.dynamic.block.material.youngs_modulus accuracy.dt_scale)")
     args = ap.parse_args(argv)
     from raf.errors import RafError
 
+    if args.stability:
+        from raf.experiments.stability import stability_map
+
+        runs = [p for d in args.runs for p in ([Path(d)] if (Path(d) / "trajectory.npz").is_file()
+                                                 else sorted(q.parent for q in Path(d).glob("*/trajectory.npz")))]
+        if not runs:
+            print(f"raf-report: error: no run directory with a trajectory.npz under {args.runs}", file=sys.stderr)
+            return 1
+        t = stability_map(runs, *args.stability, args.out, args.name)
+        print(f"raf-report: {len(t)} runs, {dict(t['outcome'].value_counts())} -> {args.out}/stability.md")
+        return 0
     runs = _runs(args.runs)
     if not runs:
         print(f"raf-report: error: no run directory with a metrics.json under {args.runs}", file=sys.stderr)

@@ -430,7 +430,8 @@ class World:
                 vmax += float(np.linalg.norm(self.gravity)) * self.frame_dt
                 dts[name] = solver.stable_dt(acc.cfl, vmax)
             limiting = min(dts, key=dts.get)
-            n_sub = max(1, int(math.ceil(self.frame_dt / dts[limiting])))
+            # dt_scale > 1 oversteps the CFL rule on purpose (stability maps); 1 everywhere else
+            n_sub = max(1, int(math.ceil(self.frame_dt / (acc.dt_scale * dts[limiting]))))
             if n_sub > acc.max_substeps_per_step:
                 raise SimulationBlowUp(limiting, self.step_index, self.time,
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")

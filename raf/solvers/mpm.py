@@ -55,6 +55,13 @@ def _bspline(xp: wp.vec3):
 
 
 @wp.func
+def _in_grid(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
+    # a particle whose state went non-finite (or flew off within a substep) has no valid stencil:
+    # skip it rather than index out of the grid; the end-of-step check then reports the blow-up
+    return base[0] >= 0 and base[1] >= 0 and base[2] >= 0 and base[0] + 2 < nx and base[1] + 2 < ny and base[2] + 2 < nz
+
+
+@wp.func
 def _stencil_weight(w0: wp.vec3, w1: wp.vec3, w2: wp.vec3, i: int, j: int, k: int) -> float:
     wi = w0[0]
     if i == 1:
@@ -113,6 +120,8 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     ):
         p = wp.tid()
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+        if not _in_grid(base, grid_m.shape[0], grid_m.shape[1], grid_m.shape[2]):
+            return
         m = mass[p]
         tau = kirchhoff(f[p], mu[p], lam[p], model[p])
         if wp.static(viscous):
@@ -186,6 +195,9 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     ):
         p = wp.tid()
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+        if not _in_grid(base, grid_v.shape[0], grid_v.shape[1], grid_v.shape[2]):
+            wp.atomic_add(escaped, 0, 1)
+            return
         dx = 1.0 / inv_dx
         new_v = wp.vec3(0.0)
         new_c = wp.mat33(0.0)
@@ -208,7 +220,9 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             t = q - wp.vec3(float(b[0]), float(b[1]), float(b[2]))
             d = float(0.0)
             nn = wp.vec3(0.0)
-            for a in range(2):
+            inside = b[0] >= 0 and b[1] >= 0 and b[2] >= 0 and b[0] + 1 < node_sdf.shape[0] \
+                and b[1] + 1 < node_sdf.shape[1] and b[2] + 1 < node_sdf.shape[2]
+            for a in range(wp.where(inside, 2, 0)):
                 for bb in range(2):
                     for cc in range(2):
                         wa = wp.where(a == 1, t[0], 1.0 - t[0])
