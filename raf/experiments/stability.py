@@ -3,8 +3,8 @@
 A job is ``stopped`` when it left failure.json (a detected blow-up, with solver and step),
 ``unstable`` when it finished but its particle energy (kinetic + potential) grew by more than
 10 % of its start, or a particle ended more than two spacings inside M_static, and ``stable``
-otherwise. The map draws them over the two swept keys, with the CFL rule's own choice
-(accuracy.dt_scale = 1) as a line when dt_scale is one of them.
+otherwise. The map draws them over the two swept keys (a numeric part of a key indexes a list),
+with the CFL rule's own choice (accuracy.dt_scale = 1) as a line when dt_scale is one of them.
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ G = 9.81
 
 
 def _get(cfg: dict, key: str):
+    """A dotted config key; a numeric part indexes a list (scene.dynamic.block.velocity.2)."""
     for part in key.split("."):
-        cfg = cfg[part]
+        cfg = cfg[int(part)] if isinstance(cfg, list) else cfg[part]
     return cfg
 
 
@@ -70,7 +71,8 @@ def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str
     for k, key in (("x", x_key), ("y", y_key)):
         if key.endswith("dt_scale"):
             (ax.axhline if k == "y" else ax.axvline)(1.0, color="tab:blue", ls="--", label="CFL rule's dt")
-    ax.set_xscale("log")
+    if (table[x_key] > 0).all():
+        ax.set_xscale("log")
     ax.set_xlabel(x_key)
     ax.set_ylabel(y_key)
     ax.set_title(f"{name}: {', '.join(sorted({_get(classify(runs[0])['cfg'], 'scene.name')}))}", fontsize=9)
