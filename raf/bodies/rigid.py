@@ -63,11 +63,26 @@ def _reaction(impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3),
 
 
 @wp.kernel
-def _as_force(pending: wp.array(dtype=wp.spatial_vector), inv_dt: float, body_f: wp.array(dtype=wp.spatial_vector)):
+def _as_force(pending: wp.array(dtype=wp.spatial_vector), inv_dt: float, body_f: wp.array(dtype=wp.spatial_vector),
+              applied: wp.array(dtype=wp.spatial_vector)):
     # applied over the substep it is taken in, whatever that substep's length: the impulse is exact
     k = wp.tid()
     body_f[k] = pending[k] * inv_dt
+    applied[k] = pending[k]
     pending[k] = wp.spatial_vector()
+
+
+@wp.kernel
+def _infer_contacts(qd_after: wp.array(dtype=wp.spatial_vector), qd_before: wp.array(dtype=wp.spatial_vector),
+                    applied: wp.array(dtype=wp.spatial_vector), mass: wp.array(dtype=float), gravity: wp.vec3, dt: float,
+                    total: wp.array(dtype=wp.vec3d)):
+    # Newton's XPBD reports no contact impulses: what contacts and joints gave a body this substep is
+    # its momentum change less gravity and the particles' reaction (inferred, not measured)
+    k = wp.tid()
+    m = mass[k]
+    dv = wp.spatial_top(qd_after[k]) - wp.spatial_top(qd_before[k])
+    j = m * dv - m * dt * gravity - wp.spatial_top(applied[k])
+    total[k] = total[k] + wp.vec3d(wp.float64(j[0]), wp.float64(j[1]), wp.float64(j[2]))
 
 
 @dataclass
@@ -91,7 +106,6 @@ class RigidBodies:
         self.newton = newton
         self.device = device
         self.bodies = list(bodies)
-        self.static_kind = (static_mesh, plane_z)  # what the bodies collide with, for the log
         b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=tuple(map(float, gravity)))
         static_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction), restitution=float(contact.restitution))
         if static_mesh is not None:
@@ -177,11 +191,9 @@ class RigidBodies:
         self.com = self.model.body_com.numpy().astype(np.float64)
         self.mass = self.model.body_mass.numpy().astype(np.float64)
         self.gravity = np.asarray(gravity, np.float64)
-        self.contact_impulse = np.zeros((self.model.body_count, 3))  # per Newton body, N s (inferred)
-
-    @property
-    def any_dynamic(self) -> bool:
-        return any(self.dynamic)
+        self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
+        self.qd_before = wp.zeros_like(self.state0.body_qd)
+        self.contact_impulse = wp.zeros(self.model.body_count, dtype=wp.vec3d, device=device)  # N s, inferred
 
     def stable_dt(self, cfl: float, vmax: float, max_dt: float) -> float:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
@@ -200,33 +212,29 @@ class RigidBodies:
     def step(self, dt: float, t: float, kinematic_pose) -> None:
         """One substep from t: kinematic bodies to their pose at t with their velocity, the wrench
         of the last substep's particle contacts on the dynamic ones, Newton's contacts and step."""
-        q = self.state0.body_q.numpy()
-        qd = self.state0.body_qd.numpy()
-        set_any = False
-        for body, k, d in zip(self.bodies, self.index, self.dynamic):
-            if d:
-                continue
-            rot, pos, v, w = kinematic_pose(body, t)
-            tr = _wp_transform(rot, pos)
-            q[k] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
-            c = rot @ self.com[k]
-            qd[k, :3] = v + np.cross(w, c)  # Newton's linear velocity is the centre of mass's
-            qd[k, 3:] = w
-            set_any = True
-        if set_any:
+        if not all(self.dynamic):
+            q = self.state0.body_q.numpy()
+            qd = self.state0.body_qd.numpy()
+            for body, k, d in zip(self.bodies, self.index, self.dynamic):
+                if d:
+                    continue
+                rot, pos, v, w = kinematic_pose(body, t)
+                tr = _wp_transform(rot, pos)
+                q[k] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
+                qd[k, :3] = v + np.cross(w, rot @ self.com[k])  # Newton's linear velocity is the centre of mass's
+                qd[k, 3:] = w
             self.state0.body_q.assign(q)
             self.state0.body_qd.assign(qd)
         self.state0.clear_forces()
-        applied = self.pending.numpy()[:, :3].astype(np.float64)  # the particles' reaction, taken now
-        v_before = self.state0.body_qd.numpy()[:, :3].astype(np.float64)
-        wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f], device=self.device)
+        wp.copy(self.qd_before, self.state0.body_qd)
+        wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f, self.applied],
+                  device=self.device)
         self.pipeline.collide(self.state0, self.contacts)
         self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
         self.state0, self.state1 = self.state1, self.state0
-        # Newton's XPBD does not report contact impulses; what the contacts and joints gave each body is
-        # its momentum change less gravity and the particles' reaction (inferred, not measured)
-        dp = self.mass[:, None] * (self.state0.body_qd.numpy()[:, :3].astype(np.float64) - v_before)
-        self.contact_impulse += dp - self.mass[:, None] * self.gravity * dt - applied
+        wp.launch(_infer_contacts, dim=len(self.pending),
+                  inputs=[self.state0.body_qd, self.qd_before, self.applied, self.model.body_mass,
+                          wp.vec3(*self.gravity.astype(np.float32)), dt, self.contact_impulse], device=self.device)
 
     def reaction(self, colliders) -> None:
         """The particles' impulses of this substep (in ``colliders``, before its fold), pending for the
@@ -249,7 +257,8 @@ class RigidBodies:
     def contact_impulses(self) -> dict:
         """Per dynamic body (RAF name): the impulse of its contacts (M_static, other bodies) and joints
         so far, inferred from its momentum change (Newton's XPBD reports no contact forces)."""
-        return {b.name: self.contact_impulse[k].copy() for b, k, d in zip(self.bodies, self.index, self.dynamic) if d}
+        total = self.contact_impulse.numpy().astype(np.float64)
+        return {b.name: total[k] for b, k, d in zip(self.bodies, self.index, self.dynamic) if d}
 
     def momentum(self) -> np.ndarray:
         """Linear momentum of the dynamic bodies, N s."""

@@ -199,9 +199,9 @@ class World:
                     f"{len(arm.times)} joint keyframes")
         if not bodies and not articulations:
             return
+        static = self.static_mesh if cfg.ablation.static_mesh else None  # what rigid bodies collide with
+        plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
         if articulations or any(not isinstance(b, KinematicBody) for b in bodies):
-            static = self.static_mesh if cfg.ablation.static_mesh else None
-            plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
             self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device,
                                      cfg.accuracy.rigid_iterations, articulations)
             bodies = self.rigid.bodies  # with the articulations' links
@@ -217,7 +217,6 @@ class World:
             else:
                 log(f"[abstraction] body {b.name}: rigid, {len(b.mesh.faces)} triangles, density {b.density:g} kg/m^3")
         if self.rigid is not None:
-            static, plane = self.rigid.static_kind
             self.bodies.set_frames(*self._body_frames(0.0, 0.0))
             log(f"[kernel] rigid (Newton XPBD): {sum(self.rigid.dynamic)} dynamic, "
                 f"{len(bodies) - sum(self.rigid.dynamic)} kinematic bodies against "
@@ -441,7 +440,8 @@ class World:
             for k in range(n_sub):
                 t0 = self.time + k * dt
                 if rigid is not None:
-                    bodies.set_frames(*self._body_frames(t0, t0 + dt))
+                    if self.order[0] != "rigid":  # else the rigid stage sets them before anything reads them
+                        bodies.set_frames(*self._body_frames(t0, t0 + dt))
                 elif bodies is not None:
                     bodies.set_time(t0, t0 + dt)
                 if sph is not None and sph.emission is not None:
