@@ -258,9 +258,10 @@ def validate(cfg) -> None:
     order = list(sc.solver_order)
     if len(set(order)) != len(order) or any(o not in SOLVER_ORDER for o in order):
         raise ConfigError(f"scene.solver_order: {order}; expected distinct names from {list(SOLVER_ORDER)}")
-    missing = sorted({a.solver for a in sc.dynamic.values()} - set(order))
+    used = {a.solver for a in sc.dynamic.values()} | {"rigid" for b in sc.bodies.values() if b.kind in ("rigid", "articulated")}
+    missing = sorted(used - set(order))
     if missing:
-        raise ConfigError(f"scene.solver_order: {order} leaves out {missing}, which the scene's assets use")
+        raise ConfigError(f"scene.solver_order: {order} leaves out {missing}, which the scene's assets or bodies use")
     cells = [int(round((h - l) / acc.dx)) for l, h in zip(lo, hi)]
     if min(cells) < 8:
         raise ConfigError(f"accuracy.dx={acc.dx} gives only {cells} cells over the scene domain; need >= 8 per axis")

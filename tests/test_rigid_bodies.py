@@ -241,3 +241,14 @@ def test_resting_ball_contact_impulse_is_its_weight(compose_cfg):
     j = w.rigid.contact_impulses()["ball"]
     m = w.rigid.mass[w.rigid.index[0]]
     assert j == pytest.approx([0.0, 0.0, m * G * 0.5], abs=1e-3 * m * G * 0.5)
+
+
+def test_solver_order_must_list_rigid_when_the_scene_has_rigid_bodies(compose_cfg):
+    from raf.config import validate
+    from raf.errors import ConfigError
+
+    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "scene.solver_order=[mpm]"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(kind="rigid", shape="sphere"))}
+    with pytest.raises(ConfigError, match=r"scene.solver_order: \['mpm'\] leaves out \['rigid'\]"):
+        validate(cfg)
