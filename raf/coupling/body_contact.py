@@ -28,6 +28,21 @@ def _body_hit(mesh: wp.uint64, rot: wp.mat33, pos: wp.vec3, xw: wp.vec3, reach: 
     return d, rot * nl, rot * cl + pos
 
 
+@wp.func
+def _approach(mesh: wp.uint64, rot: wp.mat33, pos: wp.vec3, centre: wp.vec3, radius: float, vlin: wp.vec3,
+              wang: wp.vec3, xw: wp.vec3, vw: wp.vec3, band: float):
+    """Against one body: signed distance (1e6 beyond its bounding sphere plus the band), normal,
+    closest point, lever arm r = x - p, the body's velocity u there and the relative normal speed."""
+    d = float(1.0e6)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    cp = xw
+    r = xw - pos
+    u = vlin + wp.cross(wang, r)
+    if wp.length(xw - (rot * centre + pos)) <= radius + band:  # else far from this body
+        d, n, cp = _body_hit(mesh, rot, pos, xw, radius * 2.0 + band)
+    return d, n, cp, r, u, wp.dot(vw - u, n)
+
+
 @wp.kernel
 def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float),
                           meshes: wp.array(dtype=wp.uint64), rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3),
@@ -39,18 +54,11 @@ def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)
     xi = x[i]
     vi = v[i]
     for b in range(n_bodies):
-        c = rot[b] * centre[b] + pos[b]
-        if wp.length(xi - c) > radius[b] + band:  # bounding sphere: far from this body
-            continue
-        d, n, cp = _body_hit(meshes[b], rot[b], pos[b], xi, radius[b] * 2.0 + band)
+        d, n, cp, r, u, rn = _approach(meshes[b], rot[b], pos[b], centre[b], radius[b], vlin[b], wang[b], xi, vi, band)
         if d < band:
-            r = xi - pos[b]
-            u = vlin[b] + wp.cross(wang[b], r)
-            rel = vi - u
-            rn = wp.dot(rel, n)
             before = vi
             if rn < 0.0:
-                vi = contact_blend(u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n, vi, d, softness)
+                vi = contact_blend(u + coulomb_tangent(vi - u, n, rn, friction) - restitution * rn * n, vi, d, softness)
             if d < reset_below:
                 xi = cp + reset_to * n
             dp = mass[i] * (vi - before)
@@ -74,21 +82,13 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
     xw = origin + dx * wp.vec3(float(i), float(j), float(k))
     vel = grid_v[i, j, k]
     for b in range(n_bodies):
-        c = rot[b] * centre[b] + pos[b]
-        if wp.length(xw - c) > radius[b] + band:
-            continue
-        d, n, cp = _body_hit(meshes[b], rot[b], pos[b], xw, radius[b] * 2.0 + band)
-        if d < band:
-            r = xw - pos[b]
-            u = vlin[b] + wp.cross(wang[b], r)
-            rel = vel - u
-            rn = wp.dot(rel, n)
-            if rn < 0.0:
-                v_new = contact_blend(u + coulomb_tangent(rel, n, rn, friction) - restitution * rn * n, vel, d, softness)
-                dp = m * (v_new - vel)
-                vel = v_new
-                wp.atomic_add(impulse, b, dp)
-                wp.atomic_add(moment, b, wp.cross(r, dp))
+        d, n, cp, r, u, rn = _approach(meshes[b], rot[b], pos[b], centre[b], radius[b], vlin[b], wang[b], xw, vel, band)
+        if d < band and rn < 0.0:
+            v_new = contact_blend(u + coulomb_tangent(vel - u, n, rn, friction) - restitution * rn * n, vel, d, softness)
+            dp = m * (v_new - vel)
+            vel = v_new
+            wp.atomic_add(impulse, b, dp)
+            wp.atomic_add(moment, b, wp.cross(r, dp))
     grid_v[i, j, k] = vel
 
 
