@@ -60,7 +60,7 @@ def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str
     for r in runs:
         c = classify(r)
         rows.append({x_key: float(_get(c["cfg"], x_key)), y_key: float(_get(c["cfg"], y_key)), "outcome": c["outcome"],
-                     "detail": c["detail"], "run": c["run"]})
+                     "detail": c["detail"], "run": c["run"], "scene": c["cfg"]["scene"]["name"]})
     table = pd.DataFrame(rows).sort_values([x_key, y_key])
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "stability.csv", index=False)
@@ -75,7 +75,7 @@ def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str
         ax.set_xscale("log")
     ax.set_xlabel(x_key)
     ax.set_ylabel(y_key)
-    ax.set_title(f"{name}: {', '.join(sorted({_get(classify(runs[0])['cfg'], 'scene.name')}))}", fontsize=9)
+    ax.set_title(f"{name}: {', '.join(sorted(set(table['scene'])))}", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

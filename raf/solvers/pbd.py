@@ -179,20 +179,16 @@ def _make_collide(collider: int):
         if wp.static(collider > 0):
             d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi)
             if d < radius:
-                before = pi
                 pen = radius - d
                 pi = pi + pen * n
-                # position-based Coulomb friction on this substep's tangential motion
+                # position-based Coulomb friction on this substep's tangential motion: all of it
+                # taken back (static) while it is shorter than mu x the penetration, else that much
                 dx = pi - x[i]
                 dt_ = dx - wp.dot(dx, n) * n
                 lt = wp.length(dt_)
                 if lt > 1.0e-12:
-                    if lt < friction * pen:
-                        pi = pi - dt_
-                    else:
-                        pi = pi - dt_ * wp.min(friction * pen / lt, 1.0)
+                    pi = pi - dt_ * wp.min(friction * pen / lt, 1.0)
                 contact_n = n
-        before = pi
         pi = wp.min(wp.max(pi, lo), hi)
         vi = (pi - x[i]) / dt
         if wp.length_sq(contact_n) > 0.0:

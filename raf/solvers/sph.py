@@ -367,6 +367,7 @@ class SPHSolver:
         self.bgrid = wp.HashGrid(*dims, device=dev)
         self.n_static_boundary = len(boundary_x)
         self.bodies = None
+        self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=dev) for _ in range(3)]  # kernel args without bodies
         self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
@@ -422,8 +423,6 @@ class SPHSolver:
 
     def _body_arrays(self):
         if self.bodies is None:
-            if not hasattr(self, "_no_bodies"):
-                self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=self.device) for _ in range(3)]
             return self._no_bodies
         return [self.bodies.pos, self.bodies.impulse, self.bodies.moment]
 
