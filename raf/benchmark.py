@@ -27,3 +27,31 @@ def ms_per_call(step, device: str, seconds: float, warmup: int = 3) -> float:
 def device_label(device: str) -> str:
     d = wp.get_device(device)
     return d.name if d.is_cuda else f"CPU ({d.name}, single-threaded Warp)"
+
+
+# Peak DRAM bandwidth of the cards the benchmarks have run on (bytes/s, NVIDIA's data sheets:
+# H100 SXM5 80 GB HBM3 3.35 TB/s, H100 PCIe 2.0 TB/s, H200 4.8 TB/s); matched on the device name.
+PEAK_BANDWIDTH = {"H100 80GB HBM3": 3.35e12, "H100 PCIe": 2.0e12, "H200": 4.8e12}
+
+
+def peak_bandwidth(device: str) -> float | None:
+    d = wp.get_device(device)
+    if not d.is_cuda:
+        return None
+    return next((bw for key, bw in PEAK_BANDWIDTH.items() if key in d.name), None)
+
+
+def bandwidth_fraction(device: str, bytes_moved: float, ms: float) -> str:
+    """``bytes_moved`` per call of ``ms`` milliseconds as a fraction of the card's peak DRAM
+    bandwidth ("n/a" on CPU or an unlisted card)."""
+    bw = peak_bandwidth(device)
+    return "n/a" if bw is None else f"{bytes_moved / (ms * 1e-3) / bw:.1%}"
+
+
+def device_memory_used(device: str) -> int | None:
+    """Bytes Warp's memory pool holds on a CUDA device now (None on CPU or without a pool)."""
+    d = wp.get_device(device)
+    if not d.is_cuda or not wp.is_mempool_enabled(d):
+        return None
+    wp.synchronize_device(d)
+    return int(wp.get_mempool_used_mem_current(d))

@@ -143,3 +143,30 @@ def test_viscosity_damps_vibration_not_free_flight(compose_cfg):
     for _ in range(50):
         mpm.substep(2e-4)
     assert np.allclose(mpm.v.numpy(), [0.3, 0.1, -0.2], atol=1e-5)
+
+
+def test_block_tiled_p2g_matches_atomic_p2g():
+    """The GPU's block-binned shared-memory P2G (raf/solvers/binning.py) must give the plain
+    atomic P2G's result: run both on CPU from the same shuffled, spinning block for 20 substeps
+    (with the ground contact) and compare. Both sum the same float32 terms in a different order,
+    so they agree to float32 rounding (a few 1e-6 relative), not bit for bit."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from bench_mpm import setup
+
+    runs = []
+    for tiled in (False, True):
+        s = setup(3000, "cpu", tiled=tiled, shuffle=True)
+        x = s.x.numpy().astype(np.float64)
+        v = np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]
+        s.v.assign(v.astype(np.float32))
+        for _ in range(20):
+            s.substep(2e-4)
+        runs.append((s.grid_m.numpy(), s.x.numpy(), s.v.numpy(), s.F.numpy()))
+    (m0, x0, v0, f0), (m1, x1, v1, f1) = runs
+    assert np.abs(m1 - m0).max() <= 1e-5 * m0.max()
+    assert np.abs(x1 - x0).max() < 1e-6
+    assert np.abs(v1 - v0).max() <= 1e-4 * np.abs(v0).max()
+    assert np.abs(f1 - f0).max() < 1e-4

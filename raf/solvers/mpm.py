@@ -26,11 +26,15 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from raf.solvers.binning import BlockBins
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
+BLOCK = wp.constant(4)  # cells per spatial block edge of the tiled P2G
+TILE = wp.constant(7)  # shared-memory nodes per tile edge: base cells [o, o + BLOCK] plus the stencil's 2
+P2G_BLOCK_DIM = 128  # threads per spatial block
 
 
 @wp.func
@@ -109,19 +113,13 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                 tau = u * wp.diag(t) * wp.transpose(u)
         return tau
 
-    @wp.kernel(module="unique")
-    def p2g(
-        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
-        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
-        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
-        visc: wp.array(dtype=float),
-        origin: wp.vec3, inv_dx: float, dt: float,
-        grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3),
-    ):
-        p = wp.tid()
+    @wp.func
+    def source(p: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+               f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+               mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+               visc: wp.array(dtype=float), origin: wp.vec3, inv_dx: float, dt: float):
+        """What particle p scatters: its stencil, m v and the fused APIC + stress affine matrix."""
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
-        if not _in_grid(base, grid_m.shape[0], grid_m.shape[1], grid_m.shape[2]):
-            return
         m = mass[p]
         tau = kirchhoff(f[p], mu[p], lam[p], model[p])
         if wp.static(viscous):
@@ -129,30 +127,83 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             # an internal force, so it damps deformation but not rigid motion or momentum
             cp = c[p]
             tau += wp.determinant(f[p]) * visc[p] * (cp + wp.transpose(cp))
-        dx = 1.0 / inv_dx
         affine = -dt * vol[p] * 4.0 * inv_dx * inv_dx * tau + m * c[p]
-        mv = m * v[p]
+        return base, fx, w0, w1, w2, m * v[p], affine, m
+
+    @wp.kernel(module="unique")
+    def p2g(
+        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+        visc: wp.array(dtype=float),
+        origin: wp.vec3, inv_dx: float, dt: float, grid: wp.array3d(dtype=wp.vec4),
+    ):
+        """P2G with one global atomic per node and particle (the CPU path)."""
+        p = wp.tid()
+        base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
+        if not _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
+            return
+        dx = 1.0 / inv_dx
         for i in range(3):
             for j in range(3):
                 for k in range(3):
                     weight = _stencil_weight(w0, w1, w2, i, j, k)
-                    dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
-                    wp.atomic_add(grid_mv, base[0] + i, base[1] + j, base[2] + k, weight * (mv + affine * dpos))
-                    wp.atomic_add(grid_m, base[0] + i, base[1] + j, base[2] + k, weight * m)
+                    q = weight * (mv + affine * ((wp.vec3(float(i), float(j), float(k)) - fx) * dx))
+                    wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, wp.vec4(q[0], q[1], q[2], weight * m))
+
+    @wp.kernel(module="unique")
+    def p2g_tiled(
+        order: wp.array(dtype=int), start: wp.array(dtype=int), count: wp.array(dtype=int), nby: int, nbz: int,
+        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+        visc: wp.array(dtype=float),
+        origin: wp.vec3, inv_dx: float, dt: float, grid: wp.array3d(dtype=wp.vec4),
+    ):
+        """P2G of one spatial block per thread block: its particles accumulate into a shared
+        TILE^3 tile of nodes, which is added to the grid once. The particles were binned by their
+        base cell just before (BlockBins), so every stencil lies inside the tile: base - o is in
+        [1, BLOCK] (in [0, BLOCK] in the first block, which also takes base 0)."""
+        blk, lane = wp.tid()
+        cnt = count[blk]
+        if cnt == 0:
+            return
+        s0 = start[blk]
+        o = wp.vec3i((blk // (nby * nbz)) * BLOCK, ((blk // nbz) % nby) * BLOCK, (blk % nbz) * BLOCK)
+        tile = wp.tile_zeros(shape=(TILE, TILE, TILE), dtype=wp.vec4, storage="shared")
+        dx = 1.0 / inv_dx
+        nthreads = wp.block_dim()
+        for it in range((cnt + nthreads - 1) // nthreads):
+            t = it * nthreads + lane
+            p = order[s0 + wp.min(t, cnt - 1)]
+            base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin,
+                                                         inv_dx, dt)
+            ok = t < cnt and _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2])
+            loc = base - o
+            for i in range(3):
+                for j in range(3):
+                    for k in range(3):
+                        weight = _stencil_weight(w0, w1, w2, i, j, k)
+                        q = weight * (mv + affine * ((wp.vec3(float(i), float(j), float(k)) - fx) * dx))
+                        wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, wp.vec4(q[0], q[1], q[2], weight * m),
+                                            ok)
+        wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
 
     @wp.kernel(module="unique")
     def grid_update(
-        grid_m: wp.array3d(dtype=float), grid_mv: wp.array3d(dtype=wp.vec3), grid_v: wp.array3d(dtype=wp.vec3),
+        grid: wp.array3d(dtype=wp.vec4), grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
         gravity: wp.vec3, dt: float,
         node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3),
         restitution: float, friction: float, softness: float, band: float,
         ledger: wp.array(dtype=wp.vec3),
     ):
         i, j, k = wp.tid()
-        m = grid_m[i, j, k]
+        g = grid[i, j, k]
+        m = g[3]
+        grid_m[i, j, k] = m
         vel = wp.vec3(0.0)
         if m > 0.0:
-            vel = grid_mv[i, j, k] / m + dt * gravity
+            vel = wp.vec3(g[0], g[1], g[2]) / m + dt * gravity
             if wp.static(collider):
                 d = node_sdf[i, j, k]
                 if d < band:
@@ -192,8 +243,11 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         origin: wp.vec3, inv_dx: float, dt: float, grid_v: wp.array3d(dtype=wp.vec3),
         node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3), friction: float,
         lo_clamp: wp.vec3, hi_clamp: wp.vec3, escaped: wp.array(dtype=int), ledger: wp.array(dtype=wp.vec3),
+        order: wp.array(dtype=int), binned: int,
     ):
         p = wp.tid()
+        if binned:  # threads in block order: neighbouring threads read neighbouring nodes
+            p = order[p]
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
         if not _in_grid(base, grid_v.shape[0], grid_v.shape[1], grid_v.shape[2]):
             wp.atomic_add(escaped, 0, 1)
@@ -262,7 +316,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     fe = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
         f[p] = fe
 
-    return p2g, grid_update, g2p
+    return p2g, p2g_tiled, grid_update, g2p
 
 
 _KERNELS: dict = {}
@@ -290,8 +344,10 @@ class MPMSolver:
     name = "mpm"
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
-                 gravity, contact, collider: Collider | None, device: str):
-        """``materials``: the distinct materials; ``material_index[p]``: which one particle p has."""
+                 gravity, contact, collider: Collider | None, device: str, tiled: bool | None = None):
+        """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
+        ``tiled``: block-binned P2G in shared memory (default on CUDA); the CPU runs one lane per
+        block, so there the plain atomic P2G is faster."""
         self.device = device
         self.dx = float(dx)
         self.inv_dx = 1.0 / self.dx
@@ -327,8 +383,8 @@ class MPMSolver:
         self.model = wp.array(mid, dtype=int, device=dev)
         self.yield_stress = wp.array(f32(ys), dtype=float, device=dev)
         self.visc = wp.array(f32(eta), dtype=float, device=dev) if self.viscous else wp.zeros(1, dtype=float, device=dev)
-        self.grid_m = wp.zeros(self.shape, dtype=float, device=dev)
-        self.grid_mv = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
+        self.grid = wp.zeros(self.shape, dtype=wp.vec4, device=dev)  # P2G's (m v, m) per node
+        self.grid_m = wp.zeros(self.shape, dtype=float, device=dev)  # node mass, set by the grid update
         self.grid_v = wp.zeros(self.shape, dtype=wp.vec3, device=dev)
         if collider is not None:
             self.node_sdf = wp.array(f32(collider.node_sdf), dtype=float, device=dev)
@@ -339,7 +395,10 @@ class MPMSolver:
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        self.p2g, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous)
+        self.p2g, self.p2g_tiled, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None,
+                                                                            self.viscous)
+        self.tiled = wp.get_device(dev).is_cuda if tiled is None else bool(tiled)
+        self.bins = BlockBins(n, self.shape, BLOCK, dev) if self.tiled and n else None
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
         self.wave_speed = max(m.wave_speed for m in materials)
         # explicit viscosity is stable for dt < rho dx^2 / (6 eta) (3D diffusion, nu = eta / rho)
@@ -364,16 +423,23 @@ class MPMSolver:
         """One substep; ``after_grid()`` (couplings, moving colliders) runs between the grid update
         and G2P, ``after_g2p()`` (particle-level safety nets) after it."""
         dev = self.device
-        self.grid_m.zero_()
-        self.grid_mv.zero_()
+        self.grid.zero_()
         o = wp.vec3(*self.origin.astype(np.float32))
-        wp.launch(self.p2g, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu,
-                                                self.lam, self.model, self.visc, o, self.inv_dx, dt, self.grid_m, self.grid_mv], device=dev)
+        particles = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model, self.visc,
+                     o, self.inv_dx, dt, self.grid]
+        bins = self.bins
+        if bins is not None:
+            bins.update(self.x, o, self.inv_dx)
+            wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
+                                                                         bins.nb[1], bins.nb[2]] + particles,
+                            block_dim=P2G_BLOCK_DIM, device=dev)
+        elif self.n:
+            wp.launch(self.p2g, dim=self.n, inputs=particles, device=dev)
         c = self.contact
         soft = c.softness_dx * self.dx
         band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
         wp.launch(self.grid_update, dim=self.shape,
-                  inputs=[self.grid_m, self.grid_mv, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
+                  inputs=[self.grid, self.grid_m, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
                           self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],
                   device=dev)
         if after_grid is not None:
@@ -382,7 +448,8 @@ class MPMSolver:
                                                 self.model, self.mass, o, self.inv_dx, dt, self.grid_v,
                                                 self.node_sdf, self.node_n, float(c.friction),
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
-                                                wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
+                                                wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger,
+                                                bins.order if bins is not None else self.escaped, int(bins is not None)],
                   device=dev)
         if after_g2p is not None:
             after_g2p()

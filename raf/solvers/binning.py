@@ -1,0 +1,70 @@
+"""Spatial binning of particles into blocks of grid cells (a counting sort, once per substep).
+
+The MPM transfers launch one thread block per spatial block of ``block``^3 cells, so the
+threads of a block touch the same few hundred grid nodes: P2G accumulates them in shared
+memory and G2P reads them from cache. The particle arrays themselves are never reordered:
+``order`` lists particle indices block by block, so nothing outside the solver (recoupling,
+couplings, exports, scoring) depends on the binning.
+
+Counting sort: count per block (the atomic's return value is the particle's rank inside its
+block), exclusive scan of the counts, scatter into ``order``. Within a block the order
+depends on the atomics' timing on the GPU; the transfers are sums, so only float rounding
+depends on it.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.func
+def block_of(x: wp.vec3, origin: wp.vec3, inv_dx: float, block: int, nbx: int, nby: int, nbz: int) -> wp.vec3i:
+    """Block of the particle's quadratic B-spline base cell; block b holds base cells
+    [1 + b*block, 1 + (b+1)*block) along each axis (clamped at the grid's ends)."""
+    q = (x - origin) * inv_dx
+    bx = wp.clamp((int(q[0] - 0.5) - 1) // block, 0, nbx - 1)
+    by = wp.clamp((int(q[1] - 0.5) - 1) // block, 0, nby - 1)
+    bz = wp.clamp((int(q[2] - 0.5) - 1) // block, 0, nbz - 1)
+    return wp.vec3i(bx, by, bz)
+
+
+@wp.kernel
+def _count(x: wp.array(dtype=wp.vec3), origin: wp.vec3, inv_dx: float, block: int, nbx: int, nby: int, nbz: int,
+           count: wp.array(dtype=int), key: wp.array(dtype=int), rank: wp.array(dtype=int)):
+    p = wp.tid()
+    b = block_of(x[p], origin, inv_dx, block, nbx, nby, nbz)
+    kk = (b[0] * nby + b[1]) * nbz + b[2]
+    key[p] = kk
+    rank[p] = wp.atomic_add(count, kk, 1)
+
+
+@wp.kernel
+def _scatter(key: wp.array(dtype=int), rank: wp.array(dtype=int), start: wp.array(dtype=int),
+             order: wp.array(dtype=int)):
+    p = wp.tid()
+    order[start[key[p]] + rank[p]] = p
+
+
+class BlockBins:
+    """``order``, ``start`` and ``count`` of ``n`` particles in blocks of ``block``^3 cells of a
+    grid of node ``shape``; ``update(x)`` rebins them."""
+
+    def __init__(self, n: int, shape, block: int, device: str):
+        self.block = int(block)
+        self.nb = tuple((int(s) + self.block - 1) // self.block for s in shape)
+        self.n_blocks = self.nb[0] * self.nb[1] * self.nb[2]
+        self.n = n
+        self.device = device
+        self.count = wp.zeros(self.n_blocks, dtype=int, device=device)
+        self.start = wp.zeros(self.n_blocks, dtype=int, device=device)
+        self.key = wp.zeros(max(n, 1), dtype=int, device=device)
+        self.rank = wp.zeros(max(n, 1), dtype=int, device=device)
+        self.order = wp.zeros(max(n, 1), dtype=int, device=device)
+
+    def update(self, x: wp.array, origin: wp.vec3, inv_dx: float) -> None:
+        dev = self.device
+        self.count.zero_()
+        wp.launch(_count, dim=self.n, inputs=[x, origin, inv_dx, self.block, *self.nb, self.count, self.key, self.rank],
+                  device=dev)
+        wp.utils.array_scan(self.count, self.start, inclusive=False)
+        wp.launch(_scatter, dim=self.n, inputs=[self.key, self.rank, self.start, self.order], device=dev)
