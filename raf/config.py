@@ -217,6 +217,19 @@ def register_configs() -> None:
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
 
+def compose(overrides=()):
+    """The run config that ``raf-sim <overrides>`` would use, without starting a run (tests,
+    benchmarks and notebooks)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=list(overrides))
+
+
 def resolve_path(p: str) -> Path:
     """Paths in configs are relative to the directory raf-sim was started from; a relative path
     that is not found there is looked up in the RAF checkout (so shipped assets/ always resolve)."""

@@ -11,24 +11,12 @@ from pathlib import Path
 import pytest
 import warp as wp
 
+from raf.config import compose
+
 wp.config.quiet = True
 
 ROOT = Path(__file__).resolve().parent.parent
-CONF = ROOT / "conf"
 SHARED_DONUT = ROOT.parent / "shared" / "assets" / "donut" / "donut.ply"
-
-
-def compose(overrides=()):
-    from hydra import compose as hcompose
-    from hydra import initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from raf.config import register_configs
-
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return hcompose(config_name="config", overrides=list(overrides))
 
 
 @pytest.fixture

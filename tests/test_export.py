@@ -23,7 +23,7 @@ def run_dir(tmp_path_factory):
     import sys as _s
 
     _s.path.insert(0, str(Path(__file__).parent))
-    from conftest import compose
+    from raf.config import compose
 
     from raf.runner import run_scene
 

@@ -49,3 +49,62 @@ def test_no_static_mesh_ablation_uses_the_ground_plane(compose_cfg):
     sdf = w.solvers["mpm"].node_sdf.numpy()
     nodes = w.solvers["mpm"].node_positions(w.cfg.scene.domain_lower, w.cfg.scene.domain_upper, w.dx)
     assert np.allclose(sdf, nodes[..., 2] - w.cfg.scene.ground_plane_z, atol=1e-6)
+
+
+def _reachable(root, limit=200000):
+    """Every object reachable from ``root`` through references (modules and classes excluded)."""
+    import gc
+    import types
+
+    seen, stack, out = set(), [root], []
+    while stack and len(seen) < limit:
+        o = stack.pop()
+        if id(o) in seen or isinstance(o, (types.ModuleType, type)):
+            continue
+        seen.add(id(o))
+        out.append(o)
+        stack.extend(gc.get_referents(o))
+    return out
+
+
+def test_mpm_only_scene_allocates_no_other_solver(compose_cfg):
+    """Nothing of SPH, XPBD, rigid bodies or couplings exists in an MPM-only scene's World: no
+    solver object, no neighbour hash grid, no exchange grids (checked over everything the World
+    references, after a step)."""
+    import warp as wp
+
+    from raf.bodies.rigid import RigidBodies
+    from raf.coupling.body_contact import BodyColliders
+    from raf.coupling.grid_exchange import GridExchange
+    from raf.solvers.pbd import PBDCloth
+    from raf.solvers.sph import SPHSolver
+
+    w = World.build(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
+    w.step()
+    assert w.solver_names == ["mpm"] and w.couplings == []
+    kinds = (SPHSolver, PBDCloth, RigidBodies, BodyColliders, GridExchange, wp.HashGrid)
+    found = [type(o).__name__ for o in _reachable(w) if isinstance(o, kinds)]
+    assert found == []
+    # while the same check sees a fluid scene's solver and hash grids (the check can fail)
+    wf = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
+    names = {type(o).__name__ for o in _reachable(wf) if isinstance(o, kinds)}
+    assert {"SPHSolver", "HashGrid"} <= names
+
+
+def test_turning_viscosity_off_removes_its_kernels(compose_cfg):
+    """SPH compiles viscosity (and MPM Kelvin-Voigt damping) into its kernels only when a
+    material has it: with viscosity 0 the scene runs a different, viscosity-free kernel."""
+    from raf.solvers import sph as sph_mod
+
+    on = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
+    off = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft",
+                                   "scene.dynamic.water.material.viscosity=0"]), log=quiet)
+    s_on, s_off = on.solvers["sph"], off.solvers["sph"]
+    assert "viscosity" in on.effects and "viscosity" not in off.effects
+    assert s_on.k_forces is sph_mod._KERNELS[(True, False)][1]
+    assert s_off.k_forces is sph_mod._KERNELS[(False, False)][1] and s_off.k_forces is not s_on.k_forces
+    m_off = World.build(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet).solvers["mpm"]
+    m_on = World.build(compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.material.viscosity=1"]),
+                       log=quiet).solvers["mpm"]
+    assert not m_off.viscous and m_on.viscous and m_on.p2g is not m_off.p2g
+    assert m_off.visc.shape == (1,)  # no per-particle viscosity array without viscosity
