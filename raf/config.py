@@ -81,6 +81,24 @@ class DynamicAssetConfig:
 
 
 @dataclass
+class SelectConfig:
+    """Which Gaussians of a capture make up one object (raf/abstraction/segmentation.py)."""
+
+    kind: str = "box"  # box | ellipsoid | labels | component
+    lower: List[float] = _v3()  # box, world m
+    upper: List[float] = _v3()
+    center: List[float] = _v3()  # ellipsoid, world m
+    radii: List[float] = _v3(0.1, 0.1, 0.1)
+    labels: str = ""  # labels: the .npy file; "" = <capture>.labels.npy beside the capture
+    label: List[int] = field(default_factory=list)  # labels: the values that make up the object
+    seed: List[float] = _v3()  # component: a point in the object, world m
+    threshold: float = 0.3  # component: occupied where d(x) > threshold
+    dx: float = 0.01  # component: opacity grid spacing, m
+    erode_cells: int = 1  # component: erosion that cuts the object's contact with its support
+    within: List[List[float]] = field(default_factory=list)  # component: optional [lower, upper] bound
+
+
+@dataclass
 class StaticSourceConfig:
     kind: str = "box"  # one of STATIC_KINDS
     size: List[float] = _v3(1.0, 1.0, 0.1)  # box extents, m
@@ -90,6 +108,14 @@ class StaticSourceConfig:
     transform: TransformConfig = field(default_factory=TransformConfig)
     opacity_threshold: float = 0.15  # gaussians: iso-level of the opacity field (a capture is a thin shell)
     extraction_dx: float = 0.01  # gaussians: opacity-field grid spacing for the iso-surface, m
+    # gaussians: objects taken out of this capture; a dynamic asset with source "capture:<this name>"
+    # and the selection's name becomes the object, the rest stays static
+    split: Dict[str, SelectConfig] = field(default_factory=dict)
+    close_removed: bool = True  # close the static world under and behind the removed objects
+    close_margin_cells: int = 2  # how far around the removed objects the closure reaches, in extraction cells
+    keep_footprint: bool = False  # keep the static Gaussians near a removed object in the static rendering
+    footprint_radius: float = 0.01  # m: static Gaussians this close to a removed one are its footprint
+    render: bool = False  # export and log the static Gaussians (static/<name>.ply, /world/static/<name>)
 
 
 @dataclass
@@ -301,7 +327,16 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
         if m.model == "von_mises" and m.yield_stress <= 0:
             raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
-        if a.kind == "gaussians":
+        if a.kind == "gaussians" and a.source.startswith("capture:"):
+            cap = a.source.split(":", 1)[1]
+            if cap not in sc.static or name not in sc.static[cap].split:
+                raise ConfigError(f"{key}.source: '{a.source}' needs a static gaussians source '{cap}' whose split "
+                                  f"has a selection named '{name}' (scene.static.{cap}.split.{name})")
+            if list(a.transform.position) != [0.0, 0.0, 0.0] or list(a.transform.rotation_deg) != [0.0, 0.0, 0.0] \
+                    or a.transform.scale != 1.0:
+                raise ConfigError(f"{key}.transform: an object split out of a capture stays where the capture has it; "
+                                  f"transform the capture (scene.static.{cap}.transform) instead")
+        elif a.kind == "gaussians":
             _check_source(f"{key}.source", a.source)
         if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
             raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
@@ -319,6 +354,21 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
         if s.kind in ("mesh", "gaussians"):
             _check_source(f"{key}.path", s.path)
+        if s.split and s.kind != "gaussians":
+            raise ConfigError(f"{key}.split: only a gaussians capture can be split (kind is '{s.kind}')")
+        for obj, sel in s.split.items():
+            from raf.abstraction.segmentation import SELECT_KINDS
+
+            if sel.kind not in SELECT_KINDS:
+                raise ConfigError(f"{key}.split.{obj}.kind: unknown selection '{sel.kind}'; expected one of "
+                                  f"{list(SELECT_KINDS)}")
+            if obj not in sc.dynamic or sc.dynamic[obj].source != f"capture:{name}":
+                raise ConfigError(f"{key}.split.{obj}: no dynamic asset takes this object; add scene.dynamic.{obj} "
+                                  f"with kind gaussians and source 'capture:{name}'")
+            if sel.kind == "labels" and not sel.label:
+                raise ConfigError(f"{key}.split.{obj}.label: list the label values that make up the object")
+            if sel.kind == "component" and (sel.dx <= 0 or sel.erode_cells < 0):
+                raise ConfigError(f"{key}.split.{obj}: a component selection needs dx > 0 and erode_cells >= 0")
     for name, b in sc.bodies.items():
         key = f"scene.bodies.{name}"
         if b.kind not in BODY_KINDS:
@@ -339,6 +389,10 @@ def validate(cfg) -> None:
 def _check_source(key: str, src: str) -> None:
     from raf.assets.synthetic import SYNTHETIC
 
+    if "+" in src:  # a capture made of several
+        for part in src.split("+"):
+            _check_source(key, part)
+        return
     if not src:
         raise ConfigError(f"{key}: empty; expected a file path or 'synthetic:<name>'")
     if src.startswith("synthetic:"):

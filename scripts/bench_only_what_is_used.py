@@ -43,16 +43,19 @@ def child(mode: str, scene: str, accuracy: str, device: str, steps: int) -> dict
             w.step()
             preloaded += [f"{other}: {'+'.join(w.solver_names + (['rigid'] if w.rigid is not None else []))}"]
             del w
-    w = World.build(compose([f"scene={scene}", f"accuracy={accuracy}", f"device={device}"]), log=quiet)
+    cfg = compose([f"scene={scene}", f"accuracy={accuracy}", f"device={device}"])
+    w = World.build(cfg, log=quiet)
     w.step()  # compile and warm up
     wp.synchronize_device(device)
     if mode == "bare":
-        mpm = w.solvers["mpm"]
+        probe = World.build(cfg, log=quiet)  # the substep sizes the World picks over the same steps
+        probe.step()
         subs = []
-        for _ in range(steps):  # the World's own substep sizes, then the solver alone
-            w.step()
-            subs.append(w.last_substeps)
+        for _ in range(steps):
+            probe.step()
+            subs.append(probe.last_substeps)
         dts = [w.frame_dt / n for n in subs for _ in range(n)]
+        mpm = w.solvers["mpm"]
         t0 = time.perf_counter()
         for dt in dts:
             mpm.substep(dt)

@@ -38,13 +38,25 @@ def make_watertight(mesh: trimesh.Trimesh, where: str) -> trimesh.Trimesh:
     return mesh
 
 
-def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, device: str, where: str) -> trimesh.Trimesh:
-    """Iso-surface d(x) = threshold of the opacity field of a capture, closed and filled."""
-    grid = GridSpec.around(g.means.min(0), g.means.max(0), dx, pad_cells=3)
+def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, device: str, where: str,
+                                removed: np.ndarray | None = None, margin_cells: int = 2) -> trimesh.Trimesh:
+    """Iso-surface d(x) = threshold of the opacity field of a capture, closed and filled.
+    ``removed``: centres of Gaussians split out of the capture; the region they occupied is
+    closed first (segmentation.close_removed_region)."""
+    lo, hi = g.means.min(0), g.means.max(0)
+    if removed is not None and len(removed):
+        lo, hi = np.minimum(lo, removed.min(0)), np.maximum(hi, removed.max(0))
+    grid = GridSpec.around(lo, hi, dx, pad_cells=3 + margin_cells)
     d = opacity_field(g.means, g.covariances(), g.opacities, grid, device)
     occ = d > threshold
     if not occ.any():
         raise AssetError(f"{where}: opacity field never exceeds {threshold} at dx={dx}; no surface to extract")
+    if removed is not None and len(removed):
+        from raf.abstraction.segmentation import close_removed_region
+
+        closed = close_removed_region(occ, grid, removed, margin_cells)
+        d = np.where(closed & ~occ, 2.0 * threshold + d, d).astype(np.float32)
+        occ = closed
     # cells enclosed by the captured shell are solid: lift them above the iso-level so the
     # surface has no inner sheet (the grid padding keeps the outer boundary below it)
     filled = solid_cells(occ) & ~occ
@@ -73,7 +85,8 @@ def _transform_matrix(tcfg) -> np.ndarray:
     return m
 
 
-def source_mesh(name: str, s, device: str, seed: int) -> trimesh.Trimesh:
+def source_mesh(name: str, s, device: str, seed: int, split=None) -> trimesh.Trimesh:
+    """``split``: the SplitCapture of this source when objects were taken out of it."""
     where = f"scene.static.{name}"
     if s.kind == "box":
         mesh = trimesh.creation.box(extents=list(s.size))
@@ -86,11 +99,11 @@ def source_mesh(name: str, s, device: str, seed: int) -> trimesh.Trimesh:
         path = resolve_path(s.path)
         mesh, where = read_mesh(path), f"{where} ({path})"
     elif s.kind == "gaussians":
-        from raf.assets.synthetic import load_gaussian_source
-
-        g = load_gaussian_source(s.path, seed=seed)
-        t = s.transform
-        g = transform_gaussians(g, euler_xyz_deg_to_matrix(t.rotation_deg), t.position, t.scale)
+        if split is not None:  # the capture's rest after its objects were taken out
+            removed = split.removed_means if s.close_removed else None
+            return extract_mesh_from_gaussians(split.rest, s.extraction_dx, s.opacity_threshold, device,
+                                               f"{where} ({s.path}, objects removed)", removed, s.close_margin_cells)
+        g = load_capture(s, seed)
         return extract_mesh_from_gaussians(g, s.extraction_dx, s.opacity_threshold, device, f"{where} ({s.path})")
     else:  # validate() rejects unknown kinds before this point
         raise StaticWorldError(f"{where}.kind: unknown static source kind '{s.kind}'")
@@ -99,9 +112,20 @@ def source_mesh(name: str, s, device: str, seed: int) -> trimesh.Trimesh:
     return mesh
 
 
-def compose_static_mesh(sources: dict, device: str, seed: int = 0) -> trimesh.Trimesh | None:
-    """All static sources of a scene merged into one watertight mesh (None if there are none)."""
-    meshes = [source_mesh(name, s, device, seed) for name, s in sources.items()]
+def load_capture(s, seed: int) -> GaussianData:
+    """A static gaussians source's capture, placed by its transform."""
+    from raf.assets.synthetic import load_gaussian_source
+
+    g = load_gaussian_source(s.path, seed=seed)
+    t = s.transform
+    return transform_gaussians(g, euler_xyz_deg_to_matrix(t.rotation_deg), t.position, t.scale)
+
+
+def compose_static_mesh(sources: dict, device: str, seed: int = 0, splits: dict | None = None) -> trimesh.Trimesh | None:
+    """All static sources of a scene merged into one watertight mesh (None if there are none).
+    ``splits``: SplitCapture per source name that had objects taken out."""
+    splits = splits or {}
+    meshes = [source_mesh(name, s, device, seed, splits.get(name)) for name, s in sources.items()]
     if not meshes:
         return None
     if len(meshes) == 1:

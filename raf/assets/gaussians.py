@@ -112,6 +112,20 @@ class GaussianData:
         """Sigma = R S S^T R^T per Gaussian, (N,3,3) float64."""
         return covariance_from_scale_rotation(self.scales, self.rotations_wxyz)
 
+    @classmethod
+    def concatenate(cls, parts: list["GaussianData"]) -> "GaussianData":
+        """One set from several (SH degrees padded to the highest with zero coefficients)."""
+        k = max(p.sh_rest.shape[1] if p.sh_rest.size else 0 for p in parts)
+
+        def rest(p):
+            r = p.sh_rest.reshape(len(p), -1, 3) if p.sh_rest.size else np.zeros((len(p), 0, 3), np.float32)
+            return np.concatenate([r, np.zeros((len(p), k - r.shape[1], 3), np.float32)], axis=1)
+
+        normals = None if any(p.normals is None for p in parts) else np.concatenate([p.normals for p in parts])
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                     ("means", "log_scales", "quats_wxyz", "opacity_logit", "sh_dc")),
+                   np.concatenate([rest(p) for p in parts]), normals)
+
     def subset(self, idx) -> "GaussianData":
         return GaussianData(
             self.means[idx], self.log_scales[idx], self.quats_wxyz[idx], self.opacity_logit[idx],

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from raf.assets.gaussians import SH_C0, GaussianData, matrix_to_quat_wxyz
+from raf.assets.gaussians import SH_C0, GaussianData, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 
 
 def _frames_from_normals(n: np.ndarray) -> np.ndarray:
@@ -141,12 +141,109 @@ def statue(seed: int = 0, n_surface: int = 80000) -> GaussianData:
     return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=1, seed=seed)
 
 
+def _warp_asset(name: str) -> trimesh.Trimesh:
+    from pathlib import Path
+
+    import warp as wp
+
+    from raf.assets.meshes import read_mesh
+
+    return read_mesh(Path(wp.__file__).parent / "examples" / "assets" / name)
+
+
+GARDEN_SLOPE_DEG = 12.0  # the garden's ground falls along +x at this angle
+GARDEN_BEAR_AT = (-0.30, 0.0)  # where the bear stands (x, y), m
+GARDEN_LABELS = {"ground": 0, "rocks": 1, "bear": 2, "floaters": 3}
+
+
+def garden_ground_z(x, y):
+    """Height of the garden's ground: a 12 degree slope falling along +x with gentle bumps."""
+    return -np.tan(np.radians(GARDEN_SLOPE_DEG)) * x + 0.003 * np.sin(9.0 * x) * np.cos(7.0 * y)
+
+
+def garden_capture(seed: int = 0) -> tuple[GaussianData, np.ndarray]:
+    """A 'captured' garden and its per-Gaussian labels (GARDEN_LABELS): a 1.2 x 0.6 m sloped lawn,
+    a bed of rocks at its foot (warp-lang's examples/assets/rocks.usd, 0.30 m across) and a bear
+    (warp-lang's bear.usd, 0.20 m long, 0.11 m tall) standing on the slope at GARDEN_BEAR_AT, facing
+    downhill. Made to look like a capture rather than clean meshes: surface Gaussians only, none
+    where the camera could not see (the lawn under the bear and the rocks below the lawn), normal
+    jitter of 1 mm, colour noise, and faint floaters in the air."""
+    rng = np.random.default_rng(seed + 7)
+    # the lawn: a height-field sheet, seen from above only
+    nx, ny = 121, 61
+    gx, gy = np.meshgrid(np.linspace(-0.6, 0.6, nx), np.linspace(-0.3, 0.3, ny), indexing="ij")
+    verts = np.column_stack([gx.ravel(), gy.ravel(), garden_ground_z(gx, gy).ravel()])
+    ids = np.arange(nx * ny).reshape(nx, ny)
+    a, b, c, d = ids[:-1, :-1].ravel(), ids[1:, :-1].ravel(), ids[1:, 1:].ravel(), ids[:-1, 1:].ravel()
+    lawn = trimesh.Trimesh(verts, np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]), process=False)
+
+    def grass(p, n):
+        tone = 0.08 * np.sin(40 * p[:, 0]) * np.cos(33 * p[:, 1])
+        return np.clip(np.array([0.28, 0.52, 0.20]) + tone[:, None] + rng.normal(0, 0.04, (len(p), 3)), 0, 1)
+
+    ground = gaussians_from_mesh(lawn, 60000, 0, grass, sh_degree=1, seed=seed)
+    # the rocks: placed at the foot of the slope, sunk so that their base lies below the lawn
+    rocks_mesh = _warp_asset("rocks.usd")
+    rocks_mesh.apply_scale(0.008)
+    lo, hi = rocks_mesh.bounds
+    rocks_mesh.apply_translation([0.42 - (lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, garden_ground_z(0.57, 0.0) - lo[2]])
+    rocks = gaussians_from_mesh(rocks_mesh, 30000, 0, lambda p, n: np.clip(
+        np.array([0.52, 0.50, 0.47]) + rng.normal(0, 0.05, (len(p), 1)), 0, 1), sh_degree=1, seed=seed + 1)
+    rocks = rocks.subset(np.flatnonzero(rocks.means[:, 2] > garden_ground_z(rocks.means[:, 0], rocks.means[:, 1])))
+    # the bear: turned to face downhill (+x), tilted onto the slope, its feet on the lawn
+    bear_mesh = _warp_asset("bear.usd")
+    bear_mesh.apply_scale(0.02)
+    lo, hi = bear_mesh.bounds
+    bear_mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
+    bear_mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(-90.0), [0, 0, 1]))
+    bear_mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(GARDEN_SLOPE_DEG), [0, 1, 0]))
+    bx, by = GARDEN_BEAR_AT
+    # rest the lowest foot on the lawn (the bumps are 3 mm: sample the lawn under the feet)
+    v = bear_mesh.vertices
+    lift = np.max(garden_ground_z(v[:, 0] + bx, v[:, 1] + by) - v[:, 2])
+    bear_mesh.apply_translation([bx, by, lift + 0.001])
+
+    def fur(p, n):
+        return np.clip(np.array([0.45, 0.30, 0.17]) + rng.normal(0, 0.04, (len(p), 1)), 0, 1)
+
+    bear = gaussians_from_mesh(bear_mesh, 20000, 0, fur, sh_degree=1, seed=seed + 2)
+    # the camera never saw the lawn under the bear: drop the lawn Gaussians inside its footprint
+    from scipy.spatial import Delaunay
+
+    foot = Delaunay(bear_mesh.vertices[:, :2])
+    ground = ground.subset(np.flatnonzero(foot.find_simplex(ground.means[:, :2]) < 0))
+    # capture noise: surface Gaussians jittered along their normals by about 1 mm
+    parts = [ground, rocks, bear]
+    for p in parts:
+        rot = quat_wxyz_to_matrix(p.rotations_wxyz)
+        p.means[:] = p.means + (rot[:, :, 2] * rng.normal(0, 0.001, (len(p), 1))).astype(np.float32)
+    # floaters: faint, large Gaussians in the air above the garden
+    nf = 1500
+    fx = rng.uniform([-0.6, -0.3, 0.0], [0.6, 0.3, 0.25], (nf, 3))
+    fx[:, 2] += garden_ground_z(fx[:, 0], fx[:, 1]) + 0.02
+    floaters = GaussianData.from_activated(fx, rng.uniform(0.004, 0.012, (nf, 3)), np.tile([1.0, 0, 0, 0], (nf, 1)),
+                                           rng.uniform(0.02, 0.12, nf), (rng.uniform(0.3, 0.8, (nf, 3)) - 0.5) / SH_C0,
+                                           np.zeros((nf, 3, 3)))
+    parts.append(floaters)
+    labels = np.concatenate([np.full(len(p), GARDEN_LABELS[k], np.int32)
+                             for p, k in zip(parts, ["ground", "rocks", "bear", "floaters"])])
+    return GaussianData.concatenate(parts), labels
+
+
+def garden(seed: int = 0) -> GaussianData:
+    return garden_capture(seed)[0]
+
+
 SYNTHETIC: dict[str, Callable[..., GaussianData]] = {"donut": donut, "sphere": sphere, "tabletop": tabletop,
-                                                      "basket": basket, "statue": statue}
+                                                      "basket": basket, "statue": statue, "garden": garden}
 
 
 def load_gaussian_source(source: str, seed: int = 0) -> GaussianData:
-    """``synthetic:<name>`` or a path to a 3DGS file (.ply, .compressed.ply, .spz, .splat; by content)."""
+    """``synthetic:<name>`` or a path to a 3DGS file (.ply, .compressed.ply, .spz, .splat; by content).
+    Several sources joined by ``+`` are one capture holding all of them (e.g. an object capture
+    placed on a captured table: ``donut.ply+synthetic:tabletop``)."""
+    if "+" in source:
+        return GaussianData.concatenate([load_gaussian_source(s, seed) for s in source.split("+")])
     if source.startswith("synthetic:"):
         return SYNTHETIC[source.split(":", 1)[1]](seed=seed)
     from raf.assets.splat_formats import read_gaussians

@@ -25,7 +25,8 @@ from raf.abstraction.emitters import make_nozzle, schedule
 from raf.abstraction.meshes import bind_skin, particles_in_mesh
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
-from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh
+from raf.abstraction.segmentation import split_capture
+from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh, load_capture
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.synthetic import load_gaussian_source
 from raf.errors import ConfigError, SimulationBlowUp
@@ -84,6 +85,7 @@ class World:
         self.skins: dict = {}  # mesh soft body -> SkinBinding (template vertices from its particles)
         self.bodies: BodyColliders | None = None
         self.rigid: RigidBodies | None = None  # Newton, when a scene has dynamic rigid bodies
+        self.captures: dict = {}  # static capture name -> SplitCapture, for captures with objects split out
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -98,6 +100,7 @@ class World:
         w.n_steps = int(math.ceil(sc.duration * sc.fps - 1e-9))
         w.gravity = np.asarray(sc.gravity, np.float64)
         with w.timer("abstraction"):
+            w._split_captures(cfg, log)
             w._build_particles(cfg, log)
             w._build_static(cfg, log)
             w._build_bodies(cfg, log)
@@ -105,6 +108,21 @@ class World:
         with w.timer("abstraction"):
             w._build_solvers(cfg, log)
         return w
+
+    def _split_captures(self, cfg, log):
+        """Objects taken out of static 3DGS captures (scene.static.<name>.split)."""
+        self.captures = {}
+        for name, s in cfg.scene.static.items():
+            if s.kind != "gaussians" or not s.split:
+                continue
+            where = f"scene.static.{name}"
+            g = load_capture(s, cfg.seed)
+            sp = split_capture(g, s.split, str(resolve_path(s.path)) if not s.path.startswith("synthetic:") else s.path,
+                               s.footprint_radius, self.device, where)
+            self.captures[name] = sp
+            log(f"[abstraction] {name}: split {len(g)} Gaussians into " + ", ".join(f"{k} {v}" for k, v in sp.counts.items())
+                + f" ({int(sp.footprint.sum())} static footprint Gaussians, "
+                + ("kept" if s.keep_footprint else "dropped") + " in the static rendering)")
 
     def _build_particles(self, cfg, log):
         sc, acc = cfg.scene, cfg.accuracy
@@ -116,8 +134,11 @@ class World:
             rot = euler_xyz_deg_to_matrix(a.transform.rotation_deg)
             pos = np.asarray(a.transform.position, np.float64)
             if a.kind == "gaussians":
-                g = load_gaussian_source(a.source, seed=cfg.seed)
-                g = transform_gaussians(g, rot, pos, a.transform.scale)
+                if a.source.startswith("capture:"):  # already in place in the world (validate() checks)
+                    g = self.captures[a.source.split(":", 1)[1]].objects[name]
+                else:
+                    g = load_gaussian_source(a.source, seed=cfg.seed)
+                    g = transform_gaussians(g, rot, pos, a.transform.scale)
                 x, vtot = particles_from_gaussians(g, acc.dx, r_min, a.opacity_threshold, a.fill_interior,
                                                    cfg.seed + i, self.device, f"scene.dynamic.{name}.source ({a.source})")
 
@@ -175,7 +196,7 @@ class World:
 
     def _build_static(self, cfg, log):
         sc = cfg.scene
-        self.static_mesh = compose_static_mesh(sc.static, self.device, cfg.seed)
+        self.static_mesh = compose_static_mesh(sc.static, self.device, cfg.seed, self.captures)
         if self.static_mesh is not None:
             self.static_world = StaticWorld(self.static_mesh, self.device)
             log(f"[abstraction] M_static: {len(self.static_mesh.faces)} triangles, watertight, "
