@@ -4,6 +4,7 @@ Files of a run directory (all written atomically; a failed run keeps what finish
 ``failure.json``, never a half file or a NaN frame):
   recording.rrd          Rerun recording with a default blueprint
   frames/<asset>_<NNNNN>.ply   3DGS frames (INRIA layout) per 3DGS asset per output frame
+  static/<capture>.ply   the Gaussians of each static capture with render: true (after splitting)
   trajectory.npz, static_mesh.ply   what raf-score reads
   metrics.json           the scorer's output plus timings
 """
@@ -31,6 +32,7 @@ from raf.logging.recording import Recorder
 from raf.metrics.score import score
 from raf.recoupling.gaussians import particle_splats
 
+STATIC_DIR = "static"
 METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
 
 
@@ -88,6 +90,9 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
     rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
     rec.static_mesh(world.static_mesh)
+    for name, g in world.static_renderings().items():  # static captures shown as Gaussians
+        write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
+        rec.static_splats(name, g)
     for b in bodies:
         rec.body_mesh(b.name, b.mesh)
     usd = None

@@ -144,7 +144,7 @@ class SplitCapture:
 
     objects: dict  # name -> GaussianData
     rest: GaussianData
-    removed_means: np.ndarray  # (M, 3) the objects' Gaussian centres (the region to close)
+    removed: GaussianData  # all objects' Gaussians (the region to close)
     footprint: np.ndarray  # (len(rest),) bool: rest Gaussians within footprint_radius of an object
     counts: dict  # Gaussians per part, for the log and the conservation check
 
@@ -169,8 +169,9 @@ def split_capture(g: GaussianData, selections: dict, capture_path: str, footprin
     if not rest_mask.any():
         raise ConfigError(f"{where}.split: the selections take every Gaussian; nothing is left for the static world")
     rest = g.subset(np.flatnonzero(rest_mask))
-    removed = g.means[~rest_mask].astype(np.float64)
-    near = cKDTree(removed).query(rest.means.astype(np.float64), k=1, distance_upper_bound=footprint_radius)[0]
+    removed = g.subset(np.flatnonzero(~rest_mask))
+    near = cKDTree(removed.means.astype(np.float64)).query(rest.means.astype(np.float64), k=1,
+                                                            distance_upper_bound=footprint_radius)[0]
     objects = {name: g.subset(np.flatnonzero(m)) for name, m in masks.items()}
     counts = {**{n: len(o) for n, o in objects.items()}, "static": len(rest)}
     return SplitCapture(objects, rest, removed, np.isfinite(near), counts)
@@ -187,15 +188,13 @@ def _harmonic_fill(height: np.ndarray, known: np.ndarray, region: np.ndarray, it
     return h
 
 
-def close_removed_region(occ: np.ndarray, grid: GridSpec, removed_means: np.ndarray, margin_cells: int) -> np.ndarray:
+def close_removed_region(occ: np.ndarray, grid: GridSpec, obj: np.ndarray, margin_cells: int) -> np.ndarray:
     """Occupancy ``occ`` of the static rest with the region under and behind the removed
-    objects closed (see the module docstring). Returns the new occupancy."""
-    cell = np.floor((removed_means - grid.origin) / grid.dx).astype(int)
-    inside = np.all((cell >= 0) & (cell < np.asarray(grid.shape)), axis=1)
-    region = np.zeros(grid.shape, bool)
-    region[tuple(cell[inside].T)] = True
+    objects (their solid occupancy ``obj`` on the same grid) closed, see the module docstring.
+    The objects' own cells are left empty: the iso-surface of a captured support lies up to a
+    cell above its Gaussians, and an object resting on it would otherwise start inside it."""
     st = ndimage.generate_binary_structure(3, 3)
-    region = ndimage.binary_dilation(region, st, iterations=margin_cells)
+    region = ndimage.binary_dilation(obj, st, iterations=margin_cells)
     out = occ.copy()
     # behind: morphological closing of the static occupancy, applied only inside the region
     closed = ndimage.binary_closing(np.pad(occ, margin_cells), st, iterations=margin_cells)
@@ -208,7 +207,7 @@ def close_removed_region(occ: np.ndarray, grid: GridSpec, removed_means: np.ndar
     # the surface is the top of the largest static piece outside the region (floaters ignored)
     lab, n = ndimage.label(occ & ~region, st)
     if n == 0:
-        return out
+        return out & ~obj
     main = lab == (np.argmax(np.bincount(lab.ravel())[1:]) + 1)
     has = main.any(axis=2)
     top = np.where(has, nz - 1 - np.argmax(main[:, :, ::-1], axis=2), -1)
@@ -219,4 +218,4 @@ def close_removed_region(occ: np.ndarray, grid: GridSpec, removed_means: np.ndar
         # margin_cells + 1 thick, so it overlaps the captured sheet around it and stays off the
         # grid's edge (the iso-surface must close)
         out |= foot[:, :, None] & (kk <= h[:, :, None]) & (kk >= np.maximum(h - margin_cells - 1, 1)[:, :, None])
-    return out
+    return out & ~obj

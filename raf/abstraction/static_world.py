@@ -39,13 +39,13 @@ def make_watertight(mesh: trimesh.Trimesh, where: str) -> trimesh.Trimesh:
 
 
 def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, device: str, where: str,
-                                removed: np.ndarray | None = None, margin_cells: int = 2) -> trimesh.Trimesh:
+                                removed: GaussianData | None = None, margin_cells: int = 2) -> trimesh.Trimesh:
     """Iso-surface d(x) = threshold of the opacity field of a capture, closed and filled.
-    ``removed``: centres of Gaussians split out of the capture; the region they occupied is
-    closed first (segmentation.close_removed_region)."""
+    ``removed``: the Gaussians split out of the capture; the region they occupied is closed
+    first (segmentation.close_removed_region)."""
     lo, hi = g.means.min(0), g.means.max(0)
     if removed is not None and len(removed):
-        lo, hi = np.minimum(lo, removed.min(0)), np.maximum(hi, removed.max(0))
+        lo, hi = np.minimum(lo, removed.means.min(0)), np.maximum(hi, removed.means.max(0))
     grid = GridSpec.around(lo, hi, dx, pad_cells=3 + margin_cells)
     d = opacity_field(g.means, g.covariances(), g.opacities, grid, device)
     occ = d > threshold
@@ -54,7 +54,8 @@ def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, de
     if removed is not None and len(removed):
         from raf.abstraction.segmentation import close_removed_region
 
-        closed = close_removed_region(occ, grid, removed, margin_cells)
+        obj = solid_cells(opacity_field(removed.means, removed.covariances(), removed.opacities, grid, device) > threshold)
+        closed = close_removed_region(occ, grid, obj, margin_cells)
         d = np.where(closed & ~occ, 2.0 * threshold + d, d).astype(np.float32)
         occ = closed
     # cells enclosed by the captured shell are solid: lift them above the iso-level so the
@@ -100,7 +101,7 @@ def source_mesh(name: str, s, device: str, seed: int, split=None) -> trimesh.Tri
         mesh, where = read_mesh(path), f"{where} ({path})"
     elif s.kind == "gaussians":
         if split is not None:  # the capture's rest after its objects were taken out
-            removed = split.removed_means if s.close_removed else None
+            removed = split.removed if s.close_removed else None
             return extract_mesh_from_gaussians(split.rest, s.extraction_dx, s.opacity_threshold, device,
                                                f"{where} ({s.path}, objects removed)", removed, s.close_margin_cells)
         g = load_capture(s, seed)

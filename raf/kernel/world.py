@@ -538,6 +538,16 @@ class World:
                                            "enlarge scene.domain_lower/upper")
 
     # ---- state access for recoupling / outputs -----------------------------------------
+    def static_renderings(self) -> dict:
+        """Gaussians of each static capture with ``render: true``: after splitting, the rest with
+        or without the removed objects' footprints (``keep_footprint``)."""
+        out = {}
+        for name, s in self.cfg.scene.static.items():
+            if s.kind == "gaussians" and s.render:
+                out[name] = (self.captures[name].render_rest(s.keep_footprint) if name in self.captures
+                             else load_capture(s, self.cfg.seed))
+        return out
+
     def particle_state(self):
         """All particles in ParticleSet order, as host copies (a CPU Warp array's .numpy() is a
         view that the next step overwrites)."""

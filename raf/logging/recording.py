@@ -2,6 +2,7 @@
 
 Entity layout:
   /world/static_mesh            Mesh3D (static)
+  /world/static/<name>          GaussianSplats3D of a static capture with render: true (static)
   /world/assets/<name>/splats   GaussianSplats3D per output frame (what recoupling shows)
   /world/particles/<name>       Points3D per output frame (physics particles; toggle in the viewer)
   /world/fluids/<name>          Points3D per output frame (fluid particles are the fluid's visual form)
@@ -90,9 +91,7 @@ class Recorder:
             self.rec.set_time("step", sequence=step)
             self.rec.set_time("sim_time", duration=t)
 
-    def splats(self, asset: str, g: GaussianData) -> None:
-        if not self.enabled:
-            return
+    def _splats(self, g: GaussianData):
         q = g.rotations_wxyz
         rgba = np.concatenate([g.colors, g.opacities[:, None]], 1)
         sh = {}
@@ -100,9 +99,18 @@ class Recorder:
             coeffs = np.zeros((len(g), 15, 3), np.float32)
             coeffs[:, : g.sh_rest.shape[1]] = g.sh_rest
             sh = {"sh_coefficients": coeffs, "spherical_harmonics_degree": g.sh_degree}
-        self.rec.log(f"world/assets/{asset}/splats", self.rr.GaussianSplats3D(
+        return self.rr.GaussianSplats3D(
             centers=g.means, scales=g.scales.astype(np.float32), quaternions=q[:, [1, 2, 3, 0]].astype(np.float32),
-            colors=(rgba * 255).astype(np.uint8), **sh))
+            colors=(rgba * 255).astype(np.uint8), **sh)
+
+    def splats(self, asset: str, g: GaussianData) -> None:
+        if self.enabled:
+            self.rec.log(f"world/assets/{asset}/splats", self._splats(g))
+
+    def static_splats(self, name: str, g: GaussianData) -> None:
+        """A static capture's Gaussians (what is left after its objects were split out)."""
+        if self.enabled:
+            self.rec.log(f"world/static/{name}", self._splats(g), static=True)
 
     def particles(self, asset: str, x: np.ndarray, radius: float, asset_index: int) -> None:
         if not self.enabled:
