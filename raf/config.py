@@ -73,6 +73,12 @@ class DynamicAssetConfig:
     solver: str = "mpm"
     material: MaterialConfig = field(default_factory=MaterialConfig)
     opacity_threshold: float = 0.3  # sigma_th: a cell is occupied if d(x_cell) > sigma_th
+    particle_spacing_dx: float = 0.0  # gaussians: Poisson-disk distance in cells; 0 = accuracy.r_min_dx
+    # gaussians: ghost particles inside the asset that bring its particle density up to the fluid's
+    # (paper supplement). auto: when the scene has a fluid and the asset's particles are more than
+    # ghost_ratio x the fluid spacing apart; on / off
+    ghost_particles: str = "auto"
+    ghost_ratio: float = 1.5
     fill_interior: bool = True  # also fill cells enclosed by occupied ones (3DGS is surface-heavy)
     rest_covariance: str = "nearest"  # particles' Sigma_rest: nearest Gaussian's, or isotropic
     binding_neighbors: int = 8  # particles that drive each Gaussian in recoupling
@@ -344,6 +350,9 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}.source: mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
         if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
             raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
+        if a.ghost_particles not in ("auto", "on", "off") or a.ghost_ratio <= 0 or a.particle_spacing_dx < 0:
+            raise ConfigError(f"{key}: ghost_particles '{a.ghost_particles}' (expected auto, on or off), ghost_ratio "
+                              f"{a.ghost_ratio} (need > 0), particle_spacing_dx {a.particle_spacing_dx} (need >= 0)")
         if a.rest_covariance not in ("nearest", "isotropic"):
             raise ConfigError(f"{key}.rest_covariance: '{a.rest_covariance}'; expected 'nearest' or 'isotropic'")
         if a.binding_neighbors < 1:

@@ -60,7 +60,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             continue
         n = len(a.cache.gaussians)
         eval_sel[a.name] = np.sort(rng.choice(n, size=min(n, out.eval_gaussians), replace=False))
-        _, gi = cKDTree(a.cache.gaussians.means).query(ps.x[a.slice], k=1)
+        _, gi = cKDTree(a.cache.gaussians.means).query(ps.x[a.real], k=1)
         splat_rgb[a.name] = a.cache.gaussians.colors[gi]
     eval_asset = np.concatenate([np.full(len(eval_sel[a.name]), ai, np.int32) for ai, a in enumerate(ps.assets) if a.name in eval_sel] or [np.zeros(0, np.int32)])
     eval_centre = np.concatenate([ps.assets[ai].cache.gaussians.means[eval_sel[ps.assets[ai].name]] for ai in np.unique(eval_asset)] or [np.zeros((0, 3))])
@@ -110,7 +110,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     def emit(step: int):
         nonlocal p0
         x, v = world.particle_state()
-        act = world.active()  # particles a nozzle has not emitted yet are not shown or exported
+        act = world.shown()  # not shown or exported: what a nozzle has not emitted yet, and ghost particles
         shown_cov = []
         displays = {}
         with timer("recoupling"):
@@ -125,7 +125,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     shown_cov.append(cov[sel])
                 else:
                     r = out.particle_splat_scale * a.spacing
-                    displays[a.name] = particle_splats(x[a.slice], r, splat_rgb[a.name])
+                    displays[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
                     # what is displayed where each evaluated Gaussian should be is the splat
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
@@ -161,7 +161,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     elif a.kind == "fluid":
                         usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
-                        usd.particles(a.name, step, x[a.slice], a.spacing)
+                        usd.particles(a.name, step, x[a.real], a.spacing)
         poses = world.bodies.poses() if world.bodies is not None else None
         if poses is not None and usd is not None:
             from raf.assets.gaussians import matrix_to_quat_wxyz
@@ -180,7 +180,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 if a.kind == "fluid":  # a fluid's particles are its visual form
                     rec.fluid(a.name, x[a.slice][act[a.slice]], 0.5 * a.spacing)
                 elif out.log_particles:
-                    rec.particles(a.name, x[a.slice], 0.5 * a.spacing, ai)
+                    rec.particles(a.name, x[a.real], 0.5 * a.spacing, ai)
             for name, (verts, faces) in meshes.items():
                 rec.deforming_mesh(name, verts, faces)
             m = ps.mass.astype(np.float64)

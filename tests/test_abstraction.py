@@ -33,7 +33,7 @@ def test_volume_converges_with_dx(asset, true_v):
     g = asset()
     errs = []
     for dx in (0.01, 0.005):
-        _, vtot = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
+        _, vtot, _ = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
         errs.append(abs(vtot - true_v) / true_v)
     assert errs[1] < errs[0]
     assert errs[0] < 0.15 and errs[1] < 0.08
@@ -49,7 +49,7 @@ def test_cell_rule_alone_overestimates_the_volume():
 def test_particle_volume_mass_and_binding():
     g = donut(n_surface=4000, n_interior=500)
     dx = 0.015
-    x, vtot = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
+    x, vtot, _ = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
     n = len(x)
     # V_total = interior cells * dx^3, times the fraction of samples kept behind the surface
     mask, _, _ = interior_cells(g, dx, 0.3, True, "cpu")
@@ -71,7 +71,7 @@ def test_gaussian_count_independent_of_simulation_resolution():
     g = donut(n_surface=4000, n_interior=500)
     counts = []
     for dx in (0.02, 0.012):
-        x, _ = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
+        x, _, _ = particles_from_gaussians(g, dx, 0.5 * dx, 0.3, True, 0, "cpu", "test")
         cache = bind_gaussians(g, x, 0, 8, dx, "nearest", dx)
         counts.append((len(x), len(cache.bind_idx)))
     assert counts[0][0] < counts[1][0]  # resolution sets the particle count ...

@@ -74,6 +74,12 @@ class AssetParticles:
     count: int
     spacing: float  # (V_p)^(1/3), m
     cache: GaussianCache | None = None
+    ghosts: int = 0  # the last ``ghosts`` particles of the asset are ghost particles
+
+    @property
+    def real(self) -> slice:
+        """The asset's particles without its ghosts (what outputs show)."""
+        return slice(self.start, self.start + self.count - self.ghosts)
 
     @property
     def slice(self) -> slice:
@@ -89,16 +95,25 @@ class ParticleSet:
     mass: np.ndarray = field(default_factory=lambda: np.zeros(0))
     volume: np.ndarray = field(default_factory=lambda: np.zeros(0))
     asset_id: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    ghost: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # physics only, never shown or exported
     assets: list[AssetParticles] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.x)
 
-    def add(self, name, kind, solver, material: Material, x, v0, volume_total, cache_fn=None) -> AssetParticles:
+    def add(self, name, kind, solver, material: Material, x, v0, volume_total, cache_fn=None,
+            ghosts: np.ndarray | None = None) -> AssetParticles:
+        """``ghosts``: positions of ghost particles (density homogenisation); they share the
+        asset's volume and mass with its particles and follow them in the arrays."""
+        n_real = len(x)
+        ng = 0 if ghosts is None else len(ghosts)
+        if ng:
+            x = np.concatenate([x, ghosts])
         n = len(x)
         vol = np.full(n, volume_total / n)
         start = len(self)
-        a = AssetParticles(name, kind, solver, material, start, n, float(vol[0] ** (1 / 3)))
+        a = AssetParticles(name, kind, solver, material, start, n, float(vol[0] ** (1 / 3)), ghosts=ng)
+        self.ghost = np.concatenate([self.ghost, np.arange(n) >= n_real])
         self.x = np.concatenate([self.x, x])
         self.v = np.concatenate([self.v, np.tile(np.asarray(v0, np.float64), (n, 1))])
         self.volume = np.concatenate([self.volume, vol])
@@ -153,8 +168,13 @@ def _inside_surface(g: GaussianData, mask: np.ndarray, grid: GridSpec, x: np.nda
 
 
 def particles_from_gaussians(gaussians: GaussianData, dx: float, r_min: float, threshold: float,
-                             fill: bool, seed: int, device: str, where: str):
-    """Poisson-disk particles in the asset's interior cells; returns (x, V_total).
+                             fill: bool, seed: int, device: str, where: str, ghost_spacing: float = 0.0):
+    """Poisson-disk particles in the asset's interior cells; returns (x, V_total, ghosts).
+
+    ``ghost_spacing`` > 0 (density homogenisation, paper supplement): ghost particles fill the
+    same interior as a second Poisson-disk set of that spacing, minus those closer than half
+    of it to a particle, so particles and ghosts together reach the interacting solver's
+    density. ``ghosts`` is None without them.
 
     Refinement (our choice): the iso-surface of the summed, anti-aliased Gaussians lies up to
     about one cell outside a captured surface, and a cell counts whole when its centre is in,
@@ -175,7 +195,15 @@ def particles_from_gaussians(gaussians: GaussianData, dx: float, r_min: float, t
         keep = np.ones(len(x), bool)
     if not keep.any():
         raise AssetError(f"{where}: no particle sample lies behind the asset's surface Gaussians at dx={dx}")
-    return x[keep], n_cells * dx**3 * keep.mean()
+    x, vtot = x[keep], n_cells * dx**3 * keep.mean()
+    ghosts = None
+    if ghost_spacing > 0:
+        xg = poisson_disk_in_cells(mask, grid.origin, dx, ghost_spacing, seed=seed + 1000)
+        inside = _inside_surface(gaussians, mask, grid, xg)
+        xg = xg if inside is None else xg[inside]
+        far = cKDTree(x).query(xg, k=1)[0] >= 0.5 * ghost_spacing
+        ghosts = xg[far]
+    return x, vtot, ghosts
 
 
 def particles_in_box(size, dx: float, r_min: float, seed: int):

@@ -124,6 +124,18 @@ class World:
                 + f" ({int(sp.footprint.sum())} static footprint Gaussians, "
                 + ("kept" if s.keep_footprint else "dropped") + " in the static rendering)")
 
+    @staticmethod
+    def _ghost_spacing(cfg, a, r_asset: float) -> float:
+        """Spacing of an asset's ghost particles, 0 for none: the fluid's particle spacing, when a
+        fluid shares the scene and the asset's particles are sparser than ghost_ratio times it."""
+        fluid = any(d.kind == "fluid" for d in cfg.scene.dynamic.values())
+        s_fluid = cfg.accuracy.sph_spacing_dx * cfg.accuracy.dx
+        if a.ghost_particles == "off" or (a.ghost_particles == "auto" and not fluid):
+            return 0.0
+        if a.ghost_particles == "on" or r_asset > a.ghost_ratio * s_fluid:
+            return s_fluid
+        return 0.0
+
     def _build_particles(self, cfg, log):
         sc, acc = cfg.scene, cfg.accuracy
         r_min = acc.r_min_dx * acc.dx
@@ -139,8 +151,11 @@ class World:
                 else:
                     g = load_gaussian_source(a.source, seed=cfg.seed)
                     g = transform_gaussians(g, rot, pos, a.transform.scale)
-                x, vtot = particles_from_gaussians(g, acc.dx, r_min, a.opacity_threshold, a.fill_interior,
-                                                   cfg.seed + i, self.device, f"scene.dynamic.{name}.source ({a.source})")
+                r_asset = a.particle_spacing_dx * acc.dx if a.particle_spacing_dx > 0 else r_min
+                x, vtot, ghosts = particles_from_gaussians(g, acc.dx, r_asset, a.opacity_threshold, a.fill_interior,
+                                                           cfg.seed + i, self.device,
+                                                           f"scene.dynamic.{name}.source ({a.source})",
+                                                           self._ghost_spacing(cfg, a, r_asset))
 
                 def cache_fn(asset, g=g, a=a, x=x):
                     return bind_gaussians(g, x, asset.start, a.binding_neighbors, acc.dx, a.rest_covariance, asset.spacing)
@@ -187,9 +202,11 @@ class World:
             if len(x) == 0:
                 raise ConfigError(f"scene.dynamic.{name}: abstraction produced no particles at dx={acc.dx}")
             v0 = np.zeros(3) if name in self.nozzles else a.velocity  # nozzle particles wait at rest
-            asset = self.particles.add(name, a.kind, a.solver, mat, x, v0, vtot, cache_fn)
+            asset = self.particles.add(name, a.kind, a.solver, mat, x, v0, vtot, cache_fn,
+                                       ghosts if a.kind == "gaussians" else None)
             log(f"[abstraction] {name}: {asset.count} particles (V_total = {vtot:.4g} m^3, spacing {asset.spacing * 1e3:.2f} mm)"
                 + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else "")
+                + (f", {asset.ghosts} of them ghost particles (density homogenisation)" if asset.ghosts else "")
                 + (f", {len(self.skins[name].rest_vertices)} template vertices skinned" if name in self.skins else "")
                 + (f", poured by a nozzle of radius {self.nozzles[name].radius * 1e3:.1f} mm in {len(self.nozzles[name].times)} "
                    f"layers of {len(self.nozzles[name].layer)} at {self.nozzles[name].rate:.4g} m^3/s" if name in self.nozzles else ""))
@@ -558,6 +575,10 @@ class World:
             x[idx] = sol.x.numpy()
             v[idx] = sol.v.numpy()
         return x, v
+
+    def shown(self) -> np.ndarray:
+        """Which particles (ParticleSet order) outputs show: the active ones but ghost particles."""
+        return self.active() & ~self.particles.ghost
 
     def active(self) -> np.ndarray:
         """Which particles (ParticleSet order) are in the simulation now: all but those a nozzle
