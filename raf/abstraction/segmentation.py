@@ -31,7 +31,11 @@ dilated by ``close_margin_cells``) is closed on the opacity grid before the iso-
    Laplace equation), and each column gets a patch close_margin_cells + 1 cells thick just
    below that height, which joins the captured surface around it;
  - behind: inside R, the static occupancy is also closed morphologically (dilation then
-   erosion by ``close_margin_cells``), which bridges holes in walls behind the object.
+   erosion by ``close_margin_cells``), which bridges holes in walls behind the object;
+ - the objects' own solid cells are emptied (a captured support's iso-surface lies up to a
+   cell above its Gaussians; the object must not start inside it), and static pieces inside R
+   that are not joined to the largest static piece are dropped: they are the object's rim
+   Gaussians that the selection missed.
 Footprint Gaussians (the static Gaussians within ``footprint_radius`` of the object's, e.g. the
 contact shadow baked into the ground) can be kept in or dropped from the static scene's
 rendering (``keep_footprint``); the collision mesh never depends on that choice.
@@ -207,15 +211,30 @@ def close_removed_region(occ: np.ndarray, grid: GridSpec, obj: np.ndarray, margi
     # the surface is the top of the largest static piece outside the region (floaters ignored)
     lab, n = ndimage.label(occ & ~region, st)
     if n == 0:
-        return out & ~obj
+        return _drop_leftovers(out & ~obj, region, st)
     main = lab == (np.argmax(np.bincount(lab.ravel())[1:]) + 1)
     has = main.any(axis=2)
     top = np.where(has, nz - 1 - np.argmax(main[:, :, ::-1], axis=2), -1)
     known = ring & has  # a ring column counts only where it has a surface (not the capture's open edge)
     if known.any():
         h = np.round(_harmonic_fill(top.astype(np.float64), ~foot & has, foot)).astype(int)
+        # the patch lies under the object: never above the object's lowest cell in the column
+        low = np.where(obj.any(axis=2), np.argmax(obj, axis=2) - 1, nz)
+        h = np.minimum(h, low)
         kk = np.arange(nz)[None, None, :]
         # margin_cells + 1 thick, so it overlaps the captured sheet around it and stays off the
         # grid's edge (the iso-surface must close)
         out |= foot[:, :, None] & (kk <= h[:, :, None]) & (kk >= np.maximum(h - margin_cells - 1, 1)[:, :, None])
-    return out & ~obj
+    return _drop_leftovers(out & ~obj, region, st)
+
+
+def _drop_leftovers(occ: np.ndarray, region: np.ndarray, st) -> np.ndarray:
+    """Pieces of static occupancy inside the removed region that are not joined to the largest
+    static piece: Gaussians of the object the selection missed (a selection is never perfect
+    at the object's rim). They would be static lumps inside the object."""
+    lab, n = ndimage.label(occ, st)
+    if n <= 1:
+        return occ
+    main = np.argmax(np.bincount(lab.ravel())[1:]) + 1
+    stray = np.setdiff1d(np.unique(lab[region]), [0, main])
+    return occ & ~np.isin(lab, stray)

@@ -140,7 +140,9 @@ def _query_mesh(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), max_dist: floa
                 sdf: wp.array(dtype=float), normal: wp.array(dtype=wp.vec3), closest: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     p = points[i]
-    q = wp.mesh_query_point_sign_normal(mesh, p, max_dist)
+    # the generalised winding number decides the sign: the pseudo-normal test misreads points whose
+    # closest point is a sliver edge of a marching-cubes surface (measured on a split capture)
+    q = wp.mesh_query_point_sign_winding_number(mesh, p, max_dist)
     if q.result:
         c = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
         d = wp.length(p - c)
