@@ -7,8 +7,10 @@
 A cube of material (8 particles per cell, jittered lattice) rests on a ground plane
 collider inside a grid with 8 cells of margin. ``--order shuffled`` stores the particles in
 random memory order, as Poisson-disk sampling leaves them; ``lattice`` keeps the lattice's
-order (already spatially coherent). ``--transfer`` picks the block-tiled shared-memory P2G
-(the GPU default) or the plain atomic one (the CPU default); both can be listed.
+order (already spatially coherent). ``--transfer`` picks the P2G: atomic (one global atomic
+per node and particle; the CPU default), tiled (per spatial block in shared memory) or gather
+(particles binned by cell, every node sums the 27 cells around it, no atomics); several can be
+listed.
 
 Prints a markdown table: device, transfer, order, particles, grid, ms per substep,
 particle-substeps per second, GPU memory per particle (measured: the device's free memory
@@ -27,7 +29,7 @@ import warp as wp
 
 from raf.abstraction.particles import Material
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.mpm import P2G_BLOCK_DIM, Collider, MPMSolver
+from raf.solvers.mpm import G2P_IN_BLOCK_ORDER, GPU_TRANSFER, P2G_BLOCK_DIM, TRANSFERS, Collider, MPMSolver
 
 # Least DRAM traffic of one substep (float32/int32), counted from the kernels' loads and stores:
 #   P2G reads x, v, C, F, mass, vol, mu, lam, model         12+12+36+36+4*5 = 116
@@ -38,9 +40,11 @@ from raf.solvers.mpm import P2G_BLOCK_DIM, Collider, MPMSolver
 DRAM_BYTES_PARTICLE = 116 + 148
 DRAM_BYTES_BINNING = 36
 DRAM_BYTES_NODE = 32 + 48 + 12
+#   gather only: the sources pass writes x, (m v, m), the affine matrix and the node pass reads them  2 * (12+16+36)
+DRAM_BYTES_SOURCES = 128
 
 
-def setup(n_target: int, device: str, ppc: int = 8, tiled: bool | None = None, shuffle: bool = False):
+def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None, shuffle: bool = False):
     """``shuffle``: particles in random memory order (as Poisson-disk sampling leaves them)
     rather than lattice order."""
     cells = max(2, int(round((n_target / ppc) ** (1 / 3))))
@@ -64,7 +68,7 @@ def setup(n_target: int, device: str, ppc: int = 8, tiled: bool | None = None, s
     col = Collider("ground_plane", nodes[..., 2] - (margin - 0.5 * dx), np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
     contact = SimpleNamespace(restitution=0.0, friction=0.5, softness_dx=0.25)
     s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), lo, hi, dx,
-                  [0, 0, -9.81], contact, col, device, tiled=tiled)
+                  [0, 0, -9.81], contact, col, device, transfer=transfer)
     return s
 
 
@@ -75,9 +79,17 @@ def phases(s: MPMSolver, dt: float, device: str, seconds: float) -> dict:
     c = s.contact
     parts = [s.x, s.v, s.C, s.F, s.mass, s.vol, s.mu, s.lam, s.model, s.visc, o, s.inv_dx, dt, s.grid]
     out = {}
-    if s.bins is not None:
-        b = s.bins
+    b = s.bins
+    if b is not None:
         out["binning"] = ms_per_call(lambda: b.update(s.x, o, s.inv_dx), device, seconds)
+    if s.transfer == "gather":
+        def p2g():
+            wp.launch(s.p2g_sources, dim=s.n, inputs=[b.order] + parts[:-1] + [wp.vec3i(*s.shape), s.src_x, s.src_mv,
+                                                                                   s.src_affine], device=device)
+            wp.launch(s.p2g_gather, dim=s.shape, inputs=[b.start, b.count, s.src_x, s.src_mv, s.src_affine, o,
+                                                         s.inv_dx, s.grid], device=device)
+        out["p2g"] = ms_per_call(p2g, device, seconds)
+    elif s.transfer == "tiled":
         out["p2g"] = ms_per_call(lambda: wp.launch_tiled(s.p2g_tiled, dim=[b.n_blocks], inputs=[b.order, b.start, b.count, b.nb[1], b.nb[2]] + parts,
                                                          block_dim=P2G_BLOCK_DIM, device=device), device, seconds)
     else:
@@ -89,18 +101,20 @@ def phases(s: MPMSolver, dt: float, device: str, seconds: float) -> dict:
         s.x, s.v, s.C, s.F, s.F_total, s.mu, s.yield_stress, s.model, s.mass, o, s.inv_dx, 0.0, s.grid_v,
         s.node_sdf, s.node_n, float(c.friction), wp.vec3(*s.lo_clamp.astype(np.float32)),
         wp.vec3(*s.hi_clamp.astype(np.float32)), s.escaped, s.ledger,
-        s.bins.order if s.bins is not None else s.escaped, int(s.bins is not None)], device=device), device, seconds)
+        s.bins.order if s.bins is not None else s.escaped, int(s.transfer == "tiled" and G2P_IN_BLOCK_ORDER)], device=device),
+        device, seconds)
     return out
 
 
-def bench(n_target: int, device: str, seconds: float, tiled: bool, shuffle: bool, with_phases: bool):
+def bench(n_target: int, device: str, seconds: float, transfer: str | None, shuffle: bool, with_phases: bool):
     before = device_memory_used(device)
-    s = setup(n_target, device, tiled=tiled, shuffle=shuffle)
+    s = setup(n_target, device, transfer=transfer, shuffle=shuffle)
     mem = device_memory_used(device) - before if before is not None else None
     dt = s.stable_dt(0.4, 1.0)
     ms = ms_per_call(lambda: s.substep(dt), device, seconds)
     nodes = int(np.prod(s.shape))
-    dram = s.n * (DRAM_BYTES_PARTICLE + (DRAM_BYTES_BINNING if s.bins is not None else 0)) + nodes * DRAM_BYTES_NODE
+    dram = s.n * (DRAM_BYTES_PARTICLE + (DRAM_BYTES_BINNING if s.bins is not None else 0)
+                 + (DRAM_BYTES_SOURCES if s.transfer == "gather" else 0)) + nodes * DRAM_BYTES_NODE
     row = dict(n=s.n, shape=s.shape, ms=ms, thr=s.n / (ms * 1e-3), nodes=nodes, mem=mem, dram=dram)
     if with_phases:
         # dt = 0 in the G2P-alone launch keeps the state fixed while it repeats
@@ -113,7 +127,7 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--counts", type=int, nargs="+", default=[4096, 32768])
     ap.add_argument("--seconds", type=float, default=2.0, help="minimum timed wall time per count")
-    ap.add_argument("--transfer", nargs="+", choices=["tiled", "atomic", "default"], default=["default"])
+    ap.add_argument("--transfer", nargs="+", choices=list(TRANSFERS) + ["default"], default=["default"])
     ap.add_argument("--order", nargs="+", choices=["shuffled", "lattice"], default=["shuffled"])
     ap.add_argument("--phases", action="store_true", help="also time binning, P2G, grid update and G2P apart")
     args = ap.parse_args()
@@ -126,10 +140,10 @@ def main():
     rows = []
     for n in args.counts:
         for transfer in args.transfer:
-            tiled = None if transfer == "default" else transfer == "tiled"
+            chosen = None if transfer == "default" else transfer
             for order in args.order:
-                r = bench(n, args.device, args.seconds, tiled, order == "shuffled", args.phases)
-                label = transfer if tiled is not None else ("tiled" if wp.get_device(args.device).is_cuda else "atomic")
+                r = bench(n, args.device, args.seconds, chosen, order == "shuffled", args.phases)
+                label = chosen or (GPU_TRANSFER if wp.get_device(args.device).is_cuda else "atomic")
                 mem = f"{r['mem'] / r['n']:.0f}" if r["mem"] else "n/a"
                 print(f"| {name} | {label} | {order} | {r['n']} | {'x'.join(map(str, r['shape']))} | {r['ms']:.3f} | "
                       f"{r['thr']:.3g} | {mem} | {r['dram'] / 1e6:.1f} | "

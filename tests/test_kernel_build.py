@@ -51,15 +51,18 @@ def test_no_static_mesh_ablation_uses_the_ground_plane(compose_cfg):
     assert np.allclose(sdf, nodes[..., 2] - w.cfg.scene.ground_plane_z, atol=1e-6)
 
 
-def _reachable(root, limit=200000):
-    """Every object reachable from ``root`` through references (modules and classes excluded)."""
+def _reachable(root, limit=1_000_000):
+    """Every object reachable from ``root`` through containers and instance attributes (not
+    through functions, modules or classes, whose globals would reach everything loaded)."""
     import gc
     import types
 
+    skip = (types.ModuleType, type, types.FunctionType, types.BuiltinFunctionType, types.MethodType, types.CodeType,
+            types.FrameType)
     seen, stack, out = set(), [root], []
     while stack and len(seen) < limit:
         o = stack.pop()
-        if id(o) in seen or isinstance(o, (types.ModuleType, type)):
+        if id(o) in seen or isinstance(o, skip):
             continue
         seen.add(id(o))
         out.append(o)

@@ -145,11 +145,13 @@ def test_viscosity_damps_vibration_not_free_flight(compose_cfg):
     assert np.allclose(mpm.v.numpy(), [0.3, 0.1, -0.2], atol=1e-5)
 
 
-def test_block_tiled_p2g_matches_atomic_p2g():
-    """The GPU's block-binned shared-memory P2G (raf/solvers/binning.py) must give the plain
-    atomic P2G's result: run both on CPU from the same shuffled, spinning block for 20 substeps
-    (with the ground contact) and compare. Both sum the same float32 terms in a different order,
-    so they agree to float32 rounding (a few 1e-6 relative), not bit for bit."""
+@pytest.mark.parametrize("transfer", ["tiled", "gather"])
+def test_binned_p2g_matches_atomic_p2g(transfer):
+    """The binned P2G variants (raf/solvers/binning.py; tiled in shared memory, or a gather per
+    node) must give the plain atomic P2G's result: run them on CPU from the same shuffled,
+    spinning block for 20 substeps (with the ground contact) and compare. They sum the same
+    float32 terms in a different order, so they agree to float32 rounding (a few 1e-6
+    relative), not bit for bit."""
     import sys
     from pathlib import Path
 
@@ -157,8 +159,8 @@ def test_block_tiled_p2g_matches_atomic_p2g():
     from bench_mpm import setup
 
     runs = []
-    for tiled in (False, True):
-        s = setup(3000, "cpu", tiled=tiled, shuffle=True)
+    for t in ("atomic", transfer):
+        s = setup(3000, "cpu", transfer=t, shuffle=True)
         x = s.x.numpy().astype(np.float64)
         v = np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]
         s.v.assign(v.astype(np.float32))

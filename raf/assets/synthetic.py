@@ -161,13 +161,14 @@ def garden_ground_z(x, y):
     return -np.tan(np.radians(GARDEN_SLOPE_DEG)) * x + 0.003 * np.sin(9.0 * x) * np.cos(7.0 * y)
 
 
-def garden_capture(seed: int = 0) -> tuple[GaussianData, np.ndarray]:
+def garden_capture(seed: int = 0, density: float = 1.0) -> tuple[GaussianData, np.ndarray]:
     """A 'captured' garden and its per-Gaussian labels (GARDEN_LABELS): a 1.2 x 0.6 m sloped lawn,
     a bed of rocks at its foot (warp-lang's examples/assets/rocks.usd, 0.30 m across) and a bear
     (warp-lang's bear.usd, 0.20 m long, 0.11 m tall) standing on the slope at GARDEN_BEAR_AT, facing
     downhill. Made to look like a capture rather than clean meshes: surface Gaussians only, none
     where the camera could not see (the lawn under the bear and the rocks below the lawn), normal
-    jitter of 1 mm, colour noise, and faint floaters in the air."""
+    jitter of 1 mm, colour noise, and faint floaters in the air. ``density`` multiplies every
+    part's Gaussian count (92k at 1; about 1M at 11, for the large-capture benchmark)."""
     rng = np.random.default_rng(seed + 7)
     # the lawn: a height-field sheet, seen from above only
     nx, ny = 121, 61
@@ -181,13 +182,13 @@ def garden_capture(seed: int = 0) -> tuple[GaussianData, np.ndarray]:
         tone = 0.08 * np.sin(40 * p[:, 0]) * np.cos(33 * p[:, 1])
         return np.clip(np.array([0.28, 0.52, 0.20]) + tone[:, None] + rng.normal(0, 0.04, (len(p), 3)), 0, 1)
 
-    ground = gaussians_from_mesh(lawn, 60000, 0, grass, sh_degree=1, seed=seed)
+    ground = gaussians_from_mesh(lawn, int(60000 * density), 0, grass, sh_degree=1, seed=seed)
     # the rocks: placed at the foot of the slope, sunk so that their base lies below the lawn
     rocks_mesh = _warp_asset("rocks.usd")
     rocks_mesh.apply_scale(0.008)
     lo, hi = rocks_mesh.bounds
     rocks_mesh.apply_translation([0.42 - (lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, garden_ground_z(0.57, 0.0) - lo[2]])
-    rocks = gaussians_from_mesh(rocks_mesh, 30000, 0, lambda p, n: np.clip(
+    rocks = gaussians_from_mesh(rocks_mesh, int(30000 * density), 0, lambda p, n: np.clip(
         np.array([0.52, 0.50, 0.47]) + rng.normal(0, 0.05, (len(p), 1)), 0, 1), sh_degree=1, seed=seed + 1)
     rocks = rocks.subset(np.flatnonzero(rocks.means[:, 2] > garden_ground_z(rocks.means[:, 0], rocks.means[:, 1])))
     # the bear: turned to face downhill (+x), tilted onto the slope, its feet on the lawn
@@ -206,7 +207,7 @@ def garden_capture(seed: int = 0) -> tuple[GaussianData, np.ndarray]:
     def fur(p, n):
         return np.clip(np.array([0.45, 0.30, 0.17]) + rng.normal(0, 0.04, (len(p), 1)), 0, 1)
 
-    bear = gaussians_from_mesh(bear_mesh, 20000, 0, fur, sh_degree=1, seed=seed + 2)
+    bear = gaussians_from_mesh(bear_mesh, int(20000 * density), 0, fur, sh_degree=1, seed=seed + 2)
     # the camera never saw the lawn under the bear: drop the lawn Gaussians inside its footprint
     from scipy.spatial import Delaunay
 
@@ -218,7 +219,7 @@ def garden_capture(seed: int = 0) -> tuple[GaussianData, np.ndarray]:
         rot = quat_wxyz_to_matrix(p.rotations_wxyz)
         p.means[:] = p.means + (rot[:, :, 2] * rng.normal(0, 0.001, (len(p), 1))).astype(np.float32)
     # floaters: faint, large Gaussians in the air above the garden
-    nf = 1500
+    nf = int(1500 * density)
     fx = rng.uniform([-0.6, -0.3, 0.0], [0.6, 0.3, 0.25], (nf, 3))
     fx[:, 2] += garden_ground_z(fx[:, 0], fx[:, 1]) + 0.02
     floaters = GaussianData.from_activated(fx, rng.uniform(0.004, 0.012, (nf, 3)), np.tile([1.0, 0, 0, 0], (nf, 1)),

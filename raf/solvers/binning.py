@@ -1,8 +1,8 @@
 """Spatial binning of particles into blocks of grid cells (a counting sort, once per substep).
 
-The MPM transfers launch one thread block per spatial block of ``block``^3 cells, so the
-threads of a block touch the same few hundred grid nodes: P2G accumulates them in shared
-memory and G2P reads them from cache. The particle arrays themselves are never reordered:
+The tiled P2G launches one thread block per spatial block of ``block``^3 cells, so the threads
+of a block touch the same few hundred grid nodes and accumulate them in shared memory; the
+gather P2G bins by single cells and lets each node sum the particles of the 27 cells around it. The particle arrays themselves are never reordered:
 ``order`` lists particle indices block by block, so nothing outside the solver (recoupling,
 couplings, exports, scoring) depends on the binning.
 
@@ -18,21 +18,22 @@ import warp as wp
 
 
 @wp.func
-def block_of(x: wp.vec3, origin: wp.vec3, inv_dx: float, block: int, nbx: int, nby: int, nbz: int) -> wp.vec3i:
+def block_of(x: wp.vec3, origin: wp.vec3, inv_dx: float, block: int, first: int, nbx: int, nby: int,
+             nbz: int) -> wp.vec3i:
     """Block of the particle's quadratic B-spline base cell; block b holds base cells
-    [1 + b*block, 1 + (b+1)*block) along each axis (clamped at the grid's ends)."""
+    [first + b*block, first + (b+1)*block) along each axis (clamped at the grid's ends)."""
     q = (x - origin) * inv_dx
-    bx = wp.clamp((int(q[0] - 0.5) - 1) // block, 0, nbx - 1)
-    by = wp.clamp((int(q[1] - 0.5) - 1) // block, 0, nby - 1)
-    bz = wp.clamp((int(q[2] - 0.5) - 1) // block, 0, nbz - 1)
+    bx = wp.clamp((int(q[0] - 0.5) - first) // block, 0, nbx - 1)
+    by = wp.clamp((int(q[1] - 0.5) - first) // block, 0, nby - 1)
+    bz = wp.clamp((int(q[2] - 0.5) - first) // block, 0, nbz - 1)
     return wp.vec3i(bx, by, bz)
 
 
 @wp.kernel
-def _count(x: wp.array(dtype=wp.vec3), origin: wp.vec3, inv_dx: float, block: int, nbx: int, nby: int, nbz: int,
-           count: wp.array(dtype=int), key: wp.array(dtype=int), rank: wp.array(dtype=int)):
+def _count(x: wp.array(dtype=wp.vec3), origin: wp.vec3, inv_dx: float, block: int, first: int, nbx: int, nby: int,
+           nbz: int, count: wp.array(dtype=int), key: wp.array(dtype=int), rank: wp.array(dtype=int)):
     p = wp.tid()
-    b = block_of(x[p], origin, inv_dx, block, nbx, nby, nbz)
+    b = block_of(x[p], origin, inv_dx, block, first, nbx, nby, nbz)
     kk = (b[0] * nby + b[1]) * nbz + b[2]
     key[p] = kk
     rank[p] = wp.atomic_add(count, kk, 1)
@@ -47,10 +48,12 @@ def _scatter(key: wp.array(dtype=int), rank: wp.array(dtype=int), start: wp.arra
 
 class BlockBins:
     """``order``, ``start`` and ``count`` of ``n`` particles in blocks of ``block``^3 cells of a
-    grid of node ``shape``; ``update(x)`` rebins them."""
+    grid of node ``shape``, the first block starting at base cell ``first``; ``update(x)``
+    rebins them. ``block=1, first=0``: one bin per base cell."""
 
-    def __init__(self, n: int, shape, block: int, device: str):
+    def __init__(self, n: int, shape, block: int, device: str, first: int = 1):
         self.block = int(block)
+        self.first = int(first)
         self.nb = tuple((int(s) + self.block - 1) // self.block for s in shape)
         self.n_blocks = self.nb[0] * self.nb[1] * self.nb[2]
         self.n = n
@@ -64,7 +67,8 @@ class BlockBins:
     def update(self, x: wp.array, origin: wp.vec3, inv_dx: float) -> None:
         dev = self.device
         self.count.zero_()
-        wp.launch(_count, dim=self.n, inputs=[x, origin, inv_dx, self.block, *self.nb, self.count, self.key, self.rank],
+        wp.launch(_count, dim=self.n, inputs=[x, origin, inv_dx, self.block, self.first, *self.nb, self.count, self.key,
+                                              self.rank],
                   device=dev)
         wp.utils.array_scan(self.count, self.start, inclusive=False)
         wp.launch(_scatter, dim=self.n, inputs=[self.key, self.rank, self.start, self.order], device=dev)

@@ -35,6 +35,13 @@ WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spl
 BLOCK = wp.constant(4)  # cells per spatial block edge of the tiled P2G
 TILE = wp.constant(7)  # shared-memory nodes per tile edge: base cells [o, o + BLOCK] plus the stencil's 2
 P2G_BLOCK_DIM = 128  # threads per spatial block
+# P2G variants: "atomic" (one global atomic per node and particle), "tiled" (per spatial block in
+# shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics)
+TRANSFERS = ("atomic", "tiled", "gather")
+GPU_TRANSFER = "tiled"
+# G2P through the block order reads the particle arrays scattered; measured slower than memory
+# order on an H100 at 1M particles (0.70 vs 0.34 ms shuffled, 0.22 vs 0.11 ms lattice-ordered)
+G2P_IN_BLOCK_ORDER = False
 
 
 @wp.func
@@ -63,6 +70,17 @@ def _in_grid(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
     # a particle whose state went non-finite (or flew off within a substep) has no valid stencil:
     # skip it rather than index out of the grid; the end-of-step check then reports the blow-up
     return base[0] >= 0 and base[1] >= 0 and base[2] >= 0 and base[0] + 2 < nx and base[1] + 2 < ny and base[2] + 2 < nz
+
+
+@wp.func
+def _axis_weight(fx: float, i: int) -> float:
+    """Quadratic B-spline weight of node ``i`` (0, 1, 2 above the base) at offset fx from the base."""
+    w = 0.5 * (1.5 - fx) * (1.5 - fx)
+    if i == 1:
+        w = 0.75 - (fx - 1.0) * (fx - 1.0)
+    elif i == 2:
+        w = 0.5 * (fx - 0.5) * (fx - 0.5)
+    return w
 
 
 @wp.func
@@ -188,6 +206,64 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                         wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, wp.vec4(q[0], q[1], q[2], weight * m),
                                             ok)
         wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
+
+    @wp.kernel(module="unique")
+    def p2g_sources(
+        order: wp.array(dtype=int),
+        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
+        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
+        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
+        visc: wp.array(dtype=float), origin: wp.vec3, inv_dx: float, dt: float, shape: wp.vec3i,
+        src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
+    ):
+        """The gather P2G's first pass: what each particle scatters, in cell order (coalesced
+        for the node pass). A particle without a valid stencil scatters nothing (m = 0)."""
+        t = wp.tid()
+        p = order[t]
+        base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
+        if not _in_grid(base, shape[0], shape[1], shape[2]):
+            m = 0.0
+            mv = wp.vec3(0.0)
+            affine = wp.mat33(0.0)
+        src_x[t] = x[p]
+        src_mv[t] = wp.vec4(mv[0], mv[1], mv[2], m)
+        src_affine[t] = affine
+
+    @wp.kernel(module="unique")
+    def p2g_gather(
+        start: wp.array(dtype=int), count: wp.array(dtype=int),
+        src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
+        origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
+    ):
+        """The gather P2G's node pass: each node sums the particles whose base cell is one of the
+        27 cells [node - 2, node] per axis (the quadratic stencil's reach). No atomics, and the
+        sum's order is fixed, so the result is the same on every run."""
+        i, j, k = wp.tid()
+        nx = grid.shape[0]
+        ny = grid.shape[1]
+        nz = grid.shape[2]
+        dx = 1.0 / inv_dx
+        acc = wp.vec4(0.0)
+        for a in range(3):
+            for b in range(3):
+                for cc in range(3):
+                    bi = i - a
+                    bj = j - b
+                    bk = k - cc
+                    if bi >= 0 and bj >= 0 and bk >= 0:
+                        cell = (bi * ny + bj) * nz + bk
+                        s0 = start[cell]
+                        for t in range(s0, s0 + count[cell]):
+                            q = (src_x[t] - origin) * inv_dx
+                            base = wp.vec3i(int(q[0] - 0.5), int(q[1] - 0.5), int(q[2] - 0.5))
+                            if base[0] == bi and base[1] == bj and base[2] == bk:  # not a clamped stray
+                                fx = q - wp.vec3(float(bi), float(bj), float(bk))
+                                w = _axis_weight(fx[0], a) * _axis_weight(fx[1], b) * _axis_weight(fx[2], cc)
+                                smv = src_mv[t]
+                                dpos = (wp.vec3(float(a), float(b), float(cc)) - fx) * dx
+                                qv = w * (wp.vec3(smv[0], smv[1], smv[2]) + src_affine[t] * dpos)
+                                acc += wp.vec4(qv[0], qv[1], qv[2], w * smv[3])
+        grid[i, j, k] = acc
 
     @wp.kernel(module="unique")
     def grid_update(
@@ -316,7 +392,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     fe = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
         f[p] = fe
 
-    return p2g, p2g_tiled, grid_update, g2p
+    return p2g, p2g_tiled, p2g_sources, p2g_gather, grid_update, g2p
 
 
 _KERNELS: dict = {}
@@ -344,10 +420,10 @@ class MPMSolver:
     name = "mpm"
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
-                 gravity, contact, collider: Collider | None, device: str, tiled: bool | None = None):
+                 gravity, contact, collider: Collider | None, device: str, transfer: str | None = None):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
-        ``tiled``: block-binned P2G in shared memory (default on CUDA); the CPU runs one lane per
-        block, so there the plain atomic P2G is faster."""
+        ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
+        on the CPU, which runs a tile's block on one lane."""
         self.device = device
         self.dx = float(dx)
         self.inv_dx = 1.0 / self.dx
@@ -395,10 +471,21 @@ class MPMSolver:
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        self.p2g, self.p2g_tiled, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None,
-                                                                            self.viscous)
-        self.tiled = wp.get_device(dev).is_cuda if tiled is None else bool(tiled)
-        self.bins = BlockBins(n, self.shape, BLOCK, dev) if self.tiled and n else None
+        (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.grid_update,
+         self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous)
+        if transfer is None:
+            transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
+        if transfer not in TRANSFERS:
+            raise ValueError(f"MPM transfer '{transfer}'; expected one of {TRANSFERS}")
+        self.transfer = transfer if n else "atomic"
+        self.bins = None
+        if self.transfer == "tiled":
+            self.bins = BlockBins(n, self.shape, BLOCK, dev)
+        elif self.transfer == "gather":
+            self.bins = BlockBins(n, self.shape, 1, dev, first=0)  # one bin per base cell
+            self.src_x = wp.zeros(n, dtype=wp.vec3, device=dev)
+            self.src_mv = wp.zeros(n, dtype=wp.vec4, device=dev)
+            self.src_affine = wp.zeros(n, dtype=wp.mat33, device=dev)
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
         self.wave_speed = max(m.wave_speed for m in materials)
         # explicit viscosity is stable for dt < rho dx^2 / (6 eta) (3D diffusion, nu = eta / rho)
@@ -423,18 +510,26 @@ class MPMSolver:
         """One substep; ``after_grid()`` (couplings, moving colliders) runs between the grid update
         and G2P, ``after_g2p()`` (particle-level safety nets) after it."""
         dev = self.device
-        self.grid.zero_()
         o = wp.vec3(*self.origin.astype(np.float32))
         particles = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model, self.visc,
-                     o, self.inv_dx, dt, self.grid]
+                     o, self.inv_dx, dt]
         bins = self.bins
-        if bins is not None:
+        if self.transfer == "gather":  # writes every node: no clear
+            bins.update(self.x, o, self.inv_dx)
+            wp.launch(self.p2g_sources, dim=self.n, inputs=[bins.order] + particles + [
+                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine], device=dev)
+            wp.launch(self.p2g_gather, dim=self.shape, inputs=[bins.start, bins.count, self.src_x, self.src_mv,
+                                                               self.src_affine, o, self.inv_dx, self.grid], device=dev)
+        elif self.transfer == "tiled":
+            self.grid.zero_()
             bins.update(self.x, o, self.inv_dx)
             wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
-                                                                         bins.nb[1], bins.nb[2]] + particles,
+                                                                         bins.nb[1], bins.nb[2]] + particles + [self.grid],
                             block_dim=P2G_BLOCK_DIM, device=dev)
-        elif self.n:
-            wp.launch(self.p2g, dim=self.n, inputs=particles, device=dev)
+        else:
+            self.grid.zero_()
+            if self.n:
+                wp.launch(self.p2g, dim=self.n, inputs=particles + [self.grid], device=dev)
         c = self.contact
         soft = c.softness_dx * self.dx
         band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
@@ -449,7 +544,8 @@ class MPMSolver:
                                                 self.node_sdf, self.node_n, float(c.friction),
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
                                                 wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger,
-                                                bins.order if bins is not None else self.escaped, int(bins is not None)],
+                                                bins.order if bins is not None else self.escaped,
+                                                int(self.transfer == "tiled" and G2P_IN_BLOCK_ORDER)],
                   device=dev)
         if after_g2p is not None:
             after_g2p()
