@@ -44,14 +44,15 @@ def extract_mesh_from_gaussians(g: GaussianData, dx: float, threshold: float, de
     ``removed``: the Gaussians split out of the capture; the region they occupied is closed
     first (segmentation.close_removed_region)."""
     lo, hi = g.means.min(0), g.means.max(0)
-    if removed is not None and len(removed):
+    closing = removed is not None and len(removed) > 0
+    if closing:
         lo, hi = np.minimum(lo, removed.means.min(0)), np.maximum(hi, removed.means.max(0))
-    grid = GridSpec.around(lo, hi, dx, pad_cells=3 + margin_cells)
+    grid = GridSpec.around(lo, hi, dx, pad_cells=3 + (margin_cells if closing else 0))
     d = opacity_field(g.means, g.covariances(), g.opacities, grid, device)
     occ = d > threshold
     if not occ.any():
         raise AssetError(f"{where}: opacity field never exceeds {threshold} at dx={dx}; no surface to extract")
-    if removed is not None and len(removed):
+    if closing:
         from raf.abstraction.segmentation import close_removed_region
 
         obj = solid_cells(opacity_field(removed.means, removed.covariances(), removed.opacities, grid, device) > threshold)
