@@ -50,3 +50,21 @@ def test_local_parallel_sweep_runs_two_jobs_at_once(tmp_path):
     assert "Joblib.Parallel(n_jobs=2" in r.stdout + r.stderr
     t = pd.read_csv(sweep / "summary.csv")
     assert len(t) == 2 and (t["momentum_error"] < 1e-4).all()
+
+
+@pytest.mark.slow
+def test_local_ray_sweep_runs_its_jobs_as_ray_tasks(tmp_path):
+    """hydra/launcher=ray without a cluster address starts a local Ray instance (2 CPUs here)
+    and runs each job as a Ray task; the summary table still collects both."""
+    import pandas as pd
+
+    sweep = tmp_path / "sweep"
+    r = subprocess.run([str(Path(sys.executable).parent / "raf-sim"), "-m", "hydra/launcher=ray",
+                        "hydra.launcher.ray.remote.num_cpus=1", "hydra.launcher.ray.remote.num_gpus=0",
+                        "+hydra.launcher.ray.init.num_cpus=2", "scene=block_drop", "accuracy=draft", "scene.duration=0.1",
+                        "ablation=none,no_recoupling", "output.rerun=false", "output.usd=false", f"hydra.sweep.dir={sweep}"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "(_run_job pid=" in r.stdout + r.stderr  # the jobs' logs come back from Ray workers
+    t = pd.read_csv(sweep / "summary.csv")
+    assert len(t) == 2 and (t["momentum_error"] < 1e-4).all()

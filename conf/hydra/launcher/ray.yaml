@@ -1,5 +1,5 @@
-# A Ray cluster (hydra-ray-launcher; `pip install hydra-ray-launcher`, not in RAF's extras: Ray is
-# large). Connects to a running cluster (`ray start --head` on the head node first):
+# A Ray cluster or a local Ray instance (hydra-ray-launcher and ray, in the .[cluster] extra).
+# With init.address=auto it joins a running cluster (`ray start --head` on the head node first):
 #   raf-sim -m hydra/launcher=ray hydra.launcher.ray.init.address=auto device=cuda:0 accuracy=draft,default
 _target_: hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher
 ray:
