@@ -20,8 +20,15 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from raf.benchmark import device_label, ms_per_call
+from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
 from raf.solvers.sph import SPHSolver, fluid_block, lattice
+
+
+# Least DRAM traffic of one WCSPH step per particle (each pass reads and writes the particle arrays
+# once; the neighbour reads are assumed to hit the caches): hash-grid build (x, keys, indices)
+# 12+16, density (x, rho) 12+4, forces (x, v, rho, acceleration) 12+12+4+12, integration
+# (x, v read and written) 48
+DRAM_BYTES_PARTICLE = 28 + 16 + 40 + 48
 
 
 def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"):
@@ -32,14 +39,16 @@ def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"
     x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
     pts = lattice(lo, hi, s, lo)
     xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
+    before = device_memory_used(device)
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
                     [0, 0, -9.81], device, plane_z=0.0, variant=variant)
+    mem = None if before is None else (device_memory_used(device) - before) / sph.n
     # WCSPH at its CFL step; DFSPH at 10x that (its step is set by the flow, not the sound speed)
     dt = sph.stable_dt(0.4, 1.0) if variant == "wcsph" else 10 * 0.4 * sph.h / (sph.c + 1.0)
     ms = ms_per_call(lambda: sph.substep(dt), device, seconds)
     it = sph.iterations
     iters = f" ({it['divergence'] / it['steps']:.1f} + {it['density'] / it['steps']:.1f} iterations)" if it["steps"] else ""
-    return sph.n, ms, 33.5, dt, iters
+    return sph.n, ms, 33.5, dt, iters, mem
 
 
 def bench_warp_example(n_target: int, device: str, seconds: float):
@@ -79,7 +88,7 @@ def bench_warp_example(n_target: int, device: str, seconds: float):
         xs = x.numpy()
         sample = xs[:: max(1, n // 2000)]
         nb = cKDTree(xs).query_ball_point(sample, h, return_length=True).mean()
-    return n, ms, float(nb), dt, ""
+    return n, ms, float(nb), dt, "", None
 
 
 def main():
@@ -91,15 +100,18 @@ def main():
     wp.config.quiet = True
     wp.init()
     name = device_label(args.device)
-    print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s | memory B / particle | "
+          "of peak bandwidth (WCSPH) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     codes = (("RAF WCSPH", lambda n, d, t: bench_raf(n, d, t, "wcsph")),
              ("RAF DFSPH", lambda n, d, t: bench_raf(n, d, t, "dfsph")),
              ("warp example_sph", bench_warp_example))
     for n in args.counts:
         for label, fn in codes:
-            np_, ms, nb, dt, iters = fn(n, args.device, args.seconds)
-            print(f"| {name} | {label}{iters} | {np_} | {nb:.0f} | {dt:.2e} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} |", flush=True)
+            np_, ms, nb, dt, iters, mem = fn(n, args.device, args.seconds)
+            bw = bandwidth_fraction(args.device, np_ * DRAM_BYTES_PARTICLE, ms) if label == "RAF WCSPH" else "-"
+            print(f"| {name} | {label}{iters} | {np_} | {nb:.0f} | {dt:.2e} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} | "
+                  f"{'n/a' if mem is None else f'{mem:.0f}'} | {bw} |", flush=True)
 
 
 if __name__ == "__main__":
