@@ -73,7 +73,9 @@ def _make_kernels(viscous: bool, cohesive: bool):
     def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
                 psi: wp.array(dtype=float), m: float, h: float, rho0: float, stiff: float,
                 rho: wp.array(dtype=float), p: wp.array(dtype=float)):
-        i = wp.tid()
+        # threads in the hash grid's cell order: a warp's particles are neighbours and share
+        # their neighbours' cache lines (the arrays themselves stay in particle order)
+        i = wp.hash_grid_point_id(fgrid, wp.tid())
         xi = x[i]
         d = float(0.0)
         for j in wp.hash_grid_query(fgrid, xi, h):
@@ -92,7 +94,9 @@ def _make_kernels(viscous: bool, cohesive: bool):
                a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
                body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
                body_moment: wp.array(dtype=wp.vec3)):
-        i = wp.tid()
+        # threads in the hash grid's cell order: a warp's particles are neighbours and share
+        # their neighbours' cache lines (the arrays themselves stay in particle order)
+        i = wp.hash_grid_point_id(fgrid, wp.tid())
         xi = x[i]
         vi = v[i]
         ri = rho[i]
@@ -178,7 +182,7 @@ _INTEGRATE: dict = {}
 def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
               psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float)):
     # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2)
-    i = wp.tid()
+    i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in the kernels above
     xi = x[i]
     g = wp.vec3(0.0)
     s2 = float(0.0)
@@ -204,7 +208,7 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
              bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, vb: wp.array(dtype=wp.vec3),
              out: wp.array(dtype=float)):
     # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi (v_i - v_b) . grad W_ib
-    i = wp.tid()
+    i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order
     xi = x[i]
     vi = v[i]
     d = float(0.0)
@@ -242,7 +246,9 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
               kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
               body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
               body_moment: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
+    # threads in the hash grid's cell order: a warp's particles are neighbours and share
+    # their neighbours' cache lines (the arrays themselves stay in particle order)
+    i = wp.hash_grid_point_id(fgrid, wp.tid())
     xi = x[i]
     ki = kappa[i] / rho[i]
     dv = wp.vec3(0.0)
