@@ -29,7 +29,7 @@ import warp as wp
 
 from raf.abstraction.particles import Material
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.mpm import G2P_IN_BLOCK_ORDER, GPU_TRANSFER, P2G_BLOCK_DIM, TRANSFERS, Collider, MPMSolver
+from raf.solvers.mpm import GPU_TRANSFER, P2G_BLOCK_DIM, TRANSFERS, Collider, MPMSolver
 
 # Least DRAM traffic of one substep (float32/int32), counted from the kernels' loads and stores:
 #   P2G reads x, v, C, F, mass, vol, mu, lam, model         12+12+36+36+4*5 = 116
@@ -100,9 +100,7 @@ def phases(s: MPMSolver, dt: float, device: str, seconds: float) -> dict:
     out["g2p"] = ms_per_call(lambda: wp.launch(s.g2p, dim=s.n, inputs=[
         s.x, s.v, s.C, s.F, s.F_total, s.mu, s.yield_stress, s.model, s.mass, o, s.inv_dx, 0.0, s.grid_v,
         s.node_sdf, s.node_n, float(c.friction), wp.vec3(*s.lo_clamp.astype(np.float32)),
-        wp.vec3(*s.hi_clamp.astype(np.float32)), s.escaped, s.ledger,
-        s.bins.order if s.bins is not None else s.escaped, int(s.transfer == "tiled" and G2P_IN_BLOCK_ORDER)], device=device),
-        device, seconds)
+        wp.vec3(*s.hi_clamp.astype(np.float32)), s.escaped, s.ledger], device=device), device, seconds)
     return out
 
 

@@ -39,9 +39,6 @@ P2G_BLOCK_DIM = 128  # threads per spatial block
 # shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics)
 TRANSFERS = ("atomic", "tiled", "gather")
 GPU_TRANSFER = "tiled"
-# G2P through the block order reads the particle arrays scattered; measured slower than memory
-# order on an H100 at 1M particles (0.70 vs 0.34 ms shuffled, 0.22 vs 0.11 ms lattice-ordered)
-G2P_IN_BLOCK_ORDER = False
 
 
 @wp.func
@@ -319,11 +316,10 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         origin: wp.vec3, inv_dx: float, dt: float, grid_v: wp.array3d(dtype=wp.vec3),
         node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3), friction: float,
         lo_clamp: wp.vec3, hi_clamp: wp.vec3, escaped: wp.array(dtype=int), ledger: wp.array(dtype=wp.vec3),
-        order: wp.array(dtype=int), binned: int,
     ):
+        # in memory order: through the binned order the particle arrays are read scattered,
+        # measured 2x slower on an H100 (results/performance/README.md)
         p = wp.tid()
-        if binned:  # threads in block order: neighbouring threads read neighbouring nodes
-            p = order[p]
         base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
         if not _in_grid(base, grid_v.shape[0], grid_v.shape[1], grid_v.shape[2]):
             wp.atomic_add(escaped, 0, 1)
@@ -543,9 +539,7 @@ class MPMSolver:
                                                 self.model, self.mass, o, self.inv_dx, dt, self.grid_v,
                                                 self.node_sdf, self.node_n, float(c.friction),
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
-                                                wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger,
-                                                bins.order if bins is not None else self.escaped,
-                                                int(self.transfer == "tiled" and G2P_IN_BLOCK_ORDER)],
+                                                wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
                   device=dev)
         if after_g2p is not None:
             after_g2p()
