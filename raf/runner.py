@@ -120,7 +120,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     continue
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
-                    centres, cov, rot = rc.deform(mpm.x, mpm.visual_F())
+                    centres, cov, rot = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
                     displays[a.name] = rc.gaussians(centres, cov, rot)
                     shown_cov.append(cov[sel])
                 else:

@@ -172,3 +172,23 @@ def test_binned_p2g_matches_atomic_p2g(transfer):
     assert np.abs(x1 - x0).max() < 1e-6
     assert np.abs(v1 - v0).max() <= 1e-4 * np.abs(v0).max()
     assert np.abs(f1 - f0).max() < 1e-4
+
+
+def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
+    """MPMSolver.reorder() (on CUDA once a step) sorts the particle arrays spatially in memory.
+    Nothing outside the solver may see it: after three steps of the falling donut, the particle
+    state in ParticleSet order and the recoupled Gaussians agree with a run that never reorders,
+    to float32 rounding (the sums run in another order: measured 2.2e-7 m)."""
+    runs = []
+    for every in (0, 1):
+        w = World.build(compose_cfg(["scene=gs_drop", "accuracy=draft"]), log=lambda *_: None)
+        w.mpm_reorder_every = every
+        for _ in range(3):
+            w.step()
+        mpm = w.solvers["mpm"]
+        rc = w.recouplers["donut"]
+        runs.append((w.particle_state()[0], rc.deform(mpm.x, mpm.visual_F(), mpm.slot)[0], mpm.ids.numpy()))
+    (x0, g0, ids0), (x1, g1, ids1) = runs
+    assert (ids0 == np.arange(len(ids0))).all() and not (ids1 == np.arange(len(ids1))).all()  # it did reorder
+    assert np.abs(x1 - x0).max() < 1e-5
+    assert np.abs(g1 - g0).max() < 1e-5

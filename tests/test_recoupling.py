@@ -19,7 +19,13 @@ def _affine_setup(a_mat, b):
     rc = GaussianRecoupler(cache, xp, "cpu")
     x_now = xp @ a_mat.T + b
     f = np.tile(a_mat, (len(xp), 1, 1))
-    centres, cov, rot = rc.deform(wp.array(x_now.astype(np.float32), dtype=wp.vec3), wp.array(f.astype(np.float32), dtype=wp.mat33))
+    # the solver may keep its particles in another memory order (MPMSolver.reorder): particle k
+    # sits at slot[k]; the recoupled Gaussians must not depend on it
+    slot = rng.permutation(len(xp)).astype(np.int32)
+    xs, fs = np.empty_like(x_now), np.empty_like(f)
+    xs[slot], fs[slot] = x_now, f
+    centres, cov, rot = rc.deform(wp.array(xs.astype(np.float32), dtype=wp.vec3), wp.array(fs.astype(np.float32), dtype=wp.mat33),
+                                  wp.array(slot, dtype=int))
     return g, cache, centres, cov, rot
 
 

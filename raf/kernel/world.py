@@ -86,6 +86,9 @@ class World:
         self.bodies: BodyColliders | None = None
         self.rigid: RigidBodies | None = None  # Newton, when a scene has dynamic rigid bodies
         self.captures: dict = {}  # static capture name -> SplitCapture, for captures with objects split out
+        # sort the MPM particle arrays spatially every this many steps (0: never). On CUDA once a
+        # step, so that every pass reads them coalesced; the CPU gains nothing from it
+        self.mpm_reorder_every = 0
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -99,6 +102,7 @@ class World:
         w.frame_dt = 1.0 / float(sc.fps)
         w.n_steps = int(math.ceil(sc.duration * sc.fps - 1e-9))
         w.gravity = np.asarray(sc.gravity, np.float64)
+        w.mpm_reorder_every = 1 if wp.get_device(dev).is_cuda else 0
         with w.timer("abstraction"):
             w._split_captures(cfg, log)
             w._build_particles(cfg, log)
@@ -454,6 +458,9 @@ class World:
         Per substep: bodies to their pose at its end, nozzles, then the solvers in ``self.order``
         (MPM with moving colliders and the MPM-SPH exchange between its grid update and G2P)."""
         acc = self.cfg.accuracy
+        mpm = self.solvers.get("mpm")
+        if mpm is not None and self.mpm_reorder_every and self.step_index % self.mpm_reorder_every == 0:
+            mpm.reorder()
         if self.solvers or self.rigid is not None:
             dts = {}
             if self.rigid is not None:
@@ -572,6 +579,8 @@ class World:
         v = self.particles.v.astype(np.float32).copy()
         for name, sol in self.solvers.items():
             idx = self.index[name]
+            if getattr(sol, "reordered", False):  # MPM keeps its particles in spatial order
+                idx = idx[sol.ids.numpy()]
             x[idx] = sol.x.numpy()
             v[idx] = sol.v.numpy()
         return x, v

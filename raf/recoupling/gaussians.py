@@ -20,7 +20,7 @@ from raf.recoupling.sh import rotate_sh
 @wp.kernel
 def _recouple(
     x_rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), f: wp.array(dtype=wp.mat33),
-    g_rest: wp.array(dtype=wp.vec3), cov_rest: wp.array(dtype=wp.mat33),
+    slot: wp.array(dtype=int), g_rest: wp.array(dtype=wp.vec3), cov_rest: wp.array(dtype=wp.mat33),
     bind_idx: wp.array2d(dtype=int), bind_w: wp.array2d(dtype=float),
     out_x: wp.array(dtype=wp.vec3), out_cov: wp.array(dtype=wp.mat33), out_r: wp.array(dtype=wp.mat33),
 ):
@@ -31,8 +31,9 @@ def _recouple(
     for s in range(bind_idx.shape[1]):
         k = bind_idx[j, s]
         w = bind_w[j, s]
-        fk = f[k]
-        xj += w * (x[k] + fk * (gr - x_rest[k]))
+        q = slot[k]  # where the solver keeps particle k now
+        fk = f[q]
+        xj += w * (x[q] + fk * (gr - x_rest[k]))
         fj += w * fk
     out_x[j] = xj
     out_cov[j] = fj * cov_rest[j] * wp.transpose(fj)
@@ -65,9 +66,10 @@ class GaussianRecoupler:
         self.out_cov = wp.zeros(self.n, dtype=wp.mat33, device=device)
         self.out_r = wp.zeros(self.n, dtype=wp.mat33, device=device)
 
-    def deform(self, x: wp.array, f: wp.array):
-        """Centres (G,3), covariances (G,3,3), rotations (G,3,3) as numpy."""
-        wp.launch(_recouple, dim=self.n, inputs=[self.x_rest, x, f, self.g_rest, self.cov_rest, self.bind_idx,
+    def deform(self, x: wp.array, f: wp.array, slot: wp.array):
+        """Centres (G,3), covariances (G,3,3), rotations (G,3,3) as numpy, from the solver's
+        positions ``x`` and deformation gradients ``f``; ``slot[k]``: where particle k is in them."""
+        wp.launch(_recouple, dim=self.n, inputs=[self.x_rest, x, f, slot, self.g_rest, self.cov_rest, self.bind_idx,
                                                  self.bind_w, self.out_x, self.out_cov, self.out_r], device=self.device)
         return self.out_x.numpy().copy(), self.out_cov.numpy().copy(), self.out_r.numpy().copy()
 

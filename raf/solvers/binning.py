@@ -14,6 +14,8 @@ depends on it.
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
 
@@ -72,3 +74,16 @@ class BlockBins:
                   device=dev)
         wp.utils.array_scan(self.count, self.start, inclusive=False)
         wp.launch(_scatter, dim=self.n, inputs=[self.key, self.rank, self.start, self.order], device=dev)
+
+
+@wp.kernel
+def gather(src: wp.array(dtype=Any), order: wp.array(dtype=int), dst: wp.array(dtype=Any)):
+    """dst[t] = src[order[t]] (any element type)."""
+    t = wp.tid()
+    dst[t] = src[order[t]]
+
+
+@wp.kernel
+def invert(order: wp.array(dtype=int), inverse: wp.array(dtype=int)):
+    t = wp.tid()
+    inverse[order[t]] = t

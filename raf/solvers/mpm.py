@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from raf.solvers.binning import BlockBins
+from raf.solvers.binning import BlockBins, gather, invert
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
@@ -482,6 +482,12 @@ class MPMSolver:
             self.src_x = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.src_mv = wp.zeros(n, dtype=wp.vec4, device=dev)
             self.src_affine = wp.zeros(n, dtype=wp.mat33, device=dev)
+        # the particle arrays may be reordered in memory (reorder()): ids[slot] is the particle's
+        # index as built (what the rest of RAF calls it), slot[id] where it is now
+        self.ids = wp.array(np.arange(n, dtype=np.int32), dtype=int, device=dev)
+        self.slot = wp.array(np.arange(n, dtype=np.int32), dtype=int, device=dev)
+        self.reordered = False
+        self._sorter = None
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
         self.wave_speed = max(m.wave_speed for m in materials)
         # explicit viscosity is stable for dt < rho dx^2 / (6 eta) (3D diffusion, nu = eta / rho)
@@ -544,6 +550,27 @@ class MPMSolver:
         if after_g2p is not None:
             after_g2p()
         wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
+
+    def reorder(self) -> None:
+        """Sort the particle arrays in memory by base cell, so that memory order is spatial
+        order and every pass reads them coalesced; ``ids``/``slot`` keep track of who is where.
+        The physics does not depend on the order (only float rounding of the sums does)."""
+        if self.n == 0:
+            return
+        dev = self.device
+        if self._sorter is None:
+            self._sorter = BlockBins(self.n, self.shape, 1, dev, first=0)
+        s = self._sorter
+        s.update(self.x, wp.vec3(*self.origin.astype(np.float32)), self.inv_dx)
+        arrays = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model,
+                  self.yield_stress, self.ids] + ([self.F_total] if self.plastic else []) \
+            + ([self.visc] if self.viscous else [])
+        for a in arrays:
+            tmp = wp.empty_like(a)
+            wp.launch(gather, dim=self.n, inputs=[a, s.order, tmp], device=dev)
+            wp.copy(a, tmp)  # in place: the couplings hold these arrays
+        wp.launch(invert, dim=self.n, inputs=[self.ids, self.slot], device=dev)
+        self.reordered = True
 
     # ---- narrow interface for the kernel, recoupling and metrics ---------------------------
     def visual_F(self) -> wp.array:
