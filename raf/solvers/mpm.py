@@ -38,7 +38,10 @@ P2G_BLOCK_DIM = 128  # threads per spatial block
 # P2G variants: "atomic" (one global atomic per node and particle), "tiled" (per spatial block in
 # shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics)
 TRANSFERS = ("atomic", "tiled", "gather")
-GPU_TRANSFER = "tiled"
+# with the particle arrays sorted by cell once a step (World.mpm_reorder_every), the plain atomic
+# P2G was the fastest measured on an H100 (lattice order: 1.22 ms vs tiled 1.26 ms a substep at 1M
+# particles); tiled wins on unsorted arrays (1.57 vs 1.79 ms). results/performance/README.md
+GPU_TRANSFER = "atomic"
 
 
 @wp.func
