@@ -7,8 +7,8 @@
 A cube of material (8 particles per cell, jittered lattice) rests on a ground plane
 collider inside a grid with 8 cells of margin. ``--order shuffled`` stores the particles in
 random memory order, as Poisson-disk sampling leaves them; ``lattice`` keeps the lattice's
-order (already spatially coherent). ``--transfer`` picks the P2G: atomic (one global atomic
-per node and particle; the CPU default), tiled (per spatial block in shared memory) or gather
+order (already spatially coherent; the World sorts the arrays by cell on CUDA). ``--transfer`` picks the P2G: atomic (one global atomic
+per node and particle; the default), tiled (per spatial block in shared memory) or gather
 (particles binned by cell, every node sums the 27 cells around it, no atomics); several can be
 listed.
 
