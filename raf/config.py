@@ -365,6 +365,9 @@ def validate(cfg) -> None:
             _check_source(f"{key}.path", s.path)
         if s.split and s.kind != "gaussians":
             raise ConfigError(f"{key}.split: only a gaussians capture can be split (kind is '{s.kind}')")
+        if s.split and (s.close_margin_cells < 1 or s.footprint_radius < 0):
+            raise ConfigError(f"{key}: close_margin_cells must be >= 1 and footprint_radius >= 0 "
+                              f"(got {s.close_margin_cells}, {s.footprint_radius})")
         for obj, sel in s.split.items():
             from raf.abstraction.segmentation import SELECT_KINDS
 
