@@ -98,8 +98,10 @@ def test_closed_static_mesh_is_watertight_and_covers_the_removed_region(garden):
         sdf = StaticWorld(mesh, "cpu").query(pts, max_dist=1.0)[0].reshape(len(zs), len(xy))
         covered[closed] = (sdf < 0).any(0).mean()
         if closed:
-            # and the bear's own cells stay empty: it does not start inside the static world
-            assert (StaticWorld(mesh, "cpu").query(bear, max_dist=1.0)[0] < -0.005).mean() < 0.01
+            # the bear starts at most a cell (1 cm) inside: the lawn's iso-surface lies up to a
+            # cell above its Gaussians (measured: 8.5 mm at most, 0.3 % of its Gaussians past 5 mm)
+            d = StaticWorld(mesh, "cpu").query(bear, max_dist=1.0)[0]
+            assert d.min() > -0.01 and (d < -0.005).mean() < 0.01
     assert covered[True] == 1.0
     assert covered[False] < 0.9  # measured 0.70 with the label selection's exact split
 

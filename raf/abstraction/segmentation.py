@@ -32,10 +32,13 @@ dilated by ``close_margin_cells``) is closed on the opacity grid before the iso-
    below that height, which joins the captured surface around it;
  - behind: inside R, the static occupancy is also closed morphologically (dilation then
    erosion by ``close_margin_cells``), which bridges holes in walls behind the object;
- - the objects' own solid cells are emptied (a captured support's iso-surface lies up to a
-   cell above its Gaussians; the object must not start inside it), and static pieces inside R
-   that are not joined to the largest static piece are dropped: they are the object's rim
-   Gaussians that the selection missed.
+ - static pieces inside R that are not joined to the largest static piece are dropped: they are
+   the object's rim Gaussians that the selection missed.
+The objects' own cells are not emptied: a captured support's iso-surface lies up to a cell above
+its Gaussians, so emptying them would leave the object in a mould of itself, a cell deep (the
+garden's bear then slid 2.5 cm instead of 18 cm down the lawn). The object starts up to a cell
+inside the support instead, and the first substeps' contact moves it out (measured: 1.8 cm at
+frame 0, under 4 mm from frame 1 on, at draft accuracy).
 Footprint Gaussians (the static Gaussians within ``footprint_radius`` of the object's, e.g. the
 contact shadow baked into the ground) can be kept in or dropped from the static scene's
 rendering (``keep_footprint``); the collision mesh never depends on that choice.
@@ -194,9 +197,7 @@ def _harmonic_fill(height: np.ndarray, known: np.ndarray, region: np.ndarray, it
 
 def close_removed_region(occ: np.ndarray, grid: GridSpec, obj: np.ndarray, margin_cells: int) -> np.ndarray:
     """Occupancy ``occ`` of the static rest with the region under and behind the removed
-    objects (their solid occupancy ``obj`` on the same grid) closed, see the module docstring.
-    The objects' own cells are left empty: the iso-surface of a captured support lies up to a
-    cell above its Gaussians, and an object resting on it would otherwise start inside it."""
+    objects (their solid occupancy ``obj`` on the same grid) closed, see the module docstring."""
     st = ndimage.generate_binary_structure(3, 3)
     region = ndimage.binary_dilation(obj, st, iterations=margin_cells)
     out = occ.copy()
@@ -211,7 +212,7 @@ def close_removed_region(occ: np.ndarray, grid: GridSpec, obj: np.ndarray, margi
     # the surface is the top of the largest static piece outside the region (floaters ignored)
     lab, n = ndimage.label(occ & ~region, st)
     if n == 0:
-        return _drop_leftovers(out & ~obj, region, st)
+        return _drop_leftovers(out, region, st)
     main = lab == (np.argmax(np.bincount(lab.ravel())[1:]) + 1)
     has = main.any(axis=2)
     top = np.where(has, nz - 1 - np.argmax(main[:, :, ::-1], axis=2), -1)
@@ -225,7 +226,7 @@ def close_removed_region(occ: np.ndarray, grid: GridSpec, obj: np.ndarray, margi
         # margin_cells + 1 thick, so it overlaps the captured sheet around it and stays off the
         # grid's edge (the iso-surface must close)
         out |= foot[:, :, None] & (kk <= h[:, :, None]) & (kk >= np.maximum(h - margin_cells - 1, 1)[:, :, None])
-    return _drop_leftovers(out & ~obj, region, st)
+    return _drop_leftovers(out, region, st)
 
 
 def _drop_leftovers(occ: np.ndarray, region: np.ndarray, st) -> np.ndarray:
