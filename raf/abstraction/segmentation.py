@@ -62,11 +62,11 @@ SELECT_KINDS = ("box", "ellipsoid", "labels", "component")
 
 def labels_path(capture_path: str | Path, labels: str = "") -> Path:
     """The label array of a capture: ``labels`` if given, else ``<capture stem>.labels.npy`` beside it."""
-    if labels:
-        from raf.config import resolve_path
+    from raf.config import resolve_path
 
+    if labels:
         return resolve_path(labels)
-    p = Path(capture_path)
+    p = resolve_path(capture_path)
     return p.with_name(p.name.split(".")[0] + ".labels.npy")
 
 
@@ -153,7 +153,11 @@ class SplitCapture:
     rest: GaussianData
     removed: GaussianData  # all objects' Gaussians (the region to close)
     footprint: np.ndarray  # (len(rest),) bool: rest Gaussians within footprint_radius of an object
-    counts: dict  # Gaussians per part, for the log and the conservation check
+
+    @property
+    def counts(self) -> dict:
+        """Gaussians per part (the objects, then "static")."""
+        return {**{n: len(o) for n, o in self.objects.items()}, "static": len(self.rest)}
 
     def render_rest(self, keep_footprint: bool) -> GaussianData:
         return self.rest if keep_footprint else self.rest.subset(np.flatnonzero(~self.footprint))
@@ -180,8 +184,7 @@ def split_capture(g: GaussianData, selections: dict, capture_path: str, footprin
     near = cKDTree(removed.means.astype(np.float64)).query(rest.means.astype(np.float64), k=1,
                                                             distance_upper_bound=footprint_radius)[0]
     objects = {name: g.subset(np.flatnonzero(m)) for name, m in masks.items()}
-    counts = {**{n: len(o) for n, o in objects.items()}, "static": len(rest)}
-    return SplitCapture(objects, rest, removed, np.isfinite(near), counts)
+    return SplitCapture(objects, rest, removed, np.isfinite(near))
 
 
 def _harmonic_fill(height: np.ndarray, known: np.ndarray, region: np.ndarray, iterations: int = 500) -> np.ndarray:

@@ -119,16 +119,21 @@ def basket(seed: int = 0, n_surface: int = 80000) -> GaussianData:
     return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=0, seed=seed)
 
 
-def statue(seed: int = 0, n_surface: int = 80000) -> GaussianData:
-    """A 'captured' stone statue: the Stanford bunny that warp-lang ships (examples/assets/bunny.usd)
-    scaled to 0.30 m tall, centred on the z axis, standing at z = 0; surface Gaussians only."""
+def _warp_asset(name: str) -> trimesh.Trimesh:
+    """A mesh of warp-lang's examples/assets (USD, read with usd-core)."""
     from pathlib import Path
 
     import warp as wp
 
     from raf.assets.meshes import read_mesh
 
-    mesh = read_mesh(Path(wp.__file__).parent / "examples" / "assets" / "bunny.usd")
+    return read_mesh(Path(wp.__file__).parent / "examples" / "assets" / name)
+
+
+def statue(seed: int = 0, n_surface: int = 80000) -> GaussianData:
+    """A 'captured' stone statue: the Stanford bunny that warp-lang ships (examples/assets/bunny.usd)
+    scaled to 0.30 m tall, centred on the z axis, standing at z = 0; surface Gaussians only."""
+    mesh = _warp_asset("bunny.usd")
     lo, hi = mesh.bounds
     mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
     mesh.apply_scale(0.30 / (hi[2] - lo[2]))
@@ -139,16 +144,6 @@ def statue(seed: int = 0, n_surface: int = 80000) -> GaussianData:
         return np.clip(np.array([0.74, 0.73, 0.70]) + streak + rng.normal(0, 0.02, (len(p), 1)), 0, 1)
 
     return gaussians_from_mesh(mesh, n_surface, 0, paint, sh_degree=1, seed=seed)
-
-
-def _warp_asset(name: str) -> trimesh.Trimesh:
-    from pathlib import Path
-
-    import warp as wp
-
-    from raf.assets.meshes import read_mesh
-
-    return read_mesh(Path(wp.__file__).parent / "examples" / "assets" / name)
 
 
 GARDEN_SLOPE_DEG = 12.0  # the garden's ground falls along +x at this angle

@@ -121,8 +121,7 @@ class World:
                 continue
             where = f"scene.static.{name}"
             g = load_capture(s, cfg.seed)
-            sp = split_capture(g, s.split, str(resolve_path(s.path)) if not s.path.startswith("synthetic:") else s.path,
-                               s.footprint_radius, self.device, where)
+            sp = split_capture(g, s.split, s.path, s.footprint_radius, self.device, where)
             self.captures[name] = sp
             log(f"[abstraction] {name}: split {len(g)} Gaussians into " + ", ".join(f"{k} {v}" for k, v in sp.counts.items())
                 + f" ({int(sp.footprint.sum())} static footprint Gaussians, "

@@ -73,14 +73,11 @@ def _in_grid(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
 
 
 @wp.func
-def _axis_weight(fx: float, i: int) -> float:
-    """Quadratic B-spline weight of node ``i`` (0, 1, 2 above the base) at offset fx from the base."""
-    w = 0.5 * (1.5 - fx) * (1.5 - fx)
-    if i == 1:
-        w = 0.75 - (fx - 1.0) * (fx - 1.0)
-    elif i == 2:
-        w = 0.5 * (fx - 0.5) * (fx - 0.5)
-    return w
+def _node_term(mv: wp.vec3, affine: wp.mat33, m: float, weight: float, fx: wp.vec3, i: int, j: int, k: int,
+               dx: float) -> wp.vec4:
+    """What a particle adds to node (i, j, k) of its stencil: w (m v + A (x_i - x_p)), w m."""
+    q = weight * (mv + affine * ((wp.vec3(float(i), float(j), float(k)) - fx) * dx))
+    return wp.vec4(q[0], q[1], q[2], weight * m)
 
 
 @wp.func
@@ -156,7 +153,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         visc: wp.array(dtype=float),
         origin: wp.vec3, inv_dx: float, dt: float, grid: wp.array3d(dtype=wp.vec4),
     ):
-        """P2G with one global atomic per node and particle (the CPU path)."""
+        """P2G with one global atomic per node and particle (the default on CPU and CUDA)."""
         p = wp.tid()
         base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
         if not _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
@@ -165,9 +162,8 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    weight = _stencil_weight(w0, w1, w2, i, j, k)
-                    q = weight * (mv + affine * ((wp.vec3(float(i), float(j), float(k)) - fx) * dx))
-                    wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, wp.vec4(q[0], q[1], q[2], weight * m))
+                    term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                    wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, term)
 
     @wp.kernel(module="unique")
     def p2g_tiled(
@@ -201,10 +197,8 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             for i in range(3):
                 for j in range(3):
                     for k in range(3):
-                        weight = _stencil_weight(w0, w1, w2, i, j, k)
-                        q = weight * (mv + affine * ((wp.vec3(float(i), float(j), float(k)) - fx) * dx))
-                        wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, wp.vec4(q[0], q[1], q[2], weight * m),
-                                            ok)
+                        term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                        wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, term, ok)
         wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
 
     @wp.kernel(module="unique")
@@ -239,7 +233,6 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         27 cells [node - 2, node] per axis (the quadratic stencil's reach). No atomics, and the
         sum's order is fixed, so the result is the same on every run."""
         i, j, k = wp.tid()
-        nx = grid.shape[0]
         ny = grid.shape[1]
         nz = grid.shape[2]
         dx = 1.0 / inv_dx
@@ -254,15 +247,11 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                         cell = (bi * ny + bj) * nz + bk
                         s0 = start[cell]
                         for t in range(s0, s0 + count[cell]):
-                            q = (src_x[t] - origin) * inv_dx
-                            base = wp.vec3i(int(q[0] - 0.5), int(q[1] - 0.5), int(q[2] - 0.5))
+                            base, fx, w0, w1, w2 = _bspline((src_x[t] - origin) * inv_dx)
                             if base[0] == bi and base[1] == bj and base[2] == bk:  # not a clamped stray
-                                fx = q - wp.vec3(float(bi), float(bj), float(bk))
-                                w = _axis_weight(fx[0], a) * _axis_weight(fx[1], b) * _axis_weight(fx[2], cc)
                                 smv = src_mv[t]
-                                dpos = (wp.vec3(float(a), float(b), float(cc)) - fx) * dx
-                                qv = w * (wp.vec3(smv[0], smv[1], smv[2]) + src_affine[t] * dpos)
-                                acc += wp.vec4(qv[0], qv[1], qv[2], w * smv[3])
+                                acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[t], smv[3],
+                                                  _stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
         grid[i, j, k] = acc
 
     @wp.kernel(module="unique")
@@ -491,6 +480,7 @@ class MPMSolver:
         self.slot = wp.array(np.arange(n, dtype=np.int32), dtype=int, device=dev)
         self.reordered = False
         self._sorter = None
+        self._scratch = {}  # reorder()'s temporary array per element type
         self.total_mass = float(np.sum(np.asarray(mass, np.float64)))
         self.wave_speed = max(m.wave_speed for m in materials)
         # explicit viscosity is stable for dt < rho dx^2 / (6 eta) (3D diffusion, nu = eta / rho)
@@ -561,15 +551,17 @@ class MPMSolver:
         if self.n == 0:
             return
         dev = self.device
-        if self._sorter is None:
-            self._sorter = BlockBins(self.n, self.shape, 1, dev, first=0)
+        if self._sorter is None:  # one bin per base cell: the gather P2G's binning, when it has one
+            self._sorter = self.bins if self.transfer == "gather" else BlockBins(self.n, self.shape, 1, dev, first=0)
         s = self._sorter
         s.update(self.x, wp.vec3(*self.origin.astype(np.float32)), self.inv_dx)
         arrays = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model,
                   self.yield_stress, self.ids] + ([self.F_total] if self.plastic else []) \
             + ([self.visc] if self.viscous else [])
         for a in arrays:
-            tmp = wp.empty_like(a)
+            if a.dtype not in self._scratch:  # one temporary per element type, reused
+                self._scratch[a.dtype] = wp.empty_like(a)
+            tmp = self._scratch[a.dtype]
             wp.launch(gather, dim=self.n, inputs=[a, s.order, tmp], device=dev)
             wp.copy(a, tmp)  # in place: the couplings hold these arrays
         wp.launch(invert, dim=self.n, inputs=[self.ids, self.slot], device=dev)
