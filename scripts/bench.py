@@ -4,7 +4,7 @@
     python scripts/bench.py                  # cuda:0 if there is a GPU, else the CPU
     python scripts/bench.py --device cpu --quick
 
-Runs scripts/bench_mpm.py (every P2G variant, shuffled and lattice order, with the phases) and
+Runs scripts/bench_mpm.py (every P2G variant, shuffled and sorted by cell, with the phases) and
 scripts/bench_sph.py (WCSPH, DFSPH, Warp's example) at particle counts that suit the device, and
 prints their tables: device, particles, grid, ms per (sub)step, throughput, memory per particle
 (GPU), least DRAM traffic and its fraction of the card's peak bandwidth.
@@ -16,6 +16,8 @@ import argparse
 import subprocess
 import sys
 from pathlib import Path
+
+from raf.solvers.mpm import TRANSFERS
 
 HERE = Path(__file__).resolve().parent
 
@@ -38,8 +40,8 @@ def main():
     sph_counts = ([65536, 262144] if args.quick else [65536, 262144, 1048576]) if gpu else \
         ([4096] if args.quick else [4096, 32768])
     seconds = "0.5" if args.quick else "1.5"
-    for script, counts, extra in (("bench_mpm.py", mpm_counts, ["--transfer", "atomic", "tiled", "gather",
-                                                                 "--order", "shuffled", "lattice", "--phases"]),
+    for script, counts, extra in (("bench_mpm.py", mpm_counts, ["--transfer", *TRANSFERS, "--order", "shuffled",
+                                                                 "sorted", "--phases"]),
                                   ("bench_sph.py", sph_counts, [])):
         print(f"\n## {script} on {device}\n", flush=True)
         subprocess.run([sys.executable, str(HERE / script), "--device", device, "--seconds", seconds, "--counts",

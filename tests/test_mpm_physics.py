@@ -145,13 +145,14 @@ def test_viscosity_damps_vibration_not_free_flight(compose_cfg):
     assert np.allclose(mpm.v.numpy(), [0.3, 0.1, -0.2], atol=1e-5)
 
 
-@pytest.mark.parametrize("transfer", ["tiled", "gather"])
-def test_binned_p2g_matches_atomic_p2g(transfer):
-    """The binned P2G variants (raf/solvers/binning.py; tiled in shared memory, or a gather per
-    node) must give the plain atomic P2G's result: run them on CPU from the same shuffled,
-    spinning block for 20 substeps (with the ground contact) and compare. They sum the same
-    float32 terms in a different order, so they agree to float32 rounding (a few 1e-6
-    relative), not bit for bit."""
+@pytest.mark.parametrize("transfer,sort", [("tiled", False), ("gather", False), ("runs", False), ("runs", True)])
+def test_binned_p2g_matches_atomic_p2g(transfer, sort):
+    """The other P2G variants (tiled in shared memory, a gather per node, or runs of same-cell
+    particles summed in registers) must give the plain atomic P2G's result: run them on CPU from
+    the same shuffled, spinning block for 20 substeps (with the ground contact) and compare.
+    ``sort``: both runs first sort their arrays by cell (MPMSolver.reorder), so that the runs
+    variant sums runs of several particles, not single ones. They sum the same float32 terms in
+    a different order, so they agree to float32 rounding (a few 1e-6 relative), not bit for bit."""
     import sys
     from pathlib import Path
 
@@ -164,9 +165,12 @@ def test_binned_p2g_matches_atomic_p2g(transfer):
         x = s.x.numpy().astype(np.float64)
         v = np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]
         s.v.assign(v.astype(np.float32))
+        if sort:
+            s.reorder()
         for _ in range(20):
             s.substep(2e-4)
-        runs.append((s.grid_m.numpy(), s.x.numpy(), s.v.numpy(), s.F.numpy()))
+        by_id = lambda a: a[s.slot.numpy()]  # back in the order the particles were built
+        runs.append((s.grid_m.numpy(), by_id(s.x.numpy()), by_id(s.v.numpy()), by_id(s.F.numpy())))
     (m0, x0, v0, f0), (m1, x1, v1, f1) = runs
     assert np.abs(m1 - m0).max() <= 1e-5 * m0.max()
     assert np.abs(x1 - x0).max() < 1e-6

@@ -71,7 +71,8 @@ def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.a
             for k in range(3):
                 dv += _stencil_weight(w0, w1, w2, i, j, k) * dv_per_mass[base[0] + i, base[1] + j, base[2] + k]
     v[p] = v[p] + dv
-    wp.atomic_add(ledger, 1, m * dv)  # impulse given to the external particles
+    if wp.length_sq(dv) > 0.0:  # one shared address: only particles the exchange reached
+        wp.atomic_add(ledger, 1, m * dv)  # impulse given to the external particles
 
 
 @wp.kernel

@@ -36,8 +36,10 @@ BLOCK = wp.constant(4)  # cells per spatial block edge of the tiled P2G
 TILE = wp.constant(7)  # shared-memory nodes per tile edge: base cells [o, o + BLOCK] plus the stencil's 2
 P2G_BLOCK_DIM = 128  # threads per spatial block
 # P2G variants: "atomic" (one global atomic per node and particle), "tiled" (per spatial block in
-# shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics)
-TRANSFERS = ("atomic", "tiled", "gather")
+# shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics),
+# "runs" (runs of consecutive particles in one cell summed in registers, one atomic per node and run)
+TRANSFERS = ("atomic", "tiled", "gather", "runs")
+RUN = 16  # particles per thread of the runs P2G (about two cells at 8 particles per cell)
 # with the particle arrays sorted by cell once a step (World.mpm_reorder_every), the plain atomic
 # P2G was the fastest measured on an H100 (lattice order: 1.22 ms vs tiled 1.26 ms a substep at 1M
 # particles); tiled wins on unsorted arrays (1.57 vs 1.79 ms). results/performance/README.md
@@ -209,11 +211,15 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
         visc: wp.array(dtype=float), origin: wp.vec3, inv_dx: float, dt: float, shape: wp.vec3i,
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
+        indirect: int,
     ):
-        """The gather P2G's first pass: what each particle scatters, in cell order (coalesced
-        for the node pass). A particle without a valid stencil scatters nothing (m = 0)."""
+        """First pass of the gather and runs P2G: what each particle scatters (position, m v and
+        m, the fused affine matrix), in ``order`` if ``indirect`` else in memory order. A particle
+        without a valid stencil scatters nothing (m = 0)."""
         t = wp.tid()
-        p = order[t]
+        p = t
+        if indirect != 0:
+            p = order[t]
         base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
         if not _in_grid(base, shape[0], shape[1], shape[2]):
             m = 0.0
@@ -253,6 +259,42 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                                 acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[t], smv[3],
                                                   _stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
         grid[i, j, k] = acc
+
+    @wp.kernel(module="unique")
+    def p2g_runs(
+        src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
+        n: int, run: int, origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
+    ):
+        """The runs P2G's scatter: thread t takes particles [t run, (t+1) run) in memory order,
+        splits them into runs of consecutive particles with the same base cell, and adds each
+        run's sum to its 27 nodes with one atomic per node. With the arrays sorted by cell
+        (MPMSolver.reorder) a run holds about a cell's particles, so the global atomics drop by
+        that factor; unsorted arrays give runs of one particle (the atomic P2G's count)."""
+        t = wp.tid()
+        p = int(t * run)
+        end = wp.min(p + run, n)
+        dx = 1.0 / inv_dx
+        while p < end:
+            base, fx0, w00, w10, w20 = _bspline((src_x[p] - origin) * inv_dx)
+            q = int(p + 1)
+            same = bool(True)
+            while q < end and same:
+                bq, fq, a0, a1, a2 = _bspline((src_x[q] - origin) * inv_dx)
+                same = bq[0] == base[0] and bq[1] == base[1] and bq[2] == base[2]
+                if same:
+                    q += 1
+            if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
+                for i in range(3):
+                    for j in range(3):
+                        for k in range(3):
+                            acc = wp.vec4(0.0)
+                            for r in range(p, q):  # the run's particles stay in L1 across the 27 nodes
+                                b, fx, w0, w1, w2 = _bspline((src_x[r] - origin) * inv_dx)
+                                smv = src_mv[r]
+                                acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[r], smv[3],
+                                                  _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                            wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, acc)
+            p = q
 
     @wp.kernel(module="unique")
     def grid_update(
@@ -380,7 +422,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     fe = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
         f[p] = fe
 
-    return p2g, p2g_tiled, p2g_sources, p2g_gather, grid_update, g2p
+    return p2g, p2g_tiled, p2g_sources, p2g_gather, p2g_runs, grid_update, g2p
 
 
 _KERNELS: dict = {}
@@ -408,7 +450,8 @@ class MPMSolver:
     name = "mpm"
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
-                 gravity, contact, collider: Collider | None, device: str, transfer: str | None = None):
+                 gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
+                 run: int = RUN):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
         ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
         on the CPU, which runs a tile's block on one lane."""
@@ -459,18 +502,20 @@ class MPMSolver:
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.grid_update,
+        (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.p2g_runs, self.grid_update,
          self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous)
         if transfer is None:
             transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
         if transfer not in TRANSFERS:
             raise ValueError(f"MPM transfer '{transfer}'; expected one of {TRANSFERS}")
         self.transfer = transfer if n else "atomic"
+        self.run = max(1, int(run))
         self.bins = None
         if self.transfer == "tiled":
             self.bins = BlockBins(n, self.shape, BLOCK, dev)
-        elif self.transfer == "gather":
+        if self.transfer == "gather":
             self.bins = BlockBins(n, self.shape, 1, dev, first=0)  # one bin per base cell
+        if self.transfer in ("gather", "runs"):
             self.src_x = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.src_mv = wp.zeros(n, dtype=wp.vec4, device=dev)
             self.src_affine = wp.zeros(n, dtype=wp.mat33, device=dev)
@@ -504,20 +549,40 @@ class MPMSolver:
     def substep(self, dt: float, after_grid=None, after_g2p=None) -> None:
         """One substep; ``after_grid()`` (couplings, moving colliders) runs between the grid update
         and G2P, ``after_g2p()`` (particle-level safety nets) after it."""
+        self.transfer_to_grid(dt)
+        self.update_grid(dt)
+        if after_grid is not None:
+            after_grid()
+        self.transfer_to_particles(dt)
+        if after_g2p is not None:
+            after_g2p()
+        wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=self.device)
+
+    # the three phases of a substep, apart so that benchmarks can time each (scripts/bench_mpm.py)
+    def transfer_to_grid(self, dt: float, rebin: bool = True) -> None:
+        """P2G with the chosen variant (TRANSFERS); ``rebin=False`` reuses the last binning."""
         dev = self.device
         o = wp.vec3(*self.origin.astype(np.float32))
         particles = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model, self.visc,
                      o, self.inv_dx, dt]
         bins = self.bins
-        if self.transfer == "gather":  # writes every node: no clear
+        if bins is not None and rebin:
             bins.update(self.x, o, self.inv_dx)
+        if self.transfer == "gather":  # writes every node: no clear
             wp.launch(self.p2g_sources, dim=self.n, inputs=[bins.order] + particles + [
-                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine], device=dev)
+                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 1], device=dev)
             wp.launch(self.p2g_gather, dim=self.shape, inputs=[bins.start, bins.count, self.src_x, self.src_mv,
                                                                self.src_affine, o, self.inv_dx, self.grid], device=dev)
+        elif self.transfer == "runs":
+            self.grid.zero_()
+            # memory order (indirect = 0): ids only fills the unused order argument
+            wp.launch(self.p2g_sources, dim=self.n, inputs=[self.ids] + particles + [
+                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 0], device=dev)
+            wp.launch(self.p2g_runs, dim=(self.n + self.run - 1) // self.run,
+                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, o, self.inv_dx, self.grid],
+                      device=dev)
         elif self.transfer == "tiled":
             self.grid.zero_()
-            bins.update(self.x, o, self.inv_dx)
             wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
                                                                          bins.nb[1], bins.nb[2]] + particles + [self.grid],
                             block_dim=P2G_BLOCK_DIM, device=dev)
@@ -525,24 +590,26 @@ class MPMSolver:
             self.grid.zero_()
             if self.n:
                 wp.launch(self.p2g, dim=self.n, inputs=particles + [self.grid], device=dev)
+
+    def update_grid(self, dt: float) -> None:
+        """Node velocities from (m v, m), gravity, the static collider and the domain walls."""
         c = self.contact
         soft = c.softness_dx * self.dx
         band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
         wp.launch(self.grid_update, dim=self.shape,
                   inputs=[self.grid, self.grid_m, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
                           self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],
-                  device=dev)
-        if after_grid is not None:
-            after_grid()
+                  device=self.device)
+
+    def transfer_to_particles(self, dt: float) -> None:
+        """G2P: velocity, affine C, deformation gradient (with plasticity) and position."""
+        o = wp.vec3(*self.origin.astype(np.float32))
         wp.launch(self.g2p, dim=self.n, inputs=[self.x, self.v, self.C, self.F, self.F_total, self.mu, self.yield_stress,
                                                 self.model, self.mass, o, self.inv_dx, dt, self.grid_v,
-                                                self.node_sdf, self.node_n, float(c.friction),
+                                                self.node_sdf, self.node_n, float(self.contact.friction),
                                                 wp.vec3(*self.lo_clamp.astype(np.float32)),
                                                 wp.vec3(*self.hi_clamp.astype(np.float32)), self.escaped, self.ledger],
-                  device=dev)
-        if after_g2p is not None:
-            after_g2p()
-        wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=dev)
+                  device=self.device)
 
     def reorder(self) -> None:
         """Sort the particle arrays in memory by base cell, so that memory order is spatial

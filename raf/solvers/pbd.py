@@ -196,7 +196,8 @@ def _make_collide(collider: int):
             # a constraint pulled deep into a thin feature would otherwise be shot off): inelastic
             vn = wp.dot(vi, contact_n)
             vi = vi - (vn - wp.max(wp.dot(v_pred, contact_n), 0.0)) * contact_n
-        wp.atomic_add(ledger, 0, m[i] * (vi - v_pred))
+        if wp.length_sq(vi - v_pred) > 0.0:  # one shared address: add only what a contact changed
+            wp.atomic_add(ledger, 0, m[i] * (vi - v_pred))
         v[i] = vi
         x[i] = pi
         p[i] = pi

@@ -127,7 +127,8 @@ def _make_kernels(viscous: bool, cohesive: bool):
                     wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
                 a += f
         a_out[i] = a
-        wp.atomic_add(ledger, 0, m * dt * ab)
+        if wp.length_sq(ab) > 0.0:  # one shared address: an unconditional add serialises every thread
+            wp.atomic_add(ledger, 0, m * dt * ab)
 
     return density, forces
 
@@ -156,7 +157,8 @@ def _make_integrate(collider: int):
                     vi = contact_blend(coulomb_tangent(vi, n, vn, friction) - restitution * vn * n, vi, d, softness)
                 if d < 0.5 * band:
                     xi = cp + band * n  # back to the fluid's rest distance from a wall, not onto it
-                wp.atomic_add(ledger, 0, m * (vi - before))
+                if vn < 0.0:
+                    wp.atomic_add(ledger, 0, m * (vi - before))
         # domain walls: a particle reaching the box is put back and loses its outward velocity
         before = vi
         for k in range(3):
@@ -166,7 +168,8 @@ def _make_integrate(collider: int):
             if xi[k] > hi[k]:
                 xi[k] = hi[k]
                 vi[k] = wp.min(vi[k], 0.0)
-        wp.atomic_add(ledger, 1, m * (vi - before))
+        if wp.length_sq(vi - before) > 0.0:
+            wp.atomic_add(ledger, 1, m * (vi - before))
         v[i] = vi
         x[i] = xi
 
@@ -271,7 +274,8 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
                 wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dvb))
             dv += dvb
     v[i] = v[i] + dv
-    wp.atomic_add(ledger, 0, m * db)
+    if wp.length_sq(db) > 0.0:
+        wp.atomic_add(ledger, 0, m * db)
 
 
 @wp.kernel
