@@ -120,6 +120,10 @@ class World:
         # sort the MPM particle arrays spatially every this many steps (0: never). On CUDA once a
         # step, so that every pass reads them coalesced; the CPU gains nothing from it
         self.mpm_reorder_every = 0
+        # replay substeps as captured graphs where they allow it (_substep_graphs): CUDA graphs on a
+        # GPU, where launch overhead dominates small scenes, Warp's CPU graphs on the CPU
+        self.substep_graphs = True
+        self._graphs: dict = {}
 
     # ------------------------------------------------------------------------------------
     @classmethod
@@ -135,6 +139,7 @@ class World:
         w.n_steps = int(math.ceil(sc.duration * sc.fps - 1e-9))
         w.gravity = np.asarray(sc.gravity, np.float64)
         w.mpm_reorder_every = 1 if wp.get_device(dev).is_cuda else 0
+        w._contact = sc.contact  # read every substep: looked up once (OmegaConf access costs microseconds)
         with w.timer("abstraction"):
             w._split_captures(cfg, log)
             w._build_particles(cfg, log)
@@ -511,39 +516,29 @@ class World:
                 raise SimulationBlowUp(limiting, self.step_index, self.time,
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
-            mpm, sph = self.solvers.get("mpm"), self.solvers.get("sph")
-            bodies, contact, rigid = self.bodies, self.cfg.scene.contact, self.rigid
+            sph, bodies, rigid = self.solvers.get("sph"), self.bodies, self.rigid
+            graphs = self._substep_graphs(n_sub, dt)
             for k in range(n_sub):
                 t0 = self.time + k * dt
-                if rigid is not None:
-                    if self.order[0] != "rigid":  # else the rigid stage sets them before anything reads them
-                        bodies.set_frames(*self._body_frames(t0, t0 + dt))
-                elif bodies is not None:
-                    bodies.set_time(t0, t0 + dt)
-                if sph is not None and sph.emission is not None:
-                    sph.emit(t0)
-                for name in self.order:
-                    with self.timer(name):
-                        if name == "rigid":
-                            rigid.step(dt, t0, self._kinematic_state)
+                if graphs is not None:  # the same launches as below, replayed
+                    for name in self.order:
+                        with self.timer(name):
+                            wp.capture_launch(graphs[name])
+                else:
+                    if rigid is not None:
+                        if self.order[0] != "rigid":  # else the rigid stage sets them before anything reads them
                             bodies.set_frames(*self._body_frames(t0, t0 + dt))
-                        elif name == "mpm":
-                            mpm.substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
-                        elif name == "pbd":
-                            pbd = self.solvers["pbd"]
-                            pbd.substep(dt)
-                            if bodies is not None:  # position correction against bodies, reaction to them
-                                bodies.particles(pbd.x, pbd.v, pbd.mass, pbd.n, pbd.radius, pbd.radius, pbd.radius,
-                                                 contact)
-                        elif name == "sph":
-                            sph.substep(dt)
-                            if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
-                                bodies.particles(sph.x, sph.v, sph.mass, sph.n_active, 0.5 * sph.s,
-                                                 0.25 * sph.s, 0.5 * sph.s, contact, sph.softness)
-                if rigid is not None:
-                    rigid.reaction(bodies)  # what the particles did to the bodies, for the next rigid step
-                if bodies is not None:
-                    bodies.fold()
+                    elif bodies is not None:
+                        bodies.set_time(t0, t0 + dt)
+                    if sph is not None and sph.emission is not None:
+                        sph.emit(t0)
+                    for name in self.order:
+                        with self.timer(name):
+                            self._solver_stage(name, dt, t0)
+                    if rigid is not None:
+                        rigid.reaction(bodies)  # what the particles did to the bodies, for the next rigid step
+                    if bodies is not None:
+                        bodies.fold()
                 self.gravity_impulse += sum(sol.total_mass for sol in self.solvers.values()) * self.gravity * dt
             wp.synchronize_device(self.device)
             self.timer.flush()
@@ -553,17 +548,62 @@ class World:
         self.time = self.step_index * self.frame_dt
         self._check_state()
 
+    def _solver_stage(self, name: str, dt: float, t0: float) -> None:
+        """One solver's part of a substep of size dt starting at t0, with its couplings."""
+        bodies, contact = self.bodies, self._contact
+        if name == "rigid":
+            self.rigid.step(dt, t0, self._kinematic_state)
+            bodies.set_frames(*self._body_frames(t0, t0 + dt))
+        elif name == "mpm":
+            self.solvers["mpm"].substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
+        elif name == "pbd":
+            pbd = self.solvers["pbd"]
+            pbd.substep(dt)
+            if bodies is not None:  # position correction against bodies, reaction to them
+                bodies.particles(pbd.x, pbd.v, pbd.mass, pbd.n, pbd.radius, pbd.radius, pbd.radius, contact)
+        elif name == "sph":
+            sph = self.solvers["sph"]
+            sph.substep(dt)
+            if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
+                bodies.particles(sph.x, sph.v, sph.mass, sph.n_active, 0.5 * sph.s, 0.25 * sph.s, 0.5 * sph.s,
+                                 contact, sph.softness)
+
+    def _substep_graphs(self, n_sub: int, dt: float) -> dict | None:
+        """Captured graphs of each solver's substep at this dt, or None where the substeps must be
+        launched one by one. A small scene's substep is a few dozen microseconds of GPU work
+        behind several hundred of Python launch overhead (results/performance/README.md); a
+        graph replays the same launches for a few microseconds each. A substep can be replayed
+        when it depends on nothing the host changes between substeps: no bodies (their poses
+        are uploaded each substep), no emission still to come, no DFSPH (its solves read their
+        error on the host). Graphs are kept per substep count, which fixes dt, and per number of
+        active particles; the first step always runs eagerly, so every kernel is loaded before
+        any capture."""
+        if not self.substep_graphs or self.step_index == 0 or self.bodies is not None or self.rigid is not None:
+            return None
+        sph = self.solvers.get("sph")
+        if sph is not None and (sph.variant == "dfsph" or (sph.emission is not None and sph.inflow_speed > 0.0)):
+            return None
+        key = (n_sub,) + tuple(getattr(s, "n_active", s.n) for s in self.solvers.values())
+        if key not in self._graphs:
+            graphs = {}
+            for name in self.order:
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+                    self._solver_stage(name, dt, self.time)
+                graphs[name] = capture.graph
+            self._graphs[key] = graphs
+        return self._graphs[key]
+
     def _mpm_after_grid(self) -> None:
         """Between the MPM grid update and G2P: moving colliders at the nodes, then the MPM-SPH exchange."""
         if self.bodies is not None:
-            self.bodies.grid(self.solvers["mpm"], self.cfg.scene.contact)
+            self.bodies.grid(self.solvers["mpm"], self._contact)
         if self.coupling is not None:
             self.coupling()
 
     def _mpm_after_g2p(self) -> None:
         if self.bodies is not None:  # safety net: an MPM particle that ended inside a body goes to its surface
             mpm = self.solvers["mpm"]
-            self.bodies.particles(mpm.x, mpm.v, mpm.mass, mpm.n, 0.0, 0.0, 0.0, self.cfg.scene.contact)
+            self.bodies.particles(mpm.x, mpm.v, mpm.mass, mpm.n, 0.0, 0.0, 0.0, self._contact)
 
     def _check_state(self) -> None:
         if self.rigid is not None:

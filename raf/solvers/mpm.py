@@ -39,11 +39,14 @@ P2G_BLOCK_DIM = 128  # threads per spatial block
 # shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics),
 # "runs" (runs of consecutive particles in one cell summed in registers, one atomic per node and run)
 TRANSFERS = ("atomic", "tiled", "gather", "runs")
-RUN = 16  # particles per thread of the runs P2G (about two cells at 8 particles per cell)
-# with the particle arrays sorted by cell once a step (World.mpm_reorder_every), the plain atomic
-# P2G was the fastest measured on an H100 (lattice order: 1.22 ms vs tiled 1.26 ms a substep at 1M
-# particles); tiled wins on unsorted arrays (1.57 vs 1.79 ms). results/performance/README.md
-GPU_TRANSFER = "atomic"
+RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200 (whole substep, 1M and 4M)
+# with the particle arrays sorted by cell once a step (World.mpm_reorder_every), the runs P2G was the
+# fastest measured: 0.86 ms a substep at 1M particles on an H200 against 1.38 ms for the plain atomic
+# P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
+GPU_TRANSFER = "runs"
+
+
+_Plane = wp.types.matrix(shape=(9, 4), dtype=wp.float32)  # (m v, m) of one 3x3 plane of a stencil's nodes
 
 
 @wp.func
@@ -269,7 +272,8 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         splits them into runs of consecutive particles with the same base cell, and adds each
         run's sum to its 27 nodes with one atomic per node. With the arrays sorted by cell
         (MPMSolver.reorder) a run holds about a cell's particles, so the global atomics drop by
-        that factor; unsorted arrays give runs of one particle (the atomic P2G's count)."""
+        that factor; unsorted arrays give runs of one particle (the atomic P2G's count). The sums
+        of one node plane (9 nodes) are held in registers while the run is read, three times."""
         t = wp.tid()
         p = int(t * run)
         end = wp.min(p + run, n)
@@ -285,15 +289,19 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                     q += 1
             if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
                 for i in range(3):
+                    acc = _Plane()
+                    for r in range(p, q):
+                        b, fx, w0, w1, w2 = _bspline((src_x[r] - origin) * inv_dx)
+                        smv = src_mv[r]
+                        mv = wp.vec3(smv[0], smv[1], smv[2])
+                        aff = src_affine[r]
+                        for j in range(3):
+                            for k in range(3):
+                                acc[j * 3 + k] = acc[j * 3 + k] + _node_term(
+                                    mv, aff, smv[3], _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                     for j in range(3):
                         for k in range(3):
-                            acc = wp.vec4(0.0)
-                            for r in range(p, q):  # the run's particles stay in L1 across the 27 nodes
-                                b, fx, w0, w1, w2 = _bspline((src_x[r] - origin) * inv_dx)
-                                smv = src_mv[r]
-                                acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[r], smv[3],
-                                                  _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
-                            wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, acc)
+                            wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
             p = q
 
     @wp.kernel(module="unique")
