@@ -26,6 +26,7 @@ from raf.io.particles_ply import write_particles_ply
 from raf.config import validate
 from raf.errors import SimulationBlowUp
 from raf.io.atomic import atomic_path, write_json
+from raf.io.background import BackgroundWriter
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
 from raf.logging.recording import Recorder
@@ -107,12 +108,29 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
 
+    writer = BackgroundWriter(enabled=out.background_writes)
+
+    def stage_totals() -> dict:
+        """Seconds per stage, the writer's included: its display assembly counts as recoupling,
+        its files as export, its log as logging; ``output_wait`` is the time the stepping thread
+        waited for it. With background writes these overlap with stepping (their sum can exceed
+        the wall time); what outputs cost the run is ``output_wait``."""
+        tot = dict(timer.totals)
+        busy = dict(writer.busy)
+        busy["recoupling"] = busy.pop("display", 0.0)
+        for k, val in busy.items():
+            tot[k] = tot.get(k, 0.0) + val
+        tot["output_wait"] = writer.waited
+        return tot
+
     def emit(step: int):
+        """Frame ``step``: what the metrics need on this thread (particle state, recoupled
+        covariances, penetration, momentum), then its displays, files and log on the writer."""
         nonlocal p0
         x, v = world.particle_state()
         act = world.shown()  # not shown or exported: what a nozzle has not emitted yet, and ghost particles
         shown_cov = []
-        displays = {}
+        deformed, splats = {}, {}  # per 3DGS asset: recoupled (centres, cov, rot), or particle splats
         with timer("recoupling"):
             for a in ps.assets:
                 rc = world.recouplers.get(a.name)
@@ -120,12 +138,11 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     continue
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
-                    centres, cov, rot = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
-                    displays[a.name] = rc.gaussians(centres, cov, rot)
-                    shown_cov.append(cov[sel])
+                    deformed[a.name] = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
+                    shown_cov.append(deformed[a.name][1][sel])
                 else:
                     r = out.particle_splat_scale * a.spacing
-                    displays[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
+                    splats[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
                     # what is displayed where each evaluated Gaussian should be is the splat
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
@@ -137,8 +154,34 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 elif a.name in world.skins:
                     sk = world.skins[a.name]
                     meshes[a.name] = (sk.skin(x[a.slice]).astype(np.float32), sk.faces)
-        with timer("export"):
-            for name, g in displays.items():
+        poses = world.bodies.poses() if world.bodies is not None else None
+        imp = world.ledger()
+        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None, poses)
+        m = ps.mass.astype(np.float64)
+        pm = (m[:, None] * v).sum(0)
+        p0 = pm if p0 is None else p0
+        jsum = sum(imp.values())
+        mg = m.sum() * np.linalg.norm(world.gravity) * max(world.time, 1e-12)
+        pen = 0.0
+        if world.static_world is not None and len(x):
+            sdf, _, _ = world.static_world.query(x, max_dist=10.0)
+            pen = float(max(0.0, -sdf.min()))
+        scalars = {"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
+                   "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step and mg > 0 else 0.0,
+                   "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)}
+        stages = stage_totals()
+        t_frame = world.time
+
+        def displays() -> dict:
+            """The frame's Gaussians as written and logged (scales, quaternions, rotated SH)."""
+            if "frame" not in cache:
+                cache["frame"] = dict(splats, **{k: world.recouplers[k].gaussians(*d) for k, d in deformed.items()})
+            return cache["frame"]
+
+        cache = {}
+
+        def export():
+            for name, g in displays().items():
                 if out.export_ply:
                     write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
                 if out.export_splat:
@@ -162,19 +205,17 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                         usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
                     else:
                         usd.particles(a.name, step, x[a.real], a.spacing)
-        poses = world.bodies.poses() if world.bodies is not None else None
-        if poses is not None and usd is not None:
-            from raf.assets.gaussians import matrix_to_quat_wxyz
+                if poses is not None:
+                    from raf.assets.gaussians import matrix_to_quat_wxyz
 
-            for bi, b in enumerate(bodies):
-                usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
-        imp = world.ledger()
-        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None, poses)
-        with timer("logging"):
-            rec.set_step(step, world.time)
+                    for bi, b in enumerate(bodies):
+                        usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
+
+        def log():
+            rec.set_step(step, t_frame)
             for bi, b in enumerate(bodies):
                 rec.body_pose(b.name, poses[0][bi], poses[1][bi])
-            for name, g in displays.items():
+            for name, g in displays().items():
                 rec.splats(name, g)
             for ai, a in enumerate(ps.assets):
                 if a.kind == "fluid":  # a fluid's particles are its visual form
@@ -183,19 +224,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     rec.particles(a.name, x[a.real], 0.5 * a.spacing, ai)
             for name, (verts, faces) in meshes.items():
                 rec.deforming_mesh(name, verts, faces)
-            m = ps.mass.astype(np.float64)
-            pm = (m[:, None] * v).sum(0)
-            p0 = pm if p0 is None else p0
-            jsum = sum(imp.values())
-            mg = m.sum() * np.linalg.norm(world.gravity) * max(world.time, 1e-12)
-            pen = 0.0
-            if world.static_world is not None and len(x):
-                sdf, _, _ = world.static_world.query(x, max_dist=10.0)
-                pen = float(max(0.0, -sdf.min()))
-            rec.scalars({"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
-                         "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step and mg > 0 else 0.0,
-                         "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)})
-            rec.timing(timer.totals)
+            rec.scalars(scalars)
+            rec.timing(stages)
+
+        writer.submit("display", displays)  # scales, quaternions and SH of the deformed Gaussians
+        writer.submit("export", export)
+        writer.submit("logging", log)
 
     failure = None
     try:
@@ -212,6 +246,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     f"ETA {el / s * (world.n_steps - s):.1f} s")
     except SimulationBlowUp as exc:
         failure = exc
+    finally:
+        writer.close()  # every frame submitted so far is written (or its error raised) before anything else
     wall = time.perf_counter() - t_start
     if world.bodies is not None:
         meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
@@ -224,7 +260,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         meta["coupling_impulse_N_s"] = {"to_mpm": ci["to_mpm"].tolist(), "to_particles": ci["to_particles"].tolist()}
     meta["timing"] = {"wall_s": wall, "sim_time_s": world.time, "steps": world.step_index, "substeps": world.substeps,
                       "wall_s_per_sim_s": wall / max(world.time, 1e-12),
-                      "stages_s": {k: round(v, 4) for k, v in timer.totals.items()}}
+                      "background_writes": bool(out.background_writes),
+                      "stages_s": {k: round(v, 4) for k, v in stage_totals().items()}}
     traj.save(run_dir)
     rec.close()
     if usd is not None:
