@@ -220,7 +220,7 @@ def bind_gaussians(gaussians: GaussianData, particle_x: np.ndarray, particle_off
                    dx: float, rest_covariance: str, spacing: float) -> GaussianCache:
     tree = cKDTree(particle_x)
     k = min(k, len(particle_x))
-    dist, idx = tree.query(gaussians.means.astype(np.float64), k=k)
+    dist, idx = tree.query(gaussians.means.astype(np.float64), k=k, workers=-1)
     dist, idx = dist.reshape(len(gaussians), k), idx.reshape(len(gaussians), k)
     w = 1.0 / (dist**2 + (0.5 * dx) ** 2)
     w /= w.sum(1, keepdims=True)

@@ -110,7 +110,7 @@ def _grow_by_neighbours(x: np.ndarray, mask: np.ndarray, rounds: int, k: int = 8
     are in (repeated ``rounds`` times; it only grows). At a contact the support's surface under
     the object was never captured, so the object's lowest Gaussians have mostly object
     neighbours and rejoin, while the support's Gaussians have mostly support neighbours."""
-    _, nb = cKDTree(x).query(x, k=k + 1)
+    _, nb = cKDTree(x).query(x, k=k + 1, workers=-1)  # all cores: 4.3 s on one for 1M
     nb = nb[:, 1:]
     for _ in range(rounds):
         grown = mask | (mask[nb].sum(1) > k // 2)
@@ -182,7 +182,7 @@ def split_capture(g: GaussianData, selections: dict, capture_path: str, footprin
     rest = g.subset(np.flatnonzero(rest_mask))
     removed = g.subset(np.flatnonzero(~rest_mask))
     near = cKDTree(removed.means.astype(np.float64)).query(rest.means.astype(np.float64), k=1,
-                                                            distance_upper_bound=footprint_radius)[0]
+                                                            distance_upper_bound=footprint_radius, workers=-1)[0]
     objects = {name: g.subset(np.flatnonzero(m)) for name, m in masks.items()}
     return SplitCapture(objects, rest, removed, np.isfinite(near))
 

@@ -30,7 +30,7 @@ def chamfer(a: np.ndarray, b: np.ndarray, seed: int = 0) -> float:
         b = b[rng.choice(len(b), MAX_POINTS, replace=False)]
     if len(a) == 0 or len(b) == 0:
         return float("nan")
-    return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+    return 0.5 * float(cKDTree(b).query(a, workers=-1)[0].mean() + cKDTree(a).query(b, workers=-1)[0].mean())
 
 
 def _centres(run_dir: Path, traj: Trajectory, ai: int, name: str, frame: int, digits: int):
