@@ -25,7 +25,9 @@ and one closer than s/4 is put back at s/2, the rest distance of the fluid latti
 a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
-Viscosity and cohesion are compiled in only when the scene sets them (wp.static).
+Viscosity and cohesion are compiled in only when the scene sets them (wp.static). The
+neighbour loops compare squared distances first: most candidates of the 27 hash cells lie beyond
+h and need no square root.
 """
 
 from __future__ import annotations
@@ -79,9 +81,13 @@ def _make_kernels(viscous: bool, cohesive: bool):
         xi = x[i]
         d = float(0.0)
         for j in wp.hash_grid_query(fgrid, xi, h):
-            d += m * cubic_w(wp.length(xi - x[j]), h)
+            r2 = wp.length_sq(xi - x[j])
+            if r2 < h * h:  # W = 0 beyond h: most candidates of the 27 cells need no sqrt
+                d += m * cubic_w(wp.sqrt(r2), h)
         for b in wp.hash_grid_query(bgrid, xi, h):
-            d += psi[b] * cubic_w(wp.length(xi - xb[b]), h)
+            r2 = wp.length_sq(xi - xb[b])
+            if r2 < h * h:
+                d += psi[b] * cubic_w(wp.sqrt(r2), h)
         rho[i] = d
         r = d / rho0
         p[i] = wp.max(0.0, stiff * (r * r * r * r * r * r * r - 1.0))
@@ -105,8 +111,9 @@ def _make_kernels(viscous: bool, cohesive: bool):
         for j in wp.hash_grid_query(fgrid, xi, h):
             if j != i:
                 xij = xi - x[j]
-                r = wp.length(xij)
-                if r < h:
+                r2 = wp.length_sq(xij)
+                if r2 < h * h:
+                    r = wp.sqrt(r2)
                     gw = cubic_grad(xij, r, h)
                     rj = rho[j]
                     a -= m * (pi_ + p[j] / (rj * rj)) * gw
@@ -117,8 +124,9 @@ def _make_kernels(viscous: bool, cohesive: bool):
         ab = wp.vec3(0.0)
         for b in wp.hash_grid_query(bgrid, xi, h):
             xib = xi - xb[b]
-            r = wp.length(xib)
-            if r < h:
+            r2 = wp.length_sq(xib)
+            if r2 < h * h:
+                r = wp.sqrt(r2)
                 f = -psi[b] * pi_ * cubic_grad(xib, r, h)
                 if bbody[b] < 0:
                     ab += f
@@ -192,15 +200,17 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
     for j in wp.hash_grid_query(fgrid, xi, h):
         if j != i:
             xij = xi - x[j]
-            r = wp.length(xij)
-            if r < h:
+            r2 = wp.length_sq(xij)
+            if r2 < h * h:
+                r = wp.sqrt(r2)
                 gw = m * cubic_grad(xij, r, h)
                 g += gw
                 s2 += wp.dot(gw, gw)
     for b in wp.hash_grid_query(bgrid, xi, h):
         xib = xi - xb[b]
-        r = wp.length(xib)
-        if r < h:
+        r2 = wp.length_sq(xib)
+        if r2 < h * h:
+            r = wp.sqrt(r2)
             g += psi[b] * cubic_grad(xib, r, h)
     d = wp.dot(g, g) + s2
     alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
@@ -218,13 +228,15 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
     for j in wp.hash_grid_query(fgrid, xi, h):
         if j != i:
             xij = xi - x[j]
-            r = wp.length(xij)
-            if r < h:
+            r2 = wp.length_sq(xij)
+            if r2 < h * h:
+                r = wp.sqrt(r2)
                 d += m * wp.dot(vi - v[j], cubic_grad(xij, r, h))
     for b in wp.hash_grid_query(bgrid, xi, h):
         xib = xi - xb[b]
-        r = wp.length(xib)
-        if r < h:
+        r2 = wp.length_sq(xib)
+        if r2 < h * h:
+            r = wp.sqrt(r2)
             d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, r, h))
     out[i] = d
 
@@ -258,14 +270,16 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
     for j in wp.hash_grid_query(fgrid, xi, h):
         if j != i:
             xij = xi - x[j]
-            r = wp.length(xij)
-            if r < h:
+            r2 = wp.length_sq(xij)
+            if r2 < h * h:
+                r = wp.sqrt(r2)
                 dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, r, h)
     db = wp.vec3(0.0)
     for b in wp.hash_grid_query(bgrid, xi, h):
         xib = xi - xb[b]
-        r = wp.length(xib)
-        if r < h:
+        r2 = wp.length_sq(xib)
+        if r2 < h * h:
+            r = wp.sqrt(r2)
             dvb = -dt * psi[b] * ki * cubic_grad(xib, r, h)
             if bbody[b] < 0:
                 db += dvb
