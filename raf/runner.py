@@ -139,7 +139,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
                     deformed[a.name] = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
-                    shown_cov.append(deformed[a.name][1][sel])
+                    shown_cov.append(deformed[a.name].cov[sel])
                 else:
                     r = out.particle_splat_scale * a.spacing
                     splats[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
@@ -175,7 +175,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         def displays() -> dict:
             """The frame's Gaussians as written and logged (scales, quaternions, rotated SH)."""
             if "frame" not in cache:
-                cache["frame"] = dict(splats, **{k: world.recouplers[k].gaussians(*d) for k, d in deformed.items()})
+                cache["frame"] = dict(splats, **{k: world.recouplers[k].gaussians(d) for k, d in deformed.items()})
             return cache["frame"]
 
         cache = {}

@@ -191,7 +191,7 @@ def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
             w.step()
         mpm = w.solvers["mpm"]
         rc = w.recouplers["donut"]
-        runs.append((w.particle_state()[0], rc.deform(mpm.x, mpm.visual_F(), mpm.slot)[0], mpm.ids.numpy()))
+        runs.append((w.particle_state()[0], rc.deform(mpm.x, mpm.visual_F(), mpm.slot).centres, mpm.ids.numpy()))
     (x0, g0, ids0), (x1, g1, ids1) = runs
     assert (ids0 == np.arange(len(ids0))).all() and not (ids1 == np.arange(len(ids1))).all()  # it did reorder
     assert np.abs(x1 - x0).max() < 1e-5

@@ -11,9 +11,11 @@ from raf.recoupling.gaussians import GaussianRecoupler
 from raf.recoupling.sh import eval_sh, rotate_sh
 
 
-def _affine_setup(a_mat, b):
+def _affine_setup(a_mat, b, degree=None):
     g = sphere(seed=3)
     rng = np.random.default_rng(0)
+    if degree is not None:  # random SH of that degree, to check their rotation on the device
+        g.sh_rest = rng.normal(size=(len(g.means), (degree + 1) ** 2 - 1, 3)).astype(np.float32)
     xp = rng.uniform(-0.06, 0.06, size=(400, 3))
     cache = bind_gaussians(g, xp, 0, 8, 0.01, "nearest", 0.005)
     rc = GaussianRecoupler(cache, xp, "cpu")
@@ -24,16 +26,16 @@ def _affine_setup(a_mat, b):
     slot = rng.permutation(len(xp)).astype(np.int32)
     xs, fs = np.empty_like(x_now), np.empty_like(f)
     xs[slot], fs[slot] = x_now, f
-    centres, cov, rot = rc.deform(wp.array(xs.astype(np.float32), dtype=wp.vec3), wp.array(fs.astype(np.float32), dtype=wp.mat33),
-                                  wp.array(slot, dtype=int))
-    return g, cache, centres, cov, rot
+    d = rc.deform(wp.array(xs.astype(np.float32), dtype=wp.vec3), wp.array(fs.astype(np.float32), dtype=wp.mat33),
+                  wp.array(slot, dtype=int))
+    return g, cache, d.centres, d.cov, d.rotations, d
 
 
 def test_known_affine_F_maps_gaussians_exactly():
     # a stretch + shear + rotation, and a translation
     a_mat = np.array([[1.3, 0.2, 0.0], [-0.1, 0.8, 0.3], [0.05, 0.0, 1.1]])
     b = np.array([0.1, -0.2, 0.3])
-    g, cache, centres, cov, rot = _affine_setup(a_mat, b)
+    g, cache, centres, cov, rot, _ = _affine_setup(a_mat, b)
     want_c = g.means.astype(np.float64) @ a_mat.T + b
     want_cov = a_mat @ cache.cov_rest @ a_mat.T
     # float32 kernel arithmetic on values of order 0.1 m and 1e-5 m^2: relative 1e-5 is float precision
@@ -45,10 +47,35 @@ def test_known_affine_F_maps_gaussians_exactly():
 
 
 def test_rest_state_is_reproduced():
-    g, cache, centres, cov, rot = _affine_setup(np.eye(3), np.zeros(3))
+    g, cache, centres, cov, rot, _ = _affine_setup(np.eye(3), np.zeros(3))
     assert np.allclose(centres, g.means, atol=1e-7)
     assert np.allclose(cov, cache.cov_rest, rtol=1e-5, atol=1e-14)
     assert np.allclose(rot, np.eye(3), atol=1e-6)
+
+
+A_SHEAR = np.array([[1.3, 0.2, 0.0], [-0.1, 0.8, 0.3], [0.05, 0.0, 1.1]])
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_device_sh_rotation_matches_the_host_rule(degree):
+    """The recoupler rotates SH on the device with the host's least-squares rule; float32 against
+    float64 on coefficients of order 1: agreement to 1e-5."""
+    g, cache, centres, cov, rot, d = _affine_setup(A_SHEAR, np.zeros(3), degree)
+    want = rotate_sh(g.sh_rest.astype(np.float64), rot.astype(np.float64))
+    assert d.sh_rest.shape == g.sh_rest.shape
+    assert np.abs(d.sh_rest - want).max() < 1e-5
+    assert np.abs(d.sh_rest - g.sh_rest).max() > 0.1  # it did rotate them
+
+
+def test_file_scales_and_quaternions_give_the_recoupled_covariance():
+    """What is written (log scales, wxyz quaternions, from the SVD of F R0 S0 on the device) must
+    describe F Sigma_rest F^T: relative 1e-4 is float32 precision on squared scales."""
+    g, cache, centres, cov, rot, d = _affine_setup(A_SHEAR, np.zeros(3))
+    back = covariance_from_scale_rotation(np.exp(d.log_scales.astype(np.float64)), d.quats_wxyz.astype(np.float64))
+    want = A_SHEAR @ cache.cov_rest @ A_SHEAR.T
+    scale = np.abs(want).max(axis=(1, 2), keepdims=True)
+    assert np.abs(back - want).max(axis=(1, 2)).max() / scale.min() < 1e-4
+    assert (d.quats_wxyz[:, 0] >= 0).all() and np.allclose(np.linalg.norm(d.quats_wxyz, axis=1), 1, atol=1e-5)
 
 
 @pytest.mark.parametrize("degree", [1, 2, 3])

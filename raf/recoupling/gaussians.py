@@ -4,17 +4,24 @@ For Gaussian j bound to particles k (weights w_jk, see raf.abstraction.particles
     F_j  = sum_k w_jk F_k,                 x'_j = sum_k w_jk (x_k + F_k (X_j - X_k))
     Sigma'_j = F_j Sigma_rest,j F_j^T,      opacity kept,
     SH of degree 1-3 rotated by R_j = polar(F_j) (the rotation of F_j = R_j S_j).
-The weighted sums run on the Warp device; SH rotation runs on the host (raf.recoupling.sh).
+Everything runs on the Warp device, the file representation included. Scales and rotation come
+from the SVD of M_j = F_j R0_j S0_j (rest rotation and scales), since Sigma'_j = M_j M_j^T =
+U diag(s)^2 U^T. This avoids an eigen-decomposition of Sigma', whose eigenvalues are the squared
+scales and lose half the float32 digits of a thin Gaussian. The SH rotation is the least-squares
+rule of raf.recoupling.sh (D_l = pinv(Y_l(s)) Y_l(R^T s) on its fixed sample directions), one
+Gaussian a thread; tests/test_recoupling.py compares it with the float64 host version.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from raf.abstraction.particles import GaussianCache
-from raf.assets.gaussians import GaussianData, scale_rotation_from_covariance
-from raf.recoupling.sh import rotate_sh
+from raf.assets.gaussians import GaussianData, quat_wxyz_to_matrix
+from raf.recoupling import sh
 
 
 @wp.kernel
@@ -22,7 +29,9 @@ def _recouple(
     x_rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), f: wp.array(dtype=wp.mat33),
     slot: wp.array(dtype=int), g_rest: wp.array(dtype=wp.vec3), cov_rest: wp.array(dtype=wp.mat33),
     bind_idx: wp.array2d(dtype=int), bind_w: wp.array2d(dtype=float),
+    a_rest: wp.array(dtype=wp.mat33),
     out_x: wp.array(dtype=wp.vec3), out_cov: wp.array(dtype=wp.mat33), out_r: wp.array(dtype=wp.mat33),
+    out_log_scale: wp.array(dtype=wp.vec3), out_quat: wp.array(dtype=wp.vec4),
 ):
     j = wp.tid()
     xj = wp.vec3(0.0)
@@ -46,6 +55,102 @@ def _recouple(
         u = wp.mat33(u[0, 0], u[0, 1], -u[0, 2], u[1, 0], u[1, 1], -u[1, 2], u[2, 0], u[2, 1], -u[2, 2])
         r = u * wp.transpose(v)
     out_r[j] = r
+    # the file representation: Sigma' = M M^T with M = F_j R0 S0, so its axes and scales are M's
+    # left singular vectors and singular values
+    um = wp.mat33()
+    sm = wp.vec3()
+    vm = wp.mat33()
+    wp.svd3(fj * a_rest[j], um, sm, vm)
+    if wp.determinant(um) < 0.0:  # a column's sign is free: keep a proper rotation
+        um = wp.mat33(um[0, 0], um[0, 1], -um[0, 2], um[1, 0], um[1, 1], -um[1, 2], um[2, 0], um[2, 1], -um[2, 2])
+    tiny = 1.0e-9
+    out_log_scale[j] = wp.vec3(wp.log(wp.max(sm[0], tiny)), wp.log(wp.max(sm[1], tiny)), wp.log(wp.max(sm[2], tiny)))
+    qu = wp.quat_from_matrix(um)  # (x, y, z, w)
+    sgn = wp.where(qu[3] < 0.0, -1.0, 1.0)  # w >= 0, as the host convention
+    out_quat[j] = sgn * wp.vec4(qu[3], qu[0], qu[1], qu[2])
+
+
+@wp.func
+def _sh_y(d: wp.vec3, idx: int) -> float:
+    """Real SH basis value number idx (1-15, degree 1-3) at unit direction d, in the order and with
+    the constants of raf.recoupling.sh.sh_basis (the 3DGS renderers' eval_sh)."""
+    x = d[0]
+    y = d[1]
+    z = d[2]
+    xx = x * x
+    yy = y * y
+    zz = z * z
+    v = float(0.0)
+    if idx == 1:
+        v = -0.4886025119029199 * y
+    elif idx == 2:
+        v = 0.4886025119029199 * z
+    elif idx == 3:
+        v = -0.4886025119029199 * x
+    elif idx == 4:
+        v = 1.0925484305920792 * x * y
+    elif idx == 5:
+        v = -1.0925484305920792 * y * z
+    elif idx == 6:
+        v = 0.31539156525252005 * (2.0 * zz - xx - yy)
+    elif idx == 7:
+        v = -1.0925484305920792 * x * z
+    elif idx == 8:
+        v = 0.5462742152960396 * (xx - yy)
+    elif idx == 9:
+        v = -0.5900435899266435 * y * (3.0 * xx - yy)
+    elif idx == 10:
+        v = 2.890611442640554 * x * y * z
+    elif idx == 11:
+        v = -0.4570457994644658 * y * (4.0 * zz - xx - yy)
+    elif idx == 12:
+        v = 0.3731763325901154 * z * (2.0 * zz - 3.0 * xx - 3.0 * yy)
+    elif idx == 13:
+        v = -0.4570457994644658 * x * (4.0 * zz - xx - yy)
+    elif idx == 14:
+        v = 1.445305721320277 * z * (xx - yy)
+    elif idx == 15:
+        v = -0.5900435899266435 * x * (xx - 3.0 * yy)
+    return v
+
+
+_Band = wp.types.matrix(shape=(7, 7), dtype=wp.float32)  # D_l of one degree (the top-left 2l+1 block)
+
+
+@wp.kernel
+def _rotate_sh(rot: wp.array(dtype=wp.mat33), sh_in: wp.array2d(dtype=wp.vec3), dirs: wp.array(dtype=wp.vec3),
+               pinv: wp.array2d(dtype=float), degree: int, sh_out: wp.array2d(dtype=wp.vec3)):
+    """sh_out_l = D_l(R) sh_in_l per degree l, D_l = pinv(Y_l(s)) Y_l(R^T s) (raf.recoupling.sh)."""
+    j = wp.tid()
+    rt = wp.transpose(rot[j])
+    for l in range(1, degree + 1):
+        first = l * l  # basis index of the degree's first function; its coefficient is first - 1
+        n = 2 * l + 1
+        dl = _Band()
+        for m in range(dirs.shape[0]):
+            d = rt * dirs[m]
+            for i in range(n):
+                yi = _sh_y(d, first + i)
+                for k in range(n):
+                    dl[k, i] = dl[k, i] + pinv[first - 1 + k, m] * yi
+        for k in range(n):
+            c = wp.vec3(0.0)
+            for i in range(n):
+                c += dl[k, i] * sh_in[j, first - 1 + i]
+            sh_out[j, first - 1 + k] = c
+
+
+@dataclass
+class DeformedGaussians:
+    """One asset's recoupled Gaussians as host arrays: what the metrics read (centres, covariances)
+    and what is written and logged (log scales, wxyz quaternions, rotated SH)."""
+
+    centres: np.ndarray
+    cov: np.ndarray
+    rotations: np.ndarray  # R_j = polar(F_j), what the SH were rotated by
+    log_scales: np.ndarray
+    quats_wxyz: np.ndarray
+    sh_rest: np.ndarray
 
 
 class GaussianRecoupler:
@@ -65,20 +170,37 @@ class GaussianRecoupler:
         self.out_x = wp.zeros(self.n, dtype=wp.vec3, device=device)
         self.out_cov = wp.zeros(self.n, dtype=wp.mat33, device=device)
         self.out_r = wp.zeros(self.n, dtype=wp.mat33, device=device)
+        # M0 = R0 S0 of every rest Gaussian: Sigma_rest = M0 M0^T
+        a_rest = quat_wxyz_to_matrix(g.rotations_wxyz) * g.scales[:, None, :]
+        self.a_rest = wp.array(f32(a_rest), dtype=wp.mat33, device=device)
+        self.out_log_scale = wp.zeros(self.n, dtype=wp.vec3, device=device)
+        self.out_quat = wp.zeros(self.n, dtype=wp.vec4, device=device)
+        self.degree = {0: 0, 3: 1, 8: 2, 15: 3}[g.sh_rest.shape[1]]
+        if self.degree:
+            self.sh_in = wp.array(f32(g.sh_rest), dtype=wp.vec3, device=device)
+            self.sh_out = wp.zeros_like(self.sh_in)
+            self.sh_dirs = wp.array(f32(sh.SAMPLE_DIRS), dtype=wp.vec3, device=device)
+            self.sh_pinv = wp.array(f32(np.concatenate([sh.PINV[l] for l in (1, 2, 3)])), dtype=float, device=device)
 
-    def deform(self, x: wp.array, f: wp.array, slot: wp.array):
-        """Centres (G,3), covariances (G,3,3), rotations (G,3,3) as numpy, from the solver's
-        positions ``x`` and deformation gradients ``f``; ``slot[k]``: where particle k is in them."""
+    def deform(self, x: wp.array, f: wp.array, slot: wp.array) -> DeformedGaussians:
+        """The asset's Gaussians from the solver's positions ``x`` and deformation gradients
+        ``f``; ``slot[k]``: where particle k is in them."""
+        dev = self.device
         wp.launch(_recouple, dim=self.n, inputs=[self.x_rest, x, f, slot, self.g_rest, self.cov_rest, self.bind_idx,
-                                                 self.bind_w, self.out_x, self.out_cov, self.out_r], device=self.device)
-        return self.out_x.numpy().copy(), self.out_cov.numpy().copy(), self.out_r.numpy().copy()
+                                                 self.bind_w, self.a_rest, self.out_x, self.out_cov, self.out_r,
+                                                 self.out_log_scale, self.out_quat], device=dev)
+        sh_rest = self.cache.gaussians.sh_rest
+        if self.degree:
+            wp.launch(_rotate_sh, dim=self.n, inputs=[self.out_r, self.sh_in, self.sh_dirs, self.sh_pinv, self.degree,
+                                                      self.sh_out], device=dev)
+            sh_rest = self.sh_out.numpy().copy()
+        return DeformedGaussians(self.out_x.numpy().copy(), self.out_cov.numpy().copy(), self.out_r.numpy().copy(),
+                                 self.out_log_scale.numpy().copy(), self.out_quat.numpy().copy(), sh_rest)
 
-    def gaussians(self, centres, cov, rot) -> GaussianData:
+    def gaussians(self, d: DeformedGaussians) -> GaussianData:
         """The deformed asset as GaussianData (what is exported and logged)."""
         g = self.cache.gaussians
-        scales, quats = scale_rotation_from_covariance(cov)
-        sh_rest = rotate_sh(g.sh_rest, rot) if g.sh_rest.shape[1] else g.sh_rest
-        return GaussianData(centres, np.log(scales), quats, g.opacity_logit, g.sh_dc, sh_rest, None)
+        return GaussianData(d.centres, d.log_scales, d.quats_wxyz, g.opacity_logit, g.sh_dc, d.sh_rest, None)
 
 
 def particle_splats(x: np.ndarray, radius: float, colors_rgb: np.ndarray) -> GaussianData:

@@ -52,10 +52,10 @@ def _sample_dirs(m: int = 32) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-_DIRS = _sample_dirs()
-_BASIS = sh_basis(_DIRS, 3)  # (M, 16)
+SAMPLE_DIRS = _sample_dirs()
+_BASIS = sh_basis(SAMPLE_DIRS, 3)  # (M, 16)
 _BLOCKS = {1: slice(1, 4), 2: slice(4, 9), 3: slice(9, 16)}
-_PINV = {l: np.linalg.pinv(_BASIS[:, s]) for l, s in _BLOCKS.items()}
+PINV = {l: np.linalg.pinv(_BASIS[:, s]) for l, s in _BLOCKS.items()}  # per degree l: (2l+1, M)
 
 
 def rotate_sh(sh_rest: np.ndarray, rotations: np.ndarray, chunk: int = 8192) -> np.ndarray:
@@ -68,12 +68,12 @@ def rotate_sh(sh_rest: np.ndarray, rotations: np.ndarray, chunk: int = 8192) -> 
     out = np.empty(sh_rest.shape, np.float64)
     for start in range(0, len(sh_rest), chunk):
         r = np.asarray(rotations[start:start + chunk], np.float64)
-        # rows of _DIRS @ R are (R^T s)^T: the old direction each sample direction came from
-        rotated = np.einsum("mi,nij->nmj", _DIRS, r)
+        # rows of SAMPLE_DIRS @ R are (R^T s)^T: the old direction each sample direction came from
+        rotated = np.einsum("mi,nij->nmj", SAMPLE_DIRS, r)
         basis = sh_basis(rotated, degree)  # (n, M, (deg+1)^2)
         c = sh_rest[start:start + chunk].astype(np.float64)
         for l in range(1, degree + 1):
             s = _BLOCKS[l]
-            d = np.einsum("km,nmj->nkj", _PINV[l], basis[:, :, s])  # (n, 2l+1, 2l+1)
+            d = np.einsum("km,nmj->nkj", PINV[l], basis[:, :, s])  # (n, 2l+1, 2l+1)
             out[start:start + chunk, s.start - 1:s.stop - 1] = np.einsum("nkj,njc->nkc", d, c[:, s.start - 1:s.stop - 1])
     return out.astype(sh_rest.dtype)
