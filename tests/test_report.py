@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -43,6 +44,15 @@ def test_accuracy_experiment_and_report(tmp_path):
     for f in ("report.md", "pareto.png", "convergence_dx.png", "convergence_substeps.png"):
         assert (out / f).stat().st_size > 0
     assert "| draft" in (out / "report.md").read_text()
+    # a preset that stopped early (failure.json, no metrics.json) is listed, not left out
+    stopped = sweep / "2_none_high"
+    stopped.mkdir()
+    (stopped / "failure.json").write_text(json.dumps({"solver": "sph", "step": 8, "time_s": 0.2667,
+                                                       "detail": "CFL needs 25874 substeps (max 5000)"}))
+    r = subprocess.run([str(BIN / "raf-report"), str(sweep), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0 and "(1 more stopped early)" in r.stdout
+    rep = (out / "report.md").read_text()
+    assert "## Runs that stopped early" in rep and "| 2_none_high | ? | sph | 8 | 0.2667 | CFL needs 25874" in rep
     # a reference of another scene is an error naming both
     other = tmp_path / "other"
     subprocess.run([str(BIN / "raf-sim"), "accuracy=draft", "scene.duration=0.05", "output.rerun=false",

@@ -30,6 +30,25 @@ def _runs(paths) -> list[Path]:
     return runs
 
 
+def _stopped(paths) -> list[tuple[Path, dict]]:
+    """Runs of the sweep that stopped early (a ``failure.json`` and no metrics.json)."""
+    found = []
+    for p in map(Path, paths):
+        cands = [p] if (p / "failure.json").is_file() else sorted(q.parent for q in p.glob("*/failure.json"))
+        found += [(c, json.loads((c / "failure.json").read_text())) for c in cands if not (c / "metrics.json").exists()]
+    return found
+
+
+def _accuracy_of(run: Path) -> str:
+    """The accuracy preset of a run that has no metrics.json, from the config Hydra saved."""
+    cfg = run / ".hydra" / "config.yaml"
+    if cfg.is_file():
+        from omegaconf import OmegaConf
+
+        return str(OmegaConf.load(cfg).accuracy.name)
+    return "?"
+
+
 def build_table(runs: list[Path], reference: Path | None):
     import pandas as pd
 
@@ -85,7 +104,7 @@ def _plot(table, x, y, path: Path, title: str, logx=True) -> None:
     plt.close(fig)
 
 
-def write_report(table, reference: Path, out: Path, name: str) -> None:
+def write_report(table, reference: Path, out: Path, name: str, stopped=()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "report.csv", index=False)
     scene = ", ".join(sorted(set(table["scene"])))
@@ -100,6 +119,13 @@ def write_report(table, reference: Path, out: Path, name: str) -> None:
             "reference's, the worst asset; `com_max_m` the largest centre-of-mass (or body origin) distance.", "",
             table.to_markdown(index=False), "", "![error against time](pareto.png)", "",
             "![error against dx](convergence_dx.png) ![error against substeps](convergence_substeps.png)", ""]
+    if stopped:  # a preset that blew up is a result too: say so instead of leaving it out
+        text += ["## Runs that stopped early", "", "| run | accuracy | solver | step | time s | detail |",
+                 "|---|---|---|---|---|---|"]
+        for run, f in stopped:
+            acc = _accuracy_of(run)
+            text.append(f"| {run.name} | {acc} | {f['solver']} | {f['step']} | {f['time_s']:.4g} | {f['detail']} |")
+        text.append("")
     (out / "report.md").write_text("\n".join(text))
 
 
@@ -135,8 +161,10 @@ def main(argv=None) -> int:
     except RafError as exc:
         print(f"raf-report: error: {exc}", file=sys.stderr)
         return 1
-    write_report(table, ref, args.out, args.name)
-    print(f"raf-report: {len(table)} runs, reference {ref.name} -> {args.out}/report.md")
+    stopped = _stopped(args.runs)
+    write_report(table, ref, args.out, args.name, stopped)
+    print(f"raf-report: {len(table)} runs" + (f" ({len(stopped)} more stopped early)" if stopped else "")
+          + f", reference {ref.name} -> {args.out}/report.md")
     return 0
 
 
