@@ -107,3 +107,18 @@ def test_hydrostatic_column_dfsph():
     assert it["steps"] == 250 and it["density"] >= 2 * it["steps"]  # the solver iterated
     # the warm start (half of last step's kappa) cuts the density iterations from 74 to 47 a step here
     assert it["density"] < 60 * it["steps"]
+
+
+def test_dfsph_leaves_two_distant_droplets_alone():
+    """Two lone particles 0.9 h apart closing at 2 m/s (a splash) have about 1 of DFSPH's 33 bulk
+    neighbours and a density near zero: no pressure can act between them, so after a substep
+    they keep their velocities (no gravity here). Without the divergence solve's neighbour rule
+    (DF_MIN_NEIGHBOURS) their alpha, 1e4 times the bulk's, threw them back at full speed; that is
+    what drove fluid_in_bowl at high accuracy to blow up."""
+    s = 0.01
+    x = np.array([[0.5, 0.5, 0.5], [0.5 + 0.9 * 2 * s, 0.5, 0.5]])
+    v = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    sph = SPHSolver(x, v, s, 1000.0, 0.0, 0.0, 20.0, np.zeros((0, 3)), np.zeros(3), np.ones(3), [0, 0, 0], "cpu",
+                    variant="dfsph")
+    sph.substep(1e-3)
+    assert np.allclose(sph.v.numpy(), v, atol=1e-6)

@@ -40,6 +40,10 @@ import warp as wp
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
+# DFSPH's divergence solve leaves out particles with fewer neighbours (fluid and boundary within h,
+# about 33 in the bulk at h = 2 s): their alpha is 1e4 times the bulk's, and two droplets closing in
+# 18 mm apart were thrown back at full speed. SPlisHSPlasH's rule and number for 3D
+DF_MIN_NEIGHBOURS = 20
 
 
 @wp.func
@@ -191,12 +195,15 @@ _INTEGRATE: dict = {}
 
 @wp.kernel
 def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
-              psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float)):
-    # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2)
+              psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
+              count: wp.array(dtype=int)):
+    # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2);
+    # count_i: fluid and boundary neighbours within h (the divergence solve skips sparse particles)
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in the kernels above
     xi = x[i]
     g = wp.vec3(0.0)
     s2 = float(0.0)
+    c = int(0)
     for j in wp.hash_grid_query(fgrid, xi, h):
         if j != i:
             xij = xi - x[j]
@@ -206,12 +213,15 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
                 gw = m * cubic_grad(xij, r, h)
                 g += gw
                 s2 += wp.dot(gw, gw)
+                c += 1
     for b in wp.hash_grid_query(bgrid, xi, h):
         xib = xi - xb[b]
         r2 = wp.length_sq(xib)
         if r2 < h * h:
             r = wp.sqrt(r2)
             g += psi[b] * cubic_grad(xib, r, h)
+            c += 1
+    count[i] = c
     d = wp.dot(g, g) + s2
     alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
 
@@ -243,7 +253,8 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
 
 @wp.kernel
 def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp.array(dtype=float), rho0: float,
-              dt: float, density_solve: int, kappa: wp.array(dtype=float), err: wp.array(dtype=float)):
+              dt: float, density_solve: int, count: wp.array(dtype=int), min_count: int,
+              kappa: wp.array(dtype=float), err: wp.array(dtype=float)):
     i = wp.tid()
     if density_solve == 1:
         e = wp.max(rho[i] + dt * rate[i] - rho0, 0.0)  # predicted compression only
@@ -251,6 +262,8 @@ def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp
         err[i] = e / rho0
     else:
         e = wp.max(rate[i], 0.0)  # compressive density change only
+        if count[i] < min_count:  # too few neighbours for a meaningful divergence (a splash droplet)
+            e = 0.0
         kappa[i] = e / dt * alpha[i]
         err[i] = e * dt / rho0
 
@@ -408,6 +421,7 @@ class SPHSolver:
             self.kappa_div = wp.zeros(self.n, dtype=float, device=dev)  # summed kappa of the last solves
             self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
             self.kappa_warm = wp.zeros(self.n, dtype=float, device=dev)
+            self.count = wp.zeros(self.n, dtype=int, device=dev)  # neighbours within h
         self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
@@ -516,7 +530,7 @@ class SPHSolver:
         for it in range(1, self.max_iterations + 1):
             wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate], device=dev)
             wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
-                                                      self.kappa, self.err], device=dev)
+                                                      self.count, DF_MIN_NEIGHBOURS, self.kappa, self.err], device=dev)
             if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
                 return it
             self._apply(dt, self.kappa)
@@ -535,7 +549,7 @@ class SPHSolver:
         wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
         wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
-                                                  self.rho, self.alpha], device=dev)
+                                                  self.rho, self.alpha, self.count], device=dev)
         self.iterations["divergence"] += self._solve(dt, density_solve=False)
         # non-pressure accelerations (gravity, viscosity, cohesion): the WCSPH force kernel with p = 0
         wp.launch(self.k_forces, dim=self.n_active,
