@@ -42,6 +42,9 @@ from raf.solvers.pbd import PBDCloth, cloth_grid
 from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
 
 
+GRAPH_CACHE = 16  # substep graphs kept per World (keyed by substep count and active particles)
+
+
 class StageTimer:
     """Seconds spent per stage. On a CUDA device a stage is timed by two CUDA events on the
     device's stream, read after the step's synchronise: Warp's launches return before the
@@ -591,6 +594,8 @@ class World:
                     self._solver_stage(name, dt, self.time)
                 graphs[name] = capture.graph
             self._graphs[key] = graphs
+            if len(self._graphs) > GRAPH_CACHE:  # the CFL rule changes n_sub often: keep the recent ones
+                self._graphs.pop(next(iter(self._graphs)))
         return self._graphs[key]
 
     def _mpm_after_grid(self) -> None:
