@@ -111,26 +111,24 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     writer = BackgroundWriter(enabled=out.background_writes)
 
     def stage_totals() -> dict:
-        """Seconds per stage, the writer's included: its display assembly counts as recoupling,
-        its files as export, its log as logging; ``output_wait`` is the time the stepping thread
-        waited for it. With background writes these overlap with stepping (their sum can exceed
-        the wall time); what outputs cost the run is ``output_wait``."""
+        """Seconds per stage, the writer's export and logging included; ``output_wait`` is the
+        time the stepping thread waited for the writer. With background writes, export and logging
+        overlap with stepping (the stages can sum to more than the wall time); what outputs cost
+        the run is ``output_wait``."""
         tot = dict(timer.totals)
-        busy = dict(writer.busy)
-        busy["recoupling"] = busy.pop("display", 0.0)
-        for k, val in busy.items():
+        for k, val in writer.busy.items():
             tot[k] = tot.get(k, 0.0) + val
         tot["output_wait"] = writer.waited
         return tot
 
     def emit(step: int):
-        """Frame ``step``: what the metrics need on this thread (particle state, recoupled
-        covariances, penetration, momentum), then its displays, files and log on the writer."""
+        """Frame ``step``: particle state, recoupling and what the metrics need on this thread,
+        then its files and log on the writer."""
         nonlocal p0
         x, v = world.particle_state()
         act = world.shown()  # not shown or exported: what a nozzle has not emitted yet, and ghost particles
         shown_cov = []
-        deformed, splats = {}, {}  # per 3DGS asset: recoupled (centres, cov, rot), or particle splats
+        displays = {}  # per 3DGS asset: its recoupled Gaussians, or the particle splats
         with timer("recoupling"):
             for a in ps.assets:
                 rc = world.recouplers.get(a.name)
@@ -138,11 +136,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                     continue
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
-                    deformed[a.name] = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
-                    shown_cov.append(deformed[a.name].cov[sel])
+                    d = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
+                    displays[a.name] = rc.gaussians(d)
+                    shown_cov.append(d.cov[sel])
                 else:
                     r = out.particle_splat_scale * a.spacing
-                    splats[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
+                    displays[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
                     # what is displayed where each evaluated Gaussian should be is the splat
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
@@ -172,16 +171,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         stages = stage_totals()
         t_frame = world.time
 
-        def displays() -> dict:
-            """The frame's Gaussians as written and logged (scales, quaternions, rotated SH)."""
-            if "frame" not in cache:
-                cache["frame"] = dict(splats, **{k: world.recouplers[k].gaussians(d) for k, d in deformed.items()})
-            return cache["frame"]
-
-        cache = {}
-
         def export():
-            for name, g in displays().items():
+            for name, g in displays.items():
                 if out.export_ply:
                     write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
                 if out.export_splat:
@@ -215,7 +206,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             rec.set_step(step, t_frame)
             for bi, b in enumerate(bodies):
                 rec.body_pose(b.name, poses[0][bi], poses[1][bi])
-            for name, g in displays().items():
+            for name, g in displays.items():
                 rec.splats(name, g)
             for ai, a in enumerate(ps.assets):
                 if a.kind == "fluid":  # a fluid's particles are its visual form
@@ -227,7 +218,6 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             rec.scalars(scalars)
             rec.timing(stages)
 
-        writer.submit("display", displays)  # scales, quaternions and SH of the deformed Gaussians
         writer.submit("export", export)
         writer.submit("logging", log)
 

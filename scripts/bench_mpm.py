@@ -42,7 +42,7 @@ from raf.solvers.mpm import GPU_TRANSFER, RUN, TRANSFERS, Collider, MPMSolver
 DRAM_BYTES_PARTICLE = 116 + 148
 DRAM_BYTES_BINNING = 36
 DRAM_BYTES_NODE = 32 + 48 + 12
-#   gather only: the sources pass writes x, (m v, m), the affine matrix and the node pass reads them  2 * (12+16+36)
+#   gather and runs: the sources pass writes x, (m v, m), the affine matrix, the scatter reads them  2 * (12+16+36)
 DRAM_BYTES_SOURCES = 128
 
 
@@ -71,7 +71,7 @@ def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None,
     col = Collider("ground_plane", nodes[..., 2] - (margin - 0.5 * dx), np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
     contact = SimpleNamespace(restitution=0.0, friction=0.5, softness_dx=0.25)
     s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), lo, hi, dx,
-                  [0, 0, -9.81], contact, col, device, transfer=transfer, **({} if run is None else {"run": run}))
+                  [0, 0, -9.81], contact, col, device, transfer=transfer, run=run or RUN)
     return s
 
 

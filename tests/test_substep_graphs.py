@@ -37,4 +37,4 @@ def test_no_graphs_while_a_nozzle_still_emits(compose_cfg):
     # emission decides on the host, substep by substep, which particles enter: launched eagerly
     w = run(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), True, 2)
     sph = w.solvers["sph"]
-    assert sph.emission is not None and sph.inflow_speed > 0 and not w._graphs
+    assert sph.emitting and not w._graphs

@@ -182,9 +182,13 @@ def matrix_to_quat_wxyz(r: np.ndarray) -> np.ndarray:
     return q.reshape(r.shape[:-2] + (4,))
 
 
+def covariance_factor(scales: np.ndarray, quats_wxyz: np.ndarray) -> np.ndarray:
+    """M = R S with Sigma = M M^T (the rotation's columns scaled)."""
+    return quat_wxyz_to_matrix(quats_wxyz) * np.asarray(scales, np.float64)[..., None, :]
+
+
 def covariance_from_scale_rotation(scales: np.ndarray, quats_wxyz: np.ndarray) -> np.ndarray:
-    r = quat_wxyz_to_matrix(quats_wxyz)
-    rs = r * np.asarray(scales, np.float64)[..., None, :]
+    rs = covariance_factor(scales, quats_wxyz)
     return rs @ np.swapaxes(rs, -1, -2)
 
 

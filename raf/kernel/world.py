@@ -584,7 +584,7 @@ class World:
         if not self.substep_graphs or self.step_index == 0 or self.bodies is not None or self.rigid is not None:
             return None
         sph = self.solvers.get("sph")
-        if sph is not None and (sph.variant == "dfsph" or (sph.emission is not None and sph.inflow_speed > 0.0)):
+        if sph is not None and (sph.variant == "dfsph" or sph.emitting):
             return None
         key = (n_sub,) + tuple(getattr(s, "n_active", s.n) for s in self.solvers.values())
         if key not in self._graphs:

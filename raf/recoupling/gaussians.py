@@ -20,14 +20,14 @@ import numpy as np
 import warp as wp
 
 from raf.abstraction.particles import GaussianCache
-from raf.assets.gaussians import GaussianData, quat_wxyz_to_matrix
+from raf.assets.gaussians import GaussianData, covariance_factor
 from raf.recoupling import sh
 
 
 @wp.kernel
 def _recouple(
     x_rest: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), f: wp.array(dtype=wp.mat33),
-    slot: wp.array(dtype=int), g_rest: wp.array(dtype=wp.vec3), cov_rest: wp.array(dtype=wp.mat33),
+    slot: wp.array(dtype=int), g_rest: wp.array(dtype=wp.vec3),
     bind_idx: wp.array2d(dtype=int), bind_w: wp.array2d(dtype=float),
     a_rest: wp.array(dtype=wp.mat33),
     out_x: wp.array(dtype=wp.vec3), out_cov: wp.array(dtype=wp.mat33), out_r: wp.array(dtype=wp.mat33),
@@ -45,7 +45,9 @@ def _recouple(
         xj += w * (x[q] + fk * (gr - x_rest[k]))
         fj += w * fk
     out_x[j] = xj
-    out_cov[j] = fj * cov_rest[j] * wp.transpose(fj)
+    # Sigma' = F Sigma_rest F^T = M M^T with M = F M0, M0 = R0 S0 the rest factor
+    mj = fj * a_rest[j]
+    out_cov[j] = mj * wp.transpose(mj)
     u = wp.mat33()
     sig = wp.vec3()
     v = wp.mat33()
@@ -55,12 +57,12 @@ def _recouple(
         u = wp.mat33(u[0, 0], u[0, 1], -u[0, 2], u[1, 0], u[1, 1], -u[1, 2], u[2, 0], u[2, 1], -u[2, 2])
         r = u * wp.transpose(v)
     out_r[j] = r
-    # the file representation: Sigma' = M M^T with M = F_j R0 S0, so its axes and scales are M's
-    # left singular vectors and singular values
+    # the file representation: the axes and scales of Sigma' = M M^T are M's left singular
+    # vectors and singular values
     um = wp.mat33()
     sm = wp.vec3()
     vm = wp.mat33()
-    wp.svd3(fj * a_rest[j], um, sm, vm)
+    wp.svd3(mj, um, sm, vm)
     if wp.determinant(um) < 0.0:  # a column's sign is free: keep a proper rotation
         um = wp.mat33(um[0, 0], um[0, 1], -um[0, 2], um[1, 0], um[1, 1], -um[1, 2], um[2, 0], um[2, 1], -um[2, 2])
     tiny = 1.0e-9
@@ -72,8 +74,8 @@ def _recouple(
 
 @wp.func
 def _sh_y(d: wp.vec3, idx: int) -> float:
-    """Real SH basis value number idx (1-15, degree 1-3) at unit direction d, in the order and with
-    the constants of raf.recoupling.sh.sh_basis (the 3DGS renderers' eval_sh)."""
+    """Real SH basis value number idx (1-15, degree 1-3) at unit direction d: raf.recoupling.sh.sh_basis
+    (the 3DGS renderers' eval_sh), its order and its constants."""
     x = d[0]
     y = d[1]
     z = d[2]
@@ -82,35 +84,35 @@ def _sh_y(d: wp.vec3, idx: int) -> float:
     zz = z * z
     v = float(0.0)
     if idx == 1:
-        v = -0.4886025119029199 * y
+        v = -wp.static(sh.C1) * y
     elif idx == 2:
-        v = 0.4886025119029199 * z
+        v = wp.static(sh.C1) * z
     elif idx == 3:
-        v = -0.4886025119029199 * x
+        v = -wp.static(sh.C1) * x
     elif idx == 4:
-        v = 1.0925484305920792 * x * y
+        v = wp.static(sh.C2[0]) * x * y
     elif idx == 5:
-        v = -1.0925484305920792 * y * z
+        v = wp.static(sh.C2[1]) * y * z
     elif idx == 6:
-        v = 0.31539156525252005 * (2.0 * zz - xx - yy)
+        v = wp.static(sh.C2[2]) * (2.0 * zz - xx - yy)
     elif idx == 7:
-        v = -1.0925484305920792 * x * z
+        v = wp.static(sh.C2[3]) * x * z
     elif idx == 8:
-        v = 0.5462742152960396 * (xx - yy)
+        v = wp.static(sh.C2[4]) * (xx - yy)
     elif idx == 9:
-        v = -0.5900435899266435 * y * (3.0 * xx - yy)
+        v = wp.static(sh.C3[0]) * y * (3.0 * xx - yy)
     elif idx == 10:
-        v = 2.890611442640554 * x * y * z
+        v = wp.static(sh.C3[1]) * x * y * z
     elif idx == 11:
-        v = -0.4570457994644658 * y * (4.0 * zz - xx - yy)
+        v = wp.static(sh.C3[2]) * y * (4.0 * zz - xx - yy)
     elif idx == 12:
-        v = 0.3731763325901154 * z * (2.0 * zz - 3.0 * xx - 3.0 * yy)
+        v = wp.static(sh.C3[3]) * z * (2.0 * zz - 3.0 * xx - 3.0 * yy)
     elif idx == 13:
-        v = -0.4570457994644658 * x * (4.0 * zz - xx - yy)
+        v = wp.static(sh.C3[4]) * x * (4.0 * zz - xx - yy)
     elif idx == 14:
-        v = 1.445305721320277 * z * (xx - yy)
+        v = wp.static(sh.C3[5]) * z * (xx - yy)
     elif idx == 15:
-        v = -0.5900435899266435 * x * (xx - 3.0 * yy)
+        v = wp.static(sh.C3[6]) * x * (xx - 3.0 * yy)
     return v
 
 
@@ -164,15 +166,13 @@ class GaussianRecoupler:
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
         self.x_rest = wp.array(f32(x_rest_all), dtype=wp.vec3, device=device)
         self.g_rest = wp.array(f32(g.means), dtype=wp.vec3, device=device)
-        self.cov_rest = wp.array(f32(cache.cov_rest), dtype=wp.mat33, device=device)
         self.bind_idx = wp.array(cache.bind_idx, dtype=int, device=device)
         self.bind_w = wp.array(f32(cache.bind_w), dtype=float, device=device)
         self.out_x = wp.zeros(self.n, dtype=wp.vec3, device=device)
         self.out_cov = wp.zeros(self.n, dtype=wp.mat33, device=device)
         self.out_r = wp.zeros(self.n, dtype=wp.mat33, device=device)
-        # M0 = R0 S0 of every rest Gaussian: Sigma_rest = M0 M0^T
-        a_rest = quat_wxyz_to_matrix(g.rotations_wxyz) * g.scales[:, None, :]
-        self.a_rest = wp.array(f32(a_rest), dtype=wp.mat33, device=device)
+        # M0 = R0 S0 of every rest Gaussian: Sigma_rest = M0 M0^T (cache.cov_rest, from the same values)
+        self.a_rest = wp.array(f32(covariance_factor(g.scales, g.rotations_wxyz)), dtype=wp.mat33, device=device)
         self.out_log_scale = wp.zeros(self.n, dtype=wp.vec3, device=device)
         self.out_quat = wp.zeros(self.n, dtype=wp.vec4, device=device)
         self.degree = {0: 0, 3: 1, 8: 2, 15: 3}[g.sh_rest.shape[1]]
@@ -186,7 +186,7 @@ class GaussianRecoupler:
         """The asset's Gaussians from the solver's positions ``x`` and deformation gradients
         ``f``; ``slot[k]``: where particle k is in them."""
         dev = self.device
-        wp.launch(_recouple, dim=self.n, inputs=[self.x_rest, x, f, slot, self.g_rest, self.cov_rest, self.bind_idx,
+        wp.launch(_recouple, dim=self.n, inputs=[self.x_rest, x, f, slot, self.g_rest, self.bind_idx,
                                                  self.bind_w, self.a_rest, self.out_x, self.out_cov, self.out_r,
                                                  self.out_log_scale, self.out_quat], device=dev)
         sh_rest = self.cache.gaussians.sh_rest

@@ -1,4 +1,4 @@
-"""Spatial binning of particles into blocks of grid cells (a counting sort, once per substep).
+"""Spatial binning of particles into blocks of grid cells (a counting sort).
 
 The tiled P2G launches one thread block per spatial block of ``block``^3 cells, so the threads
 of a block touch the same few hundred grid nodes and accumulate them in shared memory; the

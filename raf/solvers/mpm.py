@@ -158,7 +158,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         visc: wp.array(dtype=float),
         origin: wp.vec3, inv_dx: float, dt: float, grid: wp.array3d(dtype=wp.vec4),
     ):
-        """P2G with one global atomic per node and particle (the default on CPU and CUDA)."""
+        """P2G with one global atomic per node and particle (the default on the CPU)."""
         p = wp.tid()
         base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
         if not _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):

@@ -479,16 +479,21 @@ class SPHSolver:
         return self.m * self.n_active
 
     @property
+    def emitting(self) -> bool:
+        """Whether a nozzle still has particles to emit."""
+        return self.emission is not None and self._next_event < len(self.emission.times)
+
+    @property
     def inflow_speed(self) -> float:
         """Fastest emission speed still to come (the CFL bound must cover it)."""
-        if self.emission is None or self._next_event >= len(self.emission.times):
+        if not self.emitting:
             return 0.0
         return float(np.linalg.norm(self.emission.velocity, axis=1).max())
 
     def emit(self, t: float) -> int:
         """Activate every layer due by time ``t``; returns how many particles entered."""
         em = self.emission
-        if em is None or self._next_event >= len(em.times) or em.times[self._next_event] > t + 1e-12:
+        if not self.emitting or em.times[self._next_event] > t + 1e-12:
             return 0
         k1 = int(np.searchsorted(em.times, t + 1e-12, side="right"))
         off = np.concatenate([[0], np.cumsum(em.counts)])
