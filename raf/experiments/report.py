@@ -7,7 +7,8 @@ per stage, penetration, momentum and covariance errors and the trajectory error 
 reference run),
 ``report.csv``, and plots: ``pareto.png`` (trajectory error against wall time per simulated
 second), ``convergence_dx.png`` and ``convergence_substeps.png``. The reference is ``--reference``,
-else the run with accuracy=reference, else the finest dx (the report says which).
+else the run with accuracy=reference, else the finest dx (the report says which). Runs that
+stopped early (a ``failure.json``, no metrics) are listed with their solver, step and cause.
 """
 
 from __future__ import annotations
