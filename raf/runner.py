@@ -238,6 +238,13 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         failure = exc
     finally:
         writer.close()  # every frame submitted so far is written (or its error raised) before anything else
+    # the recording and the USD stage are finished before the wall time is read: closing them
+    # writes what they buffered (scene.usdc is written whole here), and that is part of a run
+    with timer("logging"):
+        rec.close()
+    if usd is not None:
+        with timer("export"):
+            usd.close()
     wall = time.perf_counter() - t_start
     if world.bodies is not None:
         meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
@@ -253,14 +260,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                       "background_writes": bool(out.background_writes),
                       "stages_s": {k: round(v, 4) for k, v in stage_totals().items()}}
     traj.save(run_dir)
-    rec.close()
-    if usd is not None:
-        with timer("export"):
-            usd.close()
     if failure is not None:
         write_json(run_dir / "failure.json", {"solver": failure.solver, "step": failure.step, "time_s": failure.time_s,
                                               "detail": failure.detail, "frames_written": world.step_index})
         raise failure
+    t_score = time.perf_counter()
     metrics = score(run_dir)
+    metrics["timing"]["scoring_s"] = time.perf_counter() - t_score  # after the wall time: a run can be rescored
     write_json(run_dir / "metrics.json", metrics)
     return metrics

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from raf.abstraction.static_world import StaticWorld
+from raf.kernel.world import World
 from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
 
 G = 9.81
@@ -122,3 +123,28 @@ def test_dfsph_leaves_two_distant_droplets_alone():
                     variant="dfsph")
     sph.substep(1e-3)
     assert np.allclose(sph.v.numpy(), v, atol=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["wcsph", "dfsph"])
+def test_reordered_fluid_gives_the_same_outputs(compose_cfg, variant):
+    """SPHSolver.reorder() (on CUDA once a step) sorts the active fluid particles by hash cell in
+    memory. Nothing outside the solver may see it: while the nozzle of fluid_in_bowl pours, the
+    particle state in ParticleSet order after four steps agrees with a run that never reorders
+    (inactive tail and DFSPH warm start included). The sums then run in another order, so the two
+    differ by float32 rounding amplified over the substeps of a jet (477 with WCSPH): bounded by
+    1e-4 m, 1.3 % of the particle spacing at draft (measured 3.5e-7 m WCSPH, 3.8e-7 m DFSPH)."""
+    runs = []
+    for every in (0, 1):
+        w = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", f"accuracy.sph_variant={variant}"]),
+                        log=lambda *_: None)
+        w.sph_reorder_every = every
+        for _ in range(4):
+            w.step()
+        sph = w.solvers["sph"]
+        runs.append((w.particle_state(), w.active(), sph.ids.numpy(), sph.n_active))
+    ((x0, v0), a0, ids0, n0), ((x1, v1), a1, ids1, n1) = runs
+    assert n0 == n1 and n0 > 0 and (a0 == a1).all()
+    assert (ids0 == np.arange(len(ids0))).all() and not (ids1 == np.arange(len(ids1))).all()  # it did reorder
+    assert (ids1[n1:] == np.arange(n1, len(ids1))).all()  # what the nozzle has not emitted kept its slots
+    assert np.abs(x1 - x0)[a0].max() < 1e-4
+    assert np.abs(v1 - v0)[a0].max() < 1e-2

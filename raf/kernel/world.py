@@ -123,6 +123,7 @@ class World:
         # sort the MPM particle arrays spatially every this many steps (0: never). On CUDA once a
         # step, so that every pass reads them coalesced; the CPU gains nothing from it
         self.mpm_reorder_every = 0
+        self.sph_reorder_every = 0  # the same for the SPH particles (sorted by hash cell)
         # replay substeps as captured graphs where they allow it (_substep_graphs): CUDA graphs on a
         # GPU, where launch overhead dominates small scenes, Warp's CPU graphs on the CPU
         self.substep_graphs = True
@@ -141,7 +142,7 @@ class World:
         w.frame_dt = 1.0 / float(sc.fps)
         w.n_steps = int(math.ceil(sc.duration * sc.fps - 1e-9))
         w.gravity = np.asarray(sc.gravity, np.float64)
-        w.mpm_reorder_every = 1 if wp.get_device(dev).is_cuda else 0
+        w.mpm_reorder_every = w.sph_reorder_every = 1 if wp.get_device(dev).is_cuda else 0
         w._contact = sc.contact  # read every substep: looked up once (OmegaConf access costs microseconds)
         with w.timer("abstraction"):
             w._split_captures(cfg, log)
@@ -500,6 +501,9 @@ class World:
         mpm = self.solvers.get("mpm")
         if mpm is not None and self.mpm_reorder_every and self.step_index % self.mpm_reorder_every == 0:
             mpm.reorder()
+        sph = self.solvers.get("sph")
+        if sph is not None and self.sph_reorder_every and self.step_index % self.sph_reorder_every == 0:
+            sph.reorder()
         if self.solvers or self.rigid is not None:
             dts = {}
             if self.rigid is not None:
@@ -656,7 +660,7 @@ class World:
         v = self.particles.v.astype(np.float32).copy()
         for name, sol in self.solvers.items():
             idx = self.index[name]
-            if getattr(sol, "reordered", False):  # MPM keeps its particles in spatial order
+            if getattr(sol, "reordered", False):  # MPM and SPH keep their particles in spatial order
                 idx = idx[sol.ids.numpy()]
             x[idx] = sol.x.numpy()
             v[idx] = sol.v.numpy()

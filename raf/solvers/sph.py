@@ -37,6 +37,7 @@ import math
 import numpy as np
 import warp as wp
 
+from raf.solvers.binning import gather
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
@@ -333,6 +334,13 @@ def _move_boundary(local: wp.array(dtype=wp.vec3), body: wp.array(dtype=int), ro
 
 
 @wp.kernel
+def _grid_order(fgrid: wp.uint64, order: wp.array(dtype=int)):
+    """order[t]: the particle at sorted position t of the hash grid (its cell order)."""
+    t = wp.tid()
+    order[t] = wp.hash_grid_point_id(fgrid, t)
+
+
+@wp.kernel
 def _kick(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
     i = wp.tid()
     v[i] = v[i] + dt * a[i]
@@ -422,6 +430,12 @@ class SPHSolver:
             self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
             self.kappa_warm = wp.zeros(self.n, dtype=float, device=dev)
             self.count = wp.zeros(self.n, dtype=int, device=dev)  # neighbours within h
+        # memory order: ids[k] is the particle (of the initial order) in slot k; reorder() sorts the
+        # active slots by hash cell so that neighbour reads are coalesced
+        self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=int, device=dev)
+        self.reordered = False
+        self._order = None
+        self._scratch: dict = {}
         self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
@@ -589,6 +603,30 @@ class SPHSolver:
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
                           self.restitution, self.friction, self.softness, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
+
+    def reorder(self) -> None:
+        """Sort the active particles in memory by hash-grid cell (the order the neighbour kernels
+        already run their threads in), so that a warp's neighbour reads fall on a few cache lines
+        instead of all over the arrays; ``ids`` keeps track of who is where. What persists between
+        substeps moves with its particle (x, v, DFSPH's warm-start kappa); the rest is recomputed
+        each substep. The inactive tail (particles a nozzle has not emitted) keeps its place. The
+        physics does not depend on the order, only the float rounding of the neighbour sums does."""
+        n = self.n_active
+        if n == 0:
+            return
+        dev = self.device
+        if self._order is None:
+            self._order = wp.empty(self.n, dtype=int, device=dev)
+        self.grid.build(self.x[:n], self.h)
+        wp.launch(_grid_order, dim=n, inputs=[self.grid.id, self._order], device=dev)
+        arrays = [self.x, self.v, self.ids] + ([self.kappa_div, self.kappa_den] if self.variant == "dfsph" else [])
+        for a in arrays:
+            if a.dtype not in self._scratch:  # one temporary per element type, reused
+                self._scratch[a.dtype] = wp.empty_like(a)
+            tmp = self._scratch[a.dtype]
+            wp.launch(gather, dim=n, inputs=[a, self._order, tmp], device=dev)
+            wp.copy(a, tmp, count=n)  # in place: graphs and couplings hold these arrays
+        self.reordered = True
 
     def ledger_numpy(self) -> dict:
         led = self.ledger_total.numpy().astype(np.float64)
