@@ -12,7 +12,8 @@ shuffles, then sorts the arrays by base cell (MPMSolver.reorder, what the World 
 a step). ``--transfer`` picks the P2G: atomic (one global atomic per node and particle), tiled
 (per spatial block in shared memory), gather (particles binned by cell, every node sums the 27
 cells around it, no atomics) or runs (runs of same-cell particles summed in registers, one atomic
-per node and run; ``--run`` particles per thread); several can be listed.
+per node and run; ``--run`` particles per thread, ``--planes`` threads per run chunk); several
+can be listed.
 
 Prints a markdown table: device, transfer, order, particles, grid, ms per substep,
 particle-substeps per second, GPU memory per particle (measured: the device's free memory
@@ -31,7 +32,7 @@ import warp as wp
 
 from raf.abstraction.particles import Material
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.mpm import GPU_TRANSFER, RUN, TRANSFERS, Collider, MPMSolver
+from raf.solvers.mpm import GPU_TRANSFER, PLANES, RUN, TRANSFERS, Collider, MPMSolver
 
 # Least DRAM traffic of one substep (float32/int32), counted from the kernels' loads and stores:
 #   P2G reads x, v, C, F, mass, vol, mu, lam, model         12+12+36+36+4*5 = 116
@@ -47,7 +48,7 @@ DRAM_BYTES_SOURCES = 128
 
 
 def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None, shuffle: bool = False,
-          run: int | None = None):
+          run: int | None = None, planes: int | None = None):
     """``shuffle``: particles in random memory order (as Poisson-disk sampling leaves them)
     rather than lattice order."""
     cells = max(2, int(round((n_target / ppc) ** (1 / 3))))
@@ -71,7 +72,8 @@ def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None,
     col = Collider("ground_plane", nodes[..., 2] - (margin - 0.5 * dx), np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
     contact = SimpleNamespace(restitution=0.0, friction=0.5, softness_dx=0.25)
     s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), lo, hi, dx,
-                  [0, 0, -9.81], contact, col, device, transfer=transfer, run=run or RUN)
+                  [0, 0, -9.81], contact, col, device, transfer=transfer, run=run or RUN,
+                  planes=planes or PLANES)
     return s
 
 
@@ -89,9 +91,9 @@ def phases(s: MPMSolver, dt: float, device: str, seconds: float) -> dict:
 
 
 def bench(n_target: int, device: str, seconds: float, transfer: str | None, order: str, with_phases: bool,
-          run: int | None = None):
+          run: int | None = None, planes: int | None = None):
     before = device_memory_used(device)
-    s = setup(n_target, device, transfer=transfer, shuffle=order != "lattice", run=run)
+    s = setup(n_target, device, transfer=transfer, shuffle=order != "lattice", run=run, planes=planes)
     mem = device_memory_used(device) - before if before is not None else None
     if order == "sorted":
         s.reorder()  # as the World does on CUDA once a step
@@ -114,6 +116,8 @@ def main():
     ap.add_argument("--transfer", nargs="+", choices=list(TRANSFERS) + ["default"], default=["default"])
     ap.add_argument("--order", nargs="+", choices=["shuffled", "lattice", "sorted"], default=["shuffled"])
     ap.add_argument("--run", type=int, nargs="+", default=[None], help="particles per thread of the runs P2G")
+    ap.add_argument("--planes", type=int, nargs="+", default=[None], choices=[1, 3],
+                    help="threads per chunk of the runs P2G (1: all three node planes; 3: one each)")
     ap.add_argument("--phases", action="store_true", help="also time binning, P2G, grid update and G2P apart")
     args = ap.parse_args()
     wp.config.quiet = True
@@ -123,14 +127,15 @@ def main():
           "memory B / particle | DRAM MB / substep | of peak bandwidth |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
-    configs = [(t, o, r) for t in args.transfer for o in args.order for r in (args.run if t == "runs" else [None])]
+    configs = [(t, o, r, p) for t in args.transfer for o in args.order
+               for r in (args.run if t == "runs" else [None]) for p in (args.planes if t == "runs" else [None])]
     for n in args.counts:
-        for transfer, order, run in configs:
+        for transfer, order, run, planes in configs:
             chosen = None if transfer == "default" else transfer
-            r = bench(n, args.device, args.seconds, chosen, order, args.phases, run)
+            r = bench(n, args.device, args.seconds, chosen, order, args.phases, run, planes)
             label = chosen or (GPU_TRANSFER if wp.get_device(args.device).is_cuda else "atomic")
             if label == "runs":
-                label += f" ({run or RUN})"
+                label += f" ({run or RUN}{', 3 planes' if (planes or PLANES) == 3 else ''})"
             mem = f"{r['mem'] / r['n']:.0f}" if r["mem"] else "n/a"
             print(f"| {name} | {label} | {order} | {r['n']} | {'x'.join(map(str, r['shape']))} | {r['ms']:.3f} | "
                   f"{r['thr']:.3g} | {mem} | {r['dram'] / 1e6:.1f} | "

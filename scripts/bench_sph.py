@@ -4,6 +4,7 @@ SPH example (warp/examples/core/example_sph.py, shipped in warp-lang) at the sam
 
     python scripts/bench_sph.py --device cpu --counts 4096 32768
     python scripts/bench_sph.py --device cuda:0 --counts 65536 262144 1048576
+    python scripts/bench_sph.py --device cuda:0 --counts 1048576 --codes wcsph --order lattice shuffled sorted
 
 RAF: a resting block of water (spacing s, support h = 2s, ~33 neighbours) on a ground plane with
 dummy boundary particles and the SDF impulse on. Warp example: its kernels and step loop, with its
@@ -31,17 +32,21 @@ from raf.solvers.sph import SPHSolver, fluid_block, lattice
 DRAM_BYTES_PARTICLE = 28 + 16 + 40 + 48
 
 
-def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"):
+def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph", order: str = "lattice"):
     s = 0.01
     side = max(4, int(round(n_target ** (1 / 3))))
     lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
     hi = np.array([side * s + 8 * s, side * s + 8 * s, side * s * 1.5])
     x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
+    if order != "lattice":  # a fluid that has mixed: memory order unrelated to space
+        x = x[np.random.default_rng(0).permutation(len(x))]
     pts = lattice(lo, hi, s, lo)
     xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
     before = device_memory_used(device)
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
                     [0, 0, -9.81], device, plane_z=0.0, variant=variant)
+    if order == "sorted":
+        sph.reorder()  # as the World does on CUDA once a step
     mem = None if before is None else (device_memory_used(device) - before) / sph.n
     # WCSPH at its CFL step; DFSPH at 10x that (its step is set by the flow, not the sound speed)
     dt = sph.stable_dt(0.4, 1.0) if variant == "wcsph" else 10 * 0.4 * sph.h / (sph.c + 1.0)
@@ -96,6 +101,10 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--counts", type=int, nargs="+", default=[4096, 32768])
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--codes", nargs="+", default=["wcsph", "dfsph", "warp"], choices=["wcsph", "dfsph", "warp"])
+    ap.add_argument("--order", nargs="+", default=["sorted"], choices=["lattice", "shuffled", "sorted"],
+                    help="memory order of RAF's particles: the lattice's, random, or sorted by hash cell "
+                         "(SPHSolver.reorder, what the World does on CUDA once a step)")
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -103,13 +112,14 @@ def main():
     print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s | memory B / particle | "
           "of peak bandwidth (WCSPH) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    codes = (("RAF WCSPH", lambda n, d, t: bench_raf(n, d, t, "wcsph")),
-             ("RAF DFSPH", lambda n, d, t: bench_raf(n, d, t, "dfsph")),
-             ("warp example_sph", bench_warp_example))
+    codes = [(f"RAF {v.upper()} ({o})", lambda n, d, t, v=v, o=o: bench_raf(n, d, t, v, o))
+             for v in ("wcsph", "dfsph") if v in args.codes for o in args.order]
+    if "warp" in args.codes:
+        codes.append(("warp example_sph", bench_warp_example))
     for n in args.counts:
         for label, fn in codes:
             np_, ms, nb, dt, iters, mem = fn(n, args.device, args.seconds)
-            bw = bandwidth_fraction(args.device, np_ * DRAM_BYTES_PARTICLE, ms) if label == "RAF WCSPH" else "-"
+            bw = bandwidth_fraction(args.device, np_ * DRAM_BYTES_PARTICLE, ms) if label.startswith("RAF WCSPH") else "-"
             print(f"| {name} | {label}{iters} | {np_} | {nb:.0f} | {dt:.2e} | {ms:.3f} | {np_ / (ms * 1e-3):.3g} | "
                   f"{'n/a' if mem is None else f'{mem:.0f}'} | {bw} |", flush=True)
 

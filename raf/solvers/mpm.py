@@ -44,6 +44,7 @@ RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200
 # fastest measured: 0.86 ms a substep at 1M particles on an H200 against 1.38 ms for the plain atomic
 # P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
 GPU_TRANSFER = "runs"
+PLANES = 1  # threads per chunk of the runs P2G: 1 (one thread, all three node planes) or 3 (one each)
 
 
 _Plane = wp.types.matrix(shape=(9, 4), dtype=wp.float32)  # (m v, m) of one 3x3 plane of a stencil's nodes
@@ -266,15 +267,22 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     @wp.kernel(module="unique")
     def p2g_runs(
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
-        n: int, run: int, origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
+        n: int, run: int, planes: int, origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
     ):
         """The runs P2G's scatter: thread t takes particles [t run, (t+1) run) in memory order,
         splits them into runs of consecutive particles with the same base cell, and adds each
         run's sum to its 27 nodes with one atomic per node. With the arrays sorted by cell
         (MPMSolver.reorder) a run holds about a cell's particles, so the global atomics drop by
         that factor; unsorted arrays give runs of one particle (the atomic P2G's count). The sums
-        of one node plane (9 nodes) are held in registers while the run is read, three times."""
-        t = wp.tid()
+        of one node plane (9 nodes) are held in registers while the run is read, once per plane.
+        ``planes`` = 3 gives each of a chunk's three node planes its own thread (launch dim
+        (chunks, 3), adjacent lanes reading the same particles): three times the threads for the
+        same atomics; 1 has one thread do all three."""
+        t, g = wp.tid()
+        i0 = g
+        i1 = g + 1
+        if planes == 1:
+            i1 = 3
         p = int(t * run)
         end = wp.min(p + run, n)
         dx = 1.0 / inv_dx
@@ -288,7 +296,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                 if same:
                     q += 1
             if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
-                for i in range(3):
+                for i in range(i0, i1):
                     acc = _Plane()
                     for r in range(p, q):
                         b, fx, w0, w1, w2 = _bspline((src_x[r] - origin) * inv_dx)
@@ -459,7 +467,7 @@ class MPMSolver:
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
-                 run: int = RUN):
+                 run: int = RUN, planes: int = PLANES):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
         ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
         on the CPU, which runs a tile's block on one lane."""
@@ -518,6 +526,9 @@ class MPMSolver:
             raise ValueError(f"MPM transfer '{transfer}'; expected one of {TRANSFERS}")
         self.transfer = transfer if n else "atomic"
         self.run = max(1, int(run))
+        if planes not in (1, 3):
+            raise ValueError(f"MPM runs P2G planes per thread: {planes}; expected 1 or 3")
+        self.planes = int(planes)
         self.bins = None
         if self.transfer == "tiled":
             self.bins = BlockBins(n, self.shape, BLOCK, dev)
@@ -586,9 +597,9 @@ class MPMSolver:
             # memory order (indirect = 0): ids only fills the unused order argument
             wp.launch(self.p2g_sources, dim=self.n, inputs=[self.ids] + particles + [
                 wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 0], device=dev)
-            wp.launch(self.p2g_runs, dim=(self.n + self.run - 1) // self.run,
-                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, o, self.inv_dx, self.grid],
-                      device=dev)
+            wp.launch(self.p2g_runs, dim=((self.n + self.run - 1) // self.run, self.planes),
+                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, self.planes, o, self.inv_dx,
+                              self.grid], device=dev)
         elif self.transfer == "tiled":
             self.grid.zero_()
             wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
