@@ -45,6 +45,7 @@ RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200
 # P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
 GPU_TRANSFER = "runs"
 PLANES = 1  # threads per chunk of the runs P2G: 1 (one thread, all three node planes) or 3 (one each)
+ALIGNED = False  # runs P2G chunks moved to cell borders (no cell split between two threads)
 
 
 _Plane = wp.types.matrix(shape=(9, 4), dtype=wp.float32)  # (m v, m) of one 3x3 plane of a stencil's nodes
@@ -267,7 +268,8 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     @wp.kernel(module="unique")
     def p2g_runs(
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
-        n: int, run: int, planes: int, origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
+        n: int, run: int, planes: int, aligned: int, origin: wp.vec3, inv_dx: float,
+        grid: wp.array3d(dtype=wp.vec4),
     ):
         """The runs P2G's scatter: thread t takes particles [t run, (t+1) run) in memory order,
         splits them into runs of consecutive particles with the same base cell, and adds each
@@ -277,7 +279,10 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
         of one node plane (9 nodes) are held in registers while the run is read, once per plane.
         ``planes`` = 3 gives each of a chunk's three node planes its own thread (launch dim
         (chunks, 3), adjacent lanes reading the same particles): three times the threads for the
-        same atomics; 1 has one thread do all three."""
+        same atomics; 1 has one thread do all three. ``aligned`` = 1 moves the chunk borders to
+        cell borders: a thread skips the particles of a cell that began in the chunk before and
+        finishes its own last cell past its chunk's end, so that no cell is split between two
+        threads (one set of 27 atomics per cell, not one per piece)."""
         t, g = wp.tid()
         i0 = g
         i1 = g + 1
@@ -285,12 +290,23 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             i1 = 3
         p = int(t * run)
         end = wp.min(p + run, n)
+        reach = end  # how far the last run may extend
+        if aligned != 0:
+            reach = n
+            if p > 0 and p < end:
+                prev, f_, u0, u1, u2 = _bspline((src_x[p - 1] - origin) * inv_dx)
+                skip = bool(True)
+                while p < end and skip:
+                    bp, f_, u0, u1, u2 = _bspline((src_x[p] - origin) * inv_dx)
+                    skip = bp[0] == prev[0] and bp[1] == prev[1] and bp[2] == prev[2]
+                    if skip:
+                        p += 1
         dx = 1.0 / inv_dx
         while p < end:
             base, fx0, w00, w10, w20 = _bspline((src_x[p] - origin) * inv_dx)
             q = int(p + 1)
             same = bool(True)
-            while q < end and same:
+            while q < reach and same:
                 bq, fq, a0, a1, a2 = _bspline((src_x[q] - origin) * inv_dx)
                 same = bq[0] == base[0] and bq[1] == base[1] and bq[2] == base[2]
                 if same:
@@ -467,7 +483,7 @@ class MPMSolver:
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
-                 run: int = RUN, planes: int = PLANES):
+                 run: int = RUN, planes: int = PLANES, aligned: bool = ALIGNED):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
         ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
         on the CPU, which runs a tile's block on one lane."""
@@ -529,6 +545,7 @@ class MPMSolver:
         if planes not in (1, 3):
             raise ValueError(f"MPM runs P2G planes per thread: {planes}; expected 1 or 3")
         self.planes = int(planes)
+        self.aligned = bool(aligned)
         self.bins = None
         if self.transfer == "tiled":
             self.bins = BlockBins(n, self.shape, BLOCK, dev)
@@ -598,8 +615,8 @@ class MPMSolver:
             wp.launch(self.p2g_sources, dim=self.n, inputs=[self.ids] + particles + [
                 wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 0], device=dev)
             wp.launch(self.p2g_runs, dim=((self.n + self.run - 1) // self.run, self.planes),
-                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, self.planes, o, self.inv_dx,
-                              self.grid], device=dev)
+                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, self.planes,
+                              int(self.aligned), o, self.inv_dx, self.grid], device=dev)
         elif self.transfer == "tiled":
             self.grid.zero_()
             wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
