@@ -55,14 +55,16 @@ def mesh_distance(mesh: wp.uint64, x: wp.vec3, max_dist: float):
 
 
 @wp.func
-def collider_distance(kind: int, mesh: wp.uint64, plane_z: float, x: wp.vec3):
-    """Against the collider of kind 1 (M_static as a wp.Mesh; within 1 m, so also deep inside) or 2
-    (the ablation's plane z = plane_z)."""
+def collider_distance(kind: int, mesh: wp.uint64, plane_z: float, x: wp.vec3, reach: float):
+    """Against the collider of kind 1 (M_static as a wp.Mesh, searched within ``reach``: farther
+    away, in or out, it reports 1e6) or 2 (the ablation's plane z = plane_z). The reach bounds the
+    BVH search: a point far from every triangle is rejected near the BVH's root instead of
+    being walked to its closest triangle."""
     d = float(1.0e6)
     n = wp.vec3(0.0, 0.0, 1.0)
     cp = x
     if kind == 1:
-        d, n, cp = mesh_distance(mesh, x, 1.0)
+        d, n, cp = mesh_distance(mesh, x, reach)
     elif kind == 2:
         d = x[2] - plane_z
         cp = wp.vec3(x[0], x[1], plane_z)

@@ -39,6 +39,7 @@ import warp as wp
 from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
 
 PBD_LEDGER = {"static_collider": 0}
+REACH_RADII = 16  # M_static is searched within this many collision radii of a vertex (PBDCloth.reach)
 
 
 @wp.kernel
@@ -167,7 +168,7 @@ def _make_collide(collider: int):
     @wp.kernel(module="unique")
     def collide(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 w: wp.array(dtype=float), m: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
-                friction: float, dt: float, lo: wp.vec3, hi: wp.vec3, ledger: wp.array(dtype=wp.vec3)):
+                friction: float, dt: float, lo: wp.vec3, hi: wp.vec3, reach: float, ledger: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         if w[i] == 0.0:
             v[i] = wp.vec3(0.0)
@@ -177,7 +178,7 @@ def _make_collide(collider: int):
         v_pred = (pi - x[i]) / dt  # what the constraints left it
         contact_n = wp.vec3(0.0)
         if wp.static(collider > 0):
-            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi)
+            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi, reach)
             if d < radius:
                 pen = radius - d
                 pi = pi + pen * n
@@ -295,6 +296,11 @@ class PBDCloth:
         self.b_colours = [wp.array(c, dtype=int, device=dev) for c in colour(quads, self.n)] if len(quads) else []
         self.alpha_s, self.alpha_b = float(stretch_compliance), float(bend_compliance)
         self.radius = float(radius)
+        # how far from M_static a vertex is still looked at: a vertex moves at most cfl x radius a
+        # substep (stable_dt), so one deeper inside than this has no way in; the bound keeps the
+        # query of a vertex in the air from walking the whole BVH (cloth_on_statue default, its
+        # first 8 steps on the CPU: 1.46x faster a step)
+        self.reach = max(REACH_RADII * self.radius, 0.01)
         self.iterations = int(iterations)
         self.max_dt = float(max_dt)
         self.gravity = np.asarray(gravity, np.float64)
@@ -365,7 +371,8 @@ class PBDCloth:
                                                                bc.impulse, bc.moment], device=dev)
         wp.launch(self.k_collide, dim=self.n,
                   inputs=[self.x, self.p, self.v, self.w, self.mass, self.mesh_id, self.plane_z, self.radius, self.friction,
-                          dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.ledger],
+                          dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.reach,
+                          self.ledger],
                   device=dev)
         wp.launch(fold_ledger, dim=len(PBD_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 

@@ -155,14 +155,15 @@ def _make_integrate(collider: int):
     @wp.kernel(module="unique")
     def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
                   m: float, lo: wp.vec3, hi: wp.vec3, mesh: wp.uint64, plane_z: float, band: float,
-                  restitution: float, friction: float, softness: float, ledger: wp.array(dtype=wp.vec3)):
+                  restitution: float, friction: float, softness: float, reach: float,
+                  ledger: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         vi = v[i] + dt * a[i]
         xi = x[i] + dt * vi
         if wp.static(collider > 0):
             # SDF impulse (supplement S6.1, v_r = 0) for a particle inside or within ``band`` of
             # the collider and moving inward; one that ended inside is put back on the surface
-            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, xi)
+            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, xi, reach)
             if d < band:
                 vn = wp.dot(vi, n)
                 before = vi
@@ -390,6 +391,9 @@ class SPHSolver:
         self.inflow = np.zeros(3)  # momentum brought in by emitted particles, N s (float64, host)
         self.s = float(spacing)
         self.h = 2.0 * self.s
+        # M_static is searched within 2 h of a particle (the SDF impulse's reach): a particle moves
+        # less than h a substep (CFL), and the boundary particles fill the first h inside the walls
+        self.reach = 2.0 * self.h
         self.rho0 = float(rho0)
         self.m = self.rho0 * self.s**3
         self.mass = wp.full(self.n, self.m, dtype=float, device=device)  # per particle, for the couplings
@@ -581,7 +585,7 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.softness, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.reach, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def substep(self, dt: float) -> None:
@@ -601,7 +605,7 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.softness, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.reach, self.ledger], device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def reorder(self) -> None:
