@@ -266,6 +266,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         raise failure
     t_score = time.perf_counter()
     metrics = score(run_dir)
-    metrics["timing"]["scoring_s"] = time.perf_counter() - t_score  # after the wall time: a run can be rescored
+    # not in metrics.json, which raf-score must reproduce from the trajectory alone
+    log(f"scored in {time.perf_counter() - t_score:.1f} s (after the wall time)")
     write_json(run_dir / "metrics.json", metrics)
     return metrics
