@@ -107,6 +107,19 @@ def _stencil_weight(w0: wp.vec3, w1: wp.vec3, w2: wp.vec3, i: int, j: int, k: in
     return wi * wj * wk
 
 
+@wp.func
+def _cell_end(src_x: wp.array(dtype=wp.vec3), p: int, lim: int, cell: wp.vec3i, origin: wp.vec3, inv_dx: float) -> int:
+    """The first index q >= p (at most lim) whose particle's base cell is not ``cell``."""
+    q = int(p)  # declared: it changes inside the dynamic loop
+    same = bool(True)
+    while q < lim and same:
+        b, f_, u0, u1, u2 = _bspline((src_x[q] - origin) * inv_dx)
+        same = b[0] == cell[0] and b[1] == cell[1] and b[2] == cell[2]
+        if same:
+            q += 1
+    return q
+
+
 def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
     has_fc = "fixed_corotated" in models
     has_nh = "neo_hookean" in models
@@ -295,22 +308,11 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             reach = n
             if p > 0 and p < end:
                 prev, f_, u0, u1, u2 = _bspline((src_x[p - 1] - origin) * inv_dx)
-                skip = bool(True)
-                while p < end and skip:
-                    bp, f_, u0, u1, u2 = _bspline((src_x[p] - origin) * inv_dx)
-                    skip = bp[0] == prev[0] and bp[1] == prev[1] and bp[2] == prev[2]
-                    if skip:
-                        p += 1
+                p = _cell_end(src_x, p, end, prev, origin, inv_dx)
         dx = 1.0 / inv_dx
         while p < end:
             base, fx0, w00, w10, w20 = _bspline((src_x[p] - origin) * inv_dx)
-            q = int(p + 1)
-            same = bool(True)
-            while q < reach and same:
-                bq, fq, a0, a1, a2 = _bspline((src_x[q] - origin) * inv_dx)
-                same = bq[0] == base[0] and bq[1] == base[1] and bq[2] == base[2]
-                if same:
-                    q += 1
+            q = _cell_end(src_x, p + 1, reach, base, origin, inv_dx)
             if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
                 for i in range(i0, i1):
                     acc = _Plane()
