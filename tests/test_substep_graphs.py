@@ -19,9 +19,10 @@ def run(cfg, graphs: bool, steps: int):
     return w
 
 
-@pytest.mark.parametrize("scene", ["sauce_on_donut", "cloth_on_statue"])
+@pytest.mark.parametrize("scene", ["sauce_on_donut", "cloth_on_statue", "fluid_in_bowl", "stir_in_bowl"])
 def test_graph_replay_matches_eager_substeps(compose_cfg, scene):
-    # sauce_on_donut: MPM + WCSPH + the grid exchange; cloth_on_statue: XPBD cloth on M_static
+    # sauce_on_donut: MPM + WCSPH + the grid exchange; cloth_on_statue: XPBD cloth on M_static;
+    # fluid_in_bowl: a nozzle emitting between substeps; stir_in_bowl: that and a keyframed spoon
     cfg = compose_cfg([f"scene={scene}", "accuracy=draft", "accuracy.sph_variant=wcsph"])
     eager = run(cfg, False, 4)
     replay = run(cfg, True, 4)
@@ -31,10 +32,20 @@ def test_graph_replay_matches_eager_substeps(compose_cfg, scene):
     assert np.array_equal(x0, x1) and np.array_equal(v0, v1)
     for k, led in eager.ledger().items():
         assert np.array_equal(led, replay.ledger()[k]), k
+    if eager.bodies is not None:  # what the fluid did to the spoon, and where the spoon is
+        for name, j in eager.bodies.impulses().items():
+            for key in ("impulse", "moment"):
+                assert np.array_equal(j[key], replay.bodies.impulses()[name][key]), (name, key)
+        assert all(np.array_equal(a, b) for a, b in zip(eager.bodies.poses(), replay.bodies.poses()))
 
 
-def test_no_graphs_while_a_nozzle_still_emits(compose_cfg):
-    # emission decides on the host, substep by substep, which particles enter: launched eagerly
-    w = run(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), True, 2)
+def test_a_nozzle_gets_a_graph_per_particle_count(compose_cfg):
+    # emission decides on the host, between substeps, which particles enter; each new count of
+    # active particles is captured once and replayed until the next layer enters
+    w = run(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), True, 3)
     sph = w.solvers["sph"]
-    assert sph.emitting and not w._graphs
+    assert sph.emitting
+    counts = {key[-1] for key in w._graphs}
+    assert len(counts) > 1 and sph.n_active in counts
+    # far fewer captures than substeps: each graph was replayed many times
+    assert len(w._graphs) * 10 < w.substeps

@@ -92,6 +92,25 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
     grid_v[i, j, k] = vel
 
 
+@wp.kernel
+def _pose_from_schedule(k: wp.array(dtype=int), rot_s: wp.array(dtype=wp.mat33), pos_s: wp.array(dtype=wp.vec3),
+                        vlin_s: wp.array(dtype=wp.vec3), wang_s: wp.array(dtype=wp.vec3), n: int,
+                        rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), vlin: wp.array(dtype=wp.vec3),
+                        wang: wp.array(dtype=wp.vec3)):
+    """Body b's frame for substep k[0] of the step, from the step's schedule (row-major: substep, body)."""
+    b = wp.tid()
+    i = k[0] * n + b
+    rot[b] = rot_s[i]
+    pos[b] = pos_s[i]
+    vlin[b] = vlin_s[i]
+    wang[b] = wang_s[i]
+
+
+@wp.kernel
+def _next_substep(k: wp.array(dtype=int)):
+    k[0] = k[0] + 1
+
+
 class BodyColliders:
     """The bodies of a scene as the particle solvers see them: meshes, poses and velocities on the
     device, updated by the kernel each substep, and the impulses the particles took from each."""
@@ -129,6 +148,38 @@ class BodyColliders:
             v, w = b.velocity(t)
             rs.append(r), ps.append(p), vs.append(v), ws.append(w)
         self.set_frames(rs, ps, vs, ws)
+
+    def schedule_step(self, t: float, dt: float, n_sub: int, capacity: int) -> None:
+        """Kinematic bodies only: the frames of all ``n_sub`` substeps of the step from t, as
+        ``set_time`` gives them (substep k: pose at t + (k+1) dt, velocity from t + k dt), uploaded
+        at once; ``next_frame()`` then sets them one substep at a time on the device. Nothing the
+        host does between substeps then changes, so the substeps can be replayed as a graph.
+        ``capacity``: the most substeps a step may take (the tables are allocated once, since a
+        captured graph holds their addresses)."""
+        f32 = lambda a: np.asarray(a, np.float32)
+        rs, ps, vs, ws = [], [], [], []
+        for k in range(n_sub):
+            t0 = t + k * dt  # the step loop's own expression: the same times, to the bit
+            for b in self.bodies:
+                r, p = b.pose(t0 + dt)
+                v, w = b.velocity(t0)
+                rs.append(r), ps.append(p), vs.append(v), ws.append(w)
+        dev = self.device
+        if getattr(self, "_schedule", None) is None:
+            size = max(int(capacity), n_sub) * self.n
+            self._schedule = (wp.zeros(size, dtype=wp.mat33, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev),
+                              wp.zeros(size, dtype=wp.vec3, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev))
+            self._substep = wp.zeros(1, dtype=int, device=dev)
+        for table, rows, dtype in zip(self._schedule, (rs, ps, vs, ws), (wp.mat33, wp.vec3, wp.vec3, wp.vec3)):
+            wp.copy(table, wp.array(f32(rows), dtype=dtype, device=dev), count=len(rows))
+        self._substep.zero_()
+
+    def next_frame(self) -> None:
+        """The next substep's frames from the schedule (device launches only)."""
+        rot_s, pos_s, vlin_s, wang_s = self._schedule
+        wp.launch(_pose_from_schedule, dim=self.n, inputs=[self._substep, rot_s, pos_s, vlin_s, wang_s, self.n, self.rot,
+                                                          self.pos, self.vlin, self.wang], device=self.device)
+        wp.launch(_next_substep, dim=1, inputs=[self._substep], device=self.device)
 
     def set_frames(self, rs, ps, vs, ws) -> None:
         """Every body's rotation, origin, origin velocity and angular velocity (RAF body order)."""

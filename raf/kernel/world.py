@@ -524,21 +524,26 @@ class World:
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
             sph, bodies, rigid = self.solvers.get("sph"), self.bodies, self.rigid
-            graphs = self._substep_graphs(n_sub, dt)
+            scheduled = bodies is not None and rigid is None  # kinematic bodies only: frames known ahead
+            if scheduled:
+                bodies.schedule_step(self.time, dt, n_sub, acc.max_substeps_per_step)
             for k in range(n_sub):
                 t0 = self.time + k * dt
+                if rigid is not None and self.order[0] != "rigid":  # else the rigid stage sets them first
+                    bodies.set_frames(*self._body_frames(t0, t0 + dt))
+                if sph is not None and sph.emission is not None:
+                    sph.emit(t0)  # on the host, between substeps: a new particle count picks another graph
+                graphs = self._substep_graphs(n_sub, dt)
                 if graphs is not None:  # the same launches as below, replayed
-                    for name in self.order:
-                        with self.timer(name):
-                            wp.capture_launch(graphs[name])
+                    for name, graph in graphs.items():
+                        if name in self.solvers:
+                            with self.timer(name):
+                                wp.capture_launch(graph)
+                        else:  # the bodies' frames and fold
+                            wp.capture_launch(graph)
                 else:
-                    if rigid is not None:
-                        if self.order[0] != "rigid":  # else the rigid stage sets them before anything reads them
-                            bodies.set_frames(*self._body_frames(t0, t0 + dt))
-                    elif bodies is not None:
-                        bodies.set_time(t0, t0 + dt)
-                    if sph is not None and sph.emission is not None:
-                        sph.emit(t0)
+                    if scheduled:
+                        bodies.next_frame()
                     for name in self.order:
                         with self.timer(name):
                             self._solver_stage(name, dt, t0)
@@ -576,31 +581,43 @@ class World:
                                  contact, sph.softness)
 
     def _substep_graphs(self, n_sub: int, dt: float) -> dict | None:
-        """Captured graphs of each solver's substep at this dt, or None where the substeps must be
-        launched one by one. A small scene's substep is a few dozen microseconds of GPU work
-        behind several hundred of Python launch overhead (results/performance/README.md); a
-        graph replays the same launches for a few microseconds each. A substep can be replayed
-        when it depends on nothing the host changes between substeps: no bodies (their poses
-        are uploaded each substep), no emission still to come, no DFSPH (its solves read their
-        error on the host). Graphs are kept per substep count, which fixes dt, and per number of
-        active particles; the first step always runs eagerly, so every kernel is loaded before
-        any capture."""
-        if not self.substep_graphs or self.step_index == 0 or self.bodies is not None or self.rigid is not None:
+        """Captured graphs of a substep at this dt (each solver's stage, and the kinematic bodies'
+        frames before and their fold after), or None where the substeps must be launched one by
+        one. A small scene's substep is a few dozen microseconds of GPU work behind several
+        hundred of Python launch overhead (results/performance/README.md); a graph replays the
+        same launches for a few microseconds each. A substep can be replayed when it depends on
+        nothing the host changes between substeps: kinematic bodies take their frames from the
+        step's schedule on the device (BodyColliders.schedule_step), a nozzle emits on the host
+        between substeps (each new particle count gets its graph: fluid_in_bowl emits every ~70
+        substeps), but Newton's rigid bodies (their frames go through the host) and DFSPH (its
+        solves read their error on the host) are launched one by one. Graphs are kept per substep
+        count, which fixes dt, and per number of active particles; the first step always runs
+        eagerly, so every kernel is loaded before any capture."""
+        if not self.substep_graphs or self.step_index == 0 or self.rigid is not None:
             return None
         sph = self.solvers.get("sph")
-        if sph is not None and (sph.variant == "dfsph" or sph.emitting):
+        if sph is not None and sph.variant == "dfsph":
             return None
         key = (n_sub,) + tuple(getattr(s, "n_active", s.n) for s in self.solvers.values())
         if key not in self._graphs:
             graphs = {}
+            bodies = self.bodies
+            if bodies is not None:
+                graphs["bodies_frames"] = self._capture(bodies.next_frame)
             for name in self.order:
-                with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
-                    self._solver_stage(name, dt, self.time)
-                graphs[name] = capture.graph
+                graphs[name] = self._capture(lambda name=name: self._solver_stage(name, dt, self.time))
+            if bodies is not None:
+                graphs["bodies_fold"] = self._capture(bodies.fold)
             self._graphs[key] = graphs
             if len(self._graphs) > GRAPH_CACHE:  # the CFL rule changes n_sub often: keep the recent ones
                 self._graphs.pop(next(iter(self._graphs)))
         return self._graphs[key]
+
+    def _capture(self, launches):
+        """A graph of what ``launches()`` launches (recorded, not run)."""
+        with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+            launches()
+        return capture.graph
 
     def _mpm_after_grid(self) -> None:
         """Between the MPM grid update and G2P: moving colliders at the nodes, then the MPM-SPH exchange."""
