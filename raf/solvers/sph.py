@@ -413,6 +413,9 @@ class SPHSolver:
         self.p = wp.zeros(self.n, dtype=float, device=dev)
         dims = [max(1, int(math.ceil((u - l) / self.h))) for l, u in zip(domain_lower, domain_upper)]
         self.grid = wp.HashGrid(*dims, device=dev)  # sized to the domain / h: no wrap-around
+        # buffers for every particle a nozzle will emit, allocated now: a build inside a captured
+        # substep graph (World._substep_graphs) must not reallocate them as the fluid grows
+        self.grid.reserve(self.n)
         self.bgrid = wp.HashGrid(*dims, device=dev)
         self.n_static_boundary = len(boundary_x)
         self.bodies = None
