@@ -34,14 +34,25 @@ def _dart_throw(
         j = int(wp.floor(q[1])) + 2
         k = int(wp.floor(q[2])) + 2
         ok = bool(owner[i, j, k] < 0)
-        if ok:
-            for a in range(i - 2, i + 3):
-                for b in range(j - 2, j + 3):
-                    for e in range(k - 2, k + 3):
-                        o = owner[a, b, e]
-                        if o >= 0:
-                            if wp.length_sq(samples[o] - p) < r2:
-                                ok = False
+        # the 5x5x5 block around it, the inner 3x3x3 first, left at the first sample closer than r:
+        # most candidates of a filling grid are rejected, and walking the whole block for each
+        # was most of the time (the samples are the same, only found sooner)
+        for ring in range(1, 3):
+            a = int(i - ring)
+            while ok and a <= i + ring:
+                b = int(j - ring)
+                while ok and b <= j + ring:
+                    e = int(k - ring)
+                    while ok and e <= k + ring:
+                        inner = wp.abs(a - i) < ring and wp.abs(b - j) < ring and wp.abs(e - k) < ring
+                        if not inner:  # the first ring's cells are not looked at twice
+                            o = owner[a, b, e]
+                            if o >= 0:
+                                if wp.length_sq(samples[o] - p) < r2:
+                                    ok = False
+                        e += 1
+                    b += 1
+                a += 1
         if ok:
             owner[i, j, k] = n
             samples[n] = p
