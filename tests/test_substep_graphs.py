@@ -11,22 +11,29 @@ import pytest
 from raf.kernel.world import World
 
 
-def run(cfg, graphs: bool, steps: int):
+def run(cfg, graphs: bool, steps: int, reorder: bool = False):
     w = World.build(cfg, log=lambda *a: None)
     w.substep_graphs = graphs
+    if reorder:  # what the World does on CUDA: particle arrays sorted in place once a step
+        w.mpm_reorder_every = w.sph_reorder_every = 1
     for _ in range(steps):
         w.step()
     return w
 
 
-@pytest.mark.parametrize("scene", ["sauce_on_donut", "cloth_on_statue", "fluid_in_bowl", "stir_in_bowl"])
-def test_graph_replay_matches_eager_substeps(compose_cfg, scene):
+@pytest.mark.parametrize("scene,reorder", [("sauce_on_donut", False), ("cloth_on_statue", False),
+                                           ("fluid_in_bowl", False), ("stir_in_bowl", False),
+                                           ("sauce_on_donut", True), ("stir_in_bowl", True)])
+def test_graph_replay_matches_eager_substeps(compose_cfg, scene, reorder):
     # sauce_on_donut: MPM + WCSPH + the grid exchange; cloth_on_statue: XPBD cloth on M_static;
-    # fluid_in_bowl: a nozzle emitting between substeps; stir_in_bowl: that and a keyframed spoon
+    # fluid_in_bowl: a nozzle emitting between substeps; stir_in_bowl: that and a keyframed spoon;
+    # reorder: the arrays the graphs hold are also sorted in place between steps, as on CUDA
     cfg = compose_cfg([f"scene={scene}", "accuracy=draft", "accuracy.sph_variant=wcsph"])
-    eager = run(cfg, False, 4)
-    replay = run(cfg, True, 4)
+    eager = run(cfg, False, 4, reorder)
+    replay = run(cfg, True, 4, reorder)
     assert not eager._graphs and replay._graphs  # the replayed run did capture (steps 2-4)
+    if reorder:  # and its arrays were sorted under the graphs
+        assert all(getattr(sol, "reordered", False) for sol in replay.solvers.values())
     x0, v0 = eager.particle_state()
     x1, v1 = replay.particle_state()
     assert np.array_equal(x0, x1) and np.array_equal(v0, v1)
