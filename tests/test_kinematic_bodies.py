@@ -166,3 +166,29 @@ def test_stir_in_bowl_run_exports_the_spoon(tmp_path):
     assert np.allclose(m_usd[3, :3], [0.0, 0.045, 0.085], atol=1e-5)
     assert np.allclose(m_usd[0, :3], [0, 1, 0], atol=1e-5)
     assert (run / "recording.rrd").stat().st_size > 0
+
+
+def test_batched_poses_match_single_queries_and_velocities_are_their_rate():
+    """KinematicBody.poses/velocities (a step's substeps at once, BodyColliders.schedule_step)
+    give the single-time queries' values exactly, and inside a segment v and w are the rates of
+    change of p and R (central differences, h = 1e-6 s: agreement to 1e-6)."""
+    from raf.assets.gaussians import euler_xyz_deg_to_matrix
+
+    rot = np.stack([euler_xyz_deg_to_matrix(a) for a in ([0, 0, 0], [30, 10, 90], [0, 45, -20])])
+    body = KinematicBody("b", trimesh.creation.box(), np.array([0.1, 0.4, 0.9]),
+                         np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.0], [0.3, -0.1, 0.2]]), rot)
+    ts = np.linspace(-0.1, 1.2, 131)  # before, inside and after the keyframes
+    r, p = body.poses(ts)
+    v, w = body.velocities(ts)
+    for i, t in enumerate(ts):
+        assert np.array_equal(r[i], body.pose(t)[0]) and np.array_equal(p[i], body.pose(t)[1])
+        assert np.array_equal(v[i], body.velocity(t)[0]) and np.array_equal(w[i], body.velocity(t)[1])
+    h = 1e-6
+    for t in (0.2, 0.55, 0.8):
+        (r0,), (p0,) = (a[:1] for a in body.poses([t - h]))
+        (r1,), (p1,) = (a[:1] for a in body.poses([t + h]))
+        vt, wt = body.velocity(t)
+        assert np.allclose((p1 - p0) / (2 * h), vt, atol=1e-6)
+        dr = (r1 - r0) / (2 * h) @ body.pose(t)[0].T  # = [w]x, the skew matrix of w
+        assert np.allclose([dr[2, 1], dr[0, 2], dr[1, 0]], wt, atol=1e-6)
+    assert np.array_equal(v[ts < 0.1], np.zeros(((ts < 0.1).sum(), 3)))  # still before the first keyframe

@@ -23,6 +23,11 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, q
 from raf.bodies.kinematic import KinematicBody
 from raf.errors import ConfigError
 
+# forward-kinematics results kept per robot: the pose and velocity times of a step's substeps (2 per
+# substep), so that the links after the first find them; beyond 4096 substeps a step the links
+# recompute them (slower, same result). About 1.3 kB an entry for the Panda
+FK_CACHE = 8192
+
 COLLIDE_FLAG = 2  # Newton's ShapeFlags.COLLIDE_SHAPES
 
 
@@ -137,7 +142,8 @@ class KinematicArm:
         self._cache: dict = {}
 
     def _fk(self, t: float):
-        # every link asks for the pose at t_next and the velocity at t each substep: keep both
+        # every link asks for the pose at t_next and the velocity at t, of every substep of a step
+        # when its frames are scheduled (BodyColliders.schedule_step): keep a step's worth
         if t in self._cache:
             return self._cache[t]
         k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 1))
@@ -150,7 +156,7 @@ class KinematicArm:
         self.model.joint_q.assign(q.astype(np.float32))
         self.model.joint_qd.assign(qd.astype(np.float32))
         self.newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state)
-        if len(self._cache) > 4:
+        if len(self._cache) > FK_CACHE:
             self._cache.clear()
         self._cache[t] = (self.state.body_q.numpy().astype(np.float64), self.state.body_qd.numpy().astype(np.float64))
         return self._cache[t]
@@ -182,6 +188,14 @@ class RobotLink(KinematicBody):
 
     def velocity(self, t: float):
         return self.arm.link_velocity(self.index, t)
+
+    def poses(self, t):
+        rp = [self.pose(ti) for ti in np.atleast_1d(np.asarray(t, np.float64))]
+        return np.stack([r for r, _ in rp]), np.stack([p for _, p in rp])
+
+    def velocities(self, t):
+        vw = [self.velocity(ti) for ti in np.atleast_1d(np.asarray(t, np.float64))]
+        return np.stack([v for v, _ in vw]), np.stack([w for _, w in vw])
 
 
 def tool_keyframes(arm: KinematicArm, tool_link: str, targets, q_start) -> list[tuple[float, list[float]]]:

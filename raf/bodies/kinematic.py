@@ -28,29 +28,57 @@ class KinematicBody:
     positions: np.ndarray  # (K,3)
     rotations: np.ndarray  # (K,3,3)
 
-    def _segment(self, t: float):
-        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 1))
-        if k >= len(self.times) - 1 or t < self.times[0]:
-            return k, None
-        return k, (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+    def __post_init__(self):
+        # each segment's rotation R_{k+1} R_k^T as a rotation vector, once (not per query)
+        self._rel = np.array([Rotation.from_matrix(self.rotations[k + 1] @ self.rotations[k].T).as_rotvec()
+                              for k in range(len(self.times) - 1)]).reshape(-1, 3)
+
+    def _segments(self, t: np.ndarray):
+        """Per time: the segment k it lies on, whether the body moves there, and the fraction s."""
+        n = len(self.times)
+        k = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, n - 1)
+        moving = (k < n - 1) & (t >= self.times[0])
+        kk = np.minimum(k, max(n - 2, 0))
+        s = np.zeros(len(t))
+        if n > 1:
+            s = (t - self.times[kk]) / (self.times[kk + 1] - self.times[kk])
+        return k, kk, moving, s
+
+    def poses(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """(R (N,3,3), p (N,3)) of the body frame at the times t (N,)."""
+        t = np.atleast_1d(np.asarray(t, np.float64))
+        k, kk, moving, s = self._segments(t)
+        r = self.rotations[k].copy()
+        p = self.positions[k].copy()
+        if moving.any():
+            m, km, sm = moving, kk[moving], s[moving]
+            r[m] = Rotation.from_rotvec(sm[:, None] * self._rel[km]).as_matrix() @ self.rotations[km]
+            p[m] = (1 - sm)[:, None] * self.positions[km] + sm[:, None] * self.positions[km + 1]
+        return r, p
+
+    def velocities(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """(v of the frame origin, w), each (N,3), on the segments that hold the times t (the one
+        starting at t at a keyframe)."""
+        t = np.atleast_1d(np.asarray(t, np.float64))
+        k, kk, moving, s = self._segments(t)
+        v = np.zeros((len(t), 3))
+        w = np.zeros((len(t), 3))
+        if moving.any():
+            km = kk[moving]
+            dt = (self.times[km + 1] - self.times[km])[:, None]
+            v[moving] = (self.positions[km + 1] - self.positions[km]) / dt
+            w[moving] = self._rel[km] / dt
+        return v, w
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(R, p) of the body frame at time t."""
-        k, s = self._segment(t)
-        if s is None:
-            return self.rotations[k], self.positions[k]
-        rel = Rotation.from_matrix(self.rotations[k + 1] @ self.rotations[k].T).as_rotvec()
-        r = Rotation.from_rotvec(s * rel).as_matrix() @ self.rotations[k]
-        return r, (1 - s) * self.positions[k] + s * self.positions[k + 1]
+        r, p = self.poses([t])
+        return r[0], p[0]
 
     def velocity(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(v of the frame origin, w) on the segment that holds t (the one starting at t at a keyframe)."""
-        k, s = self._segment(t)
-        if s is None:
-            return np.zeros(3), np.zeros(3)
-        dt = self.times[k + 1] - self.times[k]
-        rel = Rotation.from_matrix(self.rotations[k + 1] @ self.rotations[k].T).as_rotvec()
-        return (self.positions[k + 1] - self.positions[k]) / dt, rel / dt
+        v, w = self.velocities([t])
+        return v[0], w[0]
 
 
 def body_mesh(key: str, cfg) -> trimesh.Trimesh:

@@ -157,13 +157,11 @@ class BodyColliders:
         ``capacity``: the most substeps a step may take (the tables are allocated once, since a
         captured graph holds their addresses)."""
         f32 = lambda a: np.asarray(a, np.float32)
-        rs, ps, vs, ws = [], [], [], []
-        for k in range(n_sub):
-            t0 = t + k * dt  # the step loop's own expression: the same times, to the bit
-            for b in self.bodies:
-                r, p = b.pose(t0 + dt)
-                v, w = b.velocity(t0)
-                rs.append(r), ps.append(p), vs.append(v), ws.append(w)
+        t0 = np.array([t + k * dt for k in range(n_sub)])  # the step loop's own expression, to the bit
+        frames = [b.poses(t0 + dt) + b.velocities(t0) for b in self.bodies]  # all substeps at once
+        # row-major (substep, body)
+        rs, ps, vs, ws = (np.stack([f[i] for f in frames], axis=1).reshape((n_sub * self.n,) + frames[0][i].shape[1:])
+                          for i in range(4))
         dev = self.device
         if getattr(self, "_schedule", None) is None:
             size = max(int(capacity), n_sub) * self.n
