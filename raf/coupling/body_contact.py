@@ -136,6 +136,8 @@ class BodyColliders:
         self.moment = wp.zeros(self.n, dtype=wp.vec3, device=dev)
         self.impulse_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
         self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
+        self._schedule = None  # a step's frames (schedule_step), allocated on first use
+        self._substep = None  # which of them next_frame() sets
         if all(hasattr(b, "pose") for b in self.bodies):
             self.set_time(0.0, 0.0)
 
@@ -163,7 +165,7 @@ class BodyColliders:
         rs, ps, vs, ws = (np.stack([f[i] for f in frames], axis=1).reshape((n_sub * self.n,) + frames[0][i].shape[1:])
                           for i in range(4))
         dev = self.device
-        if getattr(self, "_schedule", None) is None:
+        if self._schedule is None:
             size = max(int(capacity), n_sub) * self.n
             self._schedule = (wp.zeros(size, dtype=wp.mat33, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev),
                               wp.zeros(size, dtype=wp.vec3, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev))

@@ -523,7 +523,7 @@ class World:
                 raise SimulationBlowUp(limiting, self.step_index, self.time,
                                        f"CFL needs {n_sub} substeps (max {acc.max_substeps_per_step})")
             dt = self.frame_dt / n_sub
-            sph, bodies, rigid = self.solvers.get("sph"), self.bodies, self.rigid
+            bodies, rigid = self.bodies, self.rigid
             scheduled = bodies is not None and rigid is None  # kinematic bodies only: frames known ahead
             if scheduled:
                 bodies.schedule_step(self.time, dt, n_sub, acc.max_substeps_per_step)

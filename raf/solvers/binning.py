@@ -83,6 +83,17 @@ def gather(src: wp.array(dtype=Any), order: wp.array(dtype=int), dst: wp.array(d
     dst[t] = src[order[t]]
 
 
+def permute_in_place(arrays, order: wp.array, n: int, scratch: dict, device) -> None:
+    """a[:n] = a[order[:n]] for each array, in place (graphs and couplings hold these arrays),
+    through one reused temporary per element type in ``scratch``."""
+    for a in arrays:
+        if a.dtype not in scratch:
+            scratch[a.dtype] = wp.empty_like(a)
+        tmp = scratch[a.dtype]
+        wp.launch(gather, dim=n, inputs=[a, order, tmp], device=device)
+        wp.copy(a, tmp, count=n)
+
+
 @wp.kernel
 def invert(order: wp.array(dtype=int), inverse: wp.array(dtype=int)):
     t = wp.tid()

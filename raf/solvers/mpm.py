@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from raf.solvers.binning import BlockBins, gather, invert
+from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
@@ -663,12 +663,7 @@ class MPMSolver:
         arrays = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model,
                   self.yield_stress, self.ids] + ([self.F_total] if self.plastic else []) \
             + ([self.visc] if self.viscous else [])
-        for a in arrays:
-            if a.dtype not in self._scratch:  # one temporary per element type, reused
-                self._scratch[a.dtype] = wp.empty_like(a)
-            tmp = self._scratch[a.dtype]
-            wp.launch(gather, dim=self.n, inputs=[a, s.order, tmp], device=dev)
-            wp.copy(a, tmp)  # in place: the couplings hold these arrays
+        permute_in_place(arrays, s.order, self.n, self._scratch, dev)
         wp.launch(invert, dim=self.n, inputs=[self.ids, self.slot], device=dev)
         self.reordered = True
 

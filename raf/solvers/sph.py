@@ -37,7 +37,7 @@ import math
 import numpy as np
 import warp as wp
 
-from raf.solvers.binning import gather
+from raf.solvers.binning import permute_in_place
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
@@ -627,12 +627,7 @@ class SPHSolver:
         self.grid.build(self.x[:n], self.h)
         wp.launch(_grid_order, dim=n, inputs=[self.grid.id, self._order], device=dev)
         arrays = [self.x, self.v, self.ids] + ([self.kappa_div, self.kappa_den] if self.variant == "dfsph" else [])
-        for a in arrays:
-            if a.dtype not in self._scratch:  # one temporary per element type, reused
-                self._scratch[a.dtype] = wp.empty_like(a)
-            tmp = self._scratch[a.dtype]
-            wp.launch(gather, dim=n, inputs=[a, self._order, tmp], device=dev)
-            wp.copy(a, tmp, count=n)  # in place: graphs and couplings hold these arrays
+        permute_in_place(arrays, self._order, n, self._scratch, dev)
         self.reordered = True
 
     def ledger_numpy(self) -> dict:
