@@ -47,14 +47,13 @@ def read_tables(path: Path) -> list[dict]:
         if set("".join(cells)) <= set("-: "):  # the separator row
             continue
         row = dict(zip(header, cells))
-        solver = next((THROUGHPUT[k] for k in row if k in THROUGHPUT), None)
-        if solver is None or "device" not in row or not re.fullmatch(r"\d+", row.get("particles", "")):
+        key = next((k for k in row if k in THROUGHPUT), None)
+        if key is None or "device" not in row or not re.fullmatch(r"\d+", row.get("particles", "")):
             continue
-        key = next(k for k in row if k in THROUGHPUT)
         variant = row.get("code") or " ".join(v for v in (row.get("transfer"), row.get("order")) if v)
         if "DFSPH" in variant:  # a step 10x longer than WCSPH's: not comparable per step (its tables say so)
             continue
-        rows.append({"solver": solver, "source": f"{path.name}: {heading}", "device": row["device"],
+        rows.append({"solver": THROUGHPUT[key], "source": f"{path.name}: {heading}", "device": row["device"],
                      "variant": variant, "particles": int(row["particles"]), "throughput": float(row[key])})
     return rows
 
