@@ -32,7 +32,7 @@ import warp as wp
 
 from raf.abstraction.particles import Material
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.mpm import ALIGNED, GPU_TRANSFER, PLANES, RUN, TRANSFERS, Collider, MPMSolver
+from raf.solvers.mpm import ALIGNED, GPU_TRANSFER, PLANES, RUN, TRANSFERS, VECTOR_ATOMICS, Collider, MPMSolver
 
 # Least DRAM traffic of one substep (float32/int32), counted from the kernels' loads and stores:
 #   P2G reads x, v, C, F, mass, vol, mu, lam, model         12+12+36+36+4*5 = 116
@@ -48,7 +48,8 @@ DRAM_BYTES_SOURCES = 128
 
 
 def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None, shuffle: bool = False,
-          run: int | None = None, planes: int | None = None, aligned: bool | None = None):
+          run: int | None = None, planes: int | None = None, aligned: bool | None = None,
+          vector_atomics: bool | None = None):
     """``shuffle``: particles in random memory order (as Poisson-disk sampling leaves them)
     rather than lattice order."""
     cells = max(2, int(round((n_target / ppc) ** (1 / 3))))
@@ -73,7 +74,8 @@ def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None,
     contact = SimpleNamespace(restitution=0.0, friction=0.5, softness_dx=0.25)
     s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), lo, hi, dx,
                   [0, 0, -9.81], contact, col, device, transfer=transfer, run=run or RUN,
-                  planes=planes or PLANES, aligned=ALIGNED if aligned is None else aligned)
+                  planes=planes or PLANES, aligned=ALIGNED if aligned is None else aligned,
+                  vector_atomics=VECTOR_ATOMICS if vector_atomics is None else vector_atomics)
     return s
 
 
@@ -91,10 +93,11 @@ def phases(s: MPMSolver, dt: float, device: str, seconds: float) -> dict:
 
 
 def bench(n_target: int, device: str, seconds: float, transfer: str | None, order: str, with_phases: bool,
-          run: int | None = None, planes: int | None = None, aligned: bool | None = None):
+          run: int | None = None, planes: int | None = None, aligned: bool | None = None,
+          vector_atomics: bool | None = None):
     before = device_memory_used(device)
     s = setup(n_target, device, transfer=transfer, shuffle=order != "lattice", run=run, planes=planes,
-              aligned=aligned)
+              aligned=aligned, vector_atomics=vector_atomics)
     mem = device_memory_used(device) - before if before is not None else None
     if order == "sorted":
         s.reorder()  # as the World does on CUDA once a step
@@ -121,6 +124,9 @@ def main():
                     help="threads per chunk of the runs P2G (1: all three node planes; 3: one each)")
     ap.add_argument("--aligned", type=int, nargs="+", default=[None], choices=[0, 1],
                     help="runs P2G chunks moved to cell borders (1) or not (0)")
+    ap.add_argument("--vector-atomics", type=int, nargs="+", default=[None], choices=[0, 1],
+                    help="P2G node adds as one red.global.add.v4.f32 (1; sm_90 cards only, else the "
+                         "fallback runs) or four float atomics (0)")
     ap.add_argument("--phases", action="store_true", help="also time binning, P2G, grid update and G2P apart")
     args = ap.parse_args()
     wp.config.quiet = True
@@ -131,17 +137,22 @@ def main():
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     runs_opts = lambda t, opt: opt if t in ("runs", "default") else [None]
-    configs = [(t, o, r, p, a) for t in args.transfer for o in args.order for r in runs_opts(t, args.run)
-               for p in runs_opts(t, args.planes) for a in runs_opts(t, args.aligned)]
+    configs = [(t, o, r, p, a, v) for t in args.transfer for o in args.order for r in runs_opts(t, args.run)
+               for p in runs_opts(t, args.planes) for a in runs_opts(t, args.aligned) for v in args.vector_atomics]
+    dev = wp.get_device(args.device)
+    has_red_v4 = dev.is_cuda and dev.arch >= 90  # where the vector reduction exists (else the fallback runs)
     for n in args.counts:
-        for transfer, order, run, planes, aligned in configs:
+        for transfer, order, run, planes, aligned, va in configs:
             chosen = None if transfer == "default" else transfer
+            va = None if va is None else bool(va)
             r = bench(n, args.device, args.seconds, chosen, order, args.phases, run, planes,
-                      None if aligned is None else bool(aligned))
-            label = chosen or (GPU_TRANSFER if wp.get_device(args.device).is_cuda else "atomic")
+                      None if aligned is None else bool(aligned), va)
+            label = chosen or (GPU_TRANSFER if dev.is_cuda else "atomic")
             if label == "runs":
                 al = ALIGNED if aligned is None else bool(aligned)
                 label += f" ({run or RUN}{', 3 planes' if (planes or PLANES) == 3 else ''}{', aligned' if al else ''})"
+            if label.split()[0] in ("atomic", "runs") and has_red_v4 and (VECTOR_ATOMICS if va is None else va):
+                label += " v4"
             mem = f"{r['mem'] / r['n']:.0f}" if r["mem"] else "n/a"
             print(f"| {name} | {label} | {order} | {r['n']} | {'x'.join(map(str, r['shape']))} | {r['ms']:.3f} | "
                   f"{r['thr']:.3g} | {mem} | {r['dram'] / 1e6:.1f} | "

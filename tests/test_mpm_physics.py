@@ -182,6 +182,43 @@ def test_binned_p2g_matches_atomic_p2g(transfer, sort, planes, aligned):
     assert np.abs(f1 - f0).max() < 1e-4
 
 
+def _cuda_available() -> bool:
+    import warp as wp
+
+    return wp.is_cuda_available()
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=pytest.mark.skipif(
+    not _cuda_available(), reason="no CUDA device: the red.global.add.v4.f32 path runs only on sm_90 cards"))])
+@pytest.mark.parametrize("transfer", ["atomic", "runs"])
+def test_vector_atomic_p2g_matches_scalar_atomics(device, transfer):
+    """P2G's node adds as one 16-byte vector reduction (sm_90) must give the grid of four float
+    atomics. Where the card lacks the instruction (the CPU here) the snippet falls back to Warp's
+    atomic_add, so the grids are bit for bit equal; on an H100 the order of the float adds differs,
+    so they agree to float32 rounding (measured 1.1e-6 of the largest node value at 262k
+    particles, results/performance/README.md): the bound is 1e-5."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from bench_mpm import setup
+
+    grids = []
+    for va in (False, True):
+        s = setup(3000, device, transfer=transfer, shuffle=True, vector_atomics=va)
+        x = s.x.numpy().astype(np.float64)
+        s.v.assign((np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]).astype(np.float32))
+        s.reorder()
+        s.transfer_to_grid(2e-4)
+        grids.append(s.grid.numpy().astype(np.float64))
+    scalar, vector = grids
+    assert np.abs(scalar[..., 3]).max() > 0  # the block scattered its mass
+    if device == "cpu":
+        assert np.array_equal(scalar, vector)
+    else:
+        assert np.abs(vector - scalar).max() <= 1e-5 * np.abs(scalar).max()
+
+
 def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
     """MPMSolver.reorder() (on CUDA once a step) sorts the particle arrays spatially in memory.
     Nothing outside the solver may see it: after three steps of the falling donut, the particle

@@ -44,11 +44,32 @@ RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200
 # fastest measured: 0.86 ms a substep at 1M particles on an H200 against 1.38 ms for the plain atomic
 # P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
 GPU_TRANSFER = "runs"
-PLANES = 1  # threads per chunk of the runs P2G: 1 (one thread, all three node planes) or 3 (one each)
+PLANES = 3  # threads per chunk of the runs P2G: 1 (one thread, all three node planes) or 3 (one each)
 ALIGNED = False  # runs P2G chunks moved to cell borders (no cell split between two threads)
+# P2G adds a node's (m v, m) with one 16-byte vector reduction (red.global.add.v4.f32) where the
+# card has it (sm_90: H100, H200) instead of four float atomics; elsewhere it is Warp's atomic_add
+VECTOR_ATOMICS = True
 
 
 _Plane = wp.types.matrix(shape=(9, 4), dtype=wp.float32)  # (m v, m) of one 3x3 plane of a stencil's nodes
+
+
+# sm_90's vector reduction adds all four floats of a node in one L2 transaction; the address is
+# converted to the global window first, as the instruction's .global form requires. Anywhere else
+# (the CPU, older cards) the snippet falls back to Warp's component-wise atomic_add.
+_RED_V4 = """
+#if defined(__CUDA_ARCH__) && (__CUDA_ARCH__ >= 900)
+    wp::vec4* ptr = wp::address(grid, i, j, k);
+    asm volatile("{ .reg .u64 g; cvta.to.global.u64 g, %0; red.global.add.v4.f32 [g], {%1, %2, %3, %4}; }"
+                 :: "l"(ptr), "f"(value[0]), "f"(value[1]), "f"(value[2]), "f"(value[3]) : "memory");
+#else
+    wp::atomic_add(grid, i, j, k, value);
+#endif
+"""
+
+
+@wp.func_native(_RED_V4)
+def _add_node_v4(grid: wp.array3d(dtype=wp.vec4), i: int, j: int, k: int, value: wp.vec4): ...
 
 
 @wp.func
@@ -120,7 +141,7 @@ def _cell_end(src_x: wp.array(dtype=wp.vec3), p: int, lim: int, cell: wp.vec3i, 
     return q
 
 
-def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
+def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
     has_fc = "fixed_corotated" in models
     has_nh = "neo_hookean" in models
     has_vm = "von_mises" in models
@@ -147,6 +168,13 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                 t = 2.0 * mu * e + lam * tr * wp.vec3(1.0)
                 tau = u * wp.diag(t) * wp.transpose(u)
         return tau
+
+    @wp.func
+    def add_node(grid: wp.array3d(dtype=wp.vec4), i: int, j: int, k: int, value: wp.vec4):
+        if wp.static(vector_atomics):
+            _add_node_v4(grid, i, j, k, value)
+        else:
+            wp.atomic_add(grid, i, j, k, value)
 
     @wp.func
     def source(p: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
@@ -183,7 +211,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
             for j in range(3):
                 for k in range(3):
                     term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
-                    wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, term)
+                    add_node(grid, base[0] + i, base[1] + j, base[2] + k, term)
 
     @wp.kernel(module="unique")
     def p2g_tiled(
@@ -327,7 +355,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
                                     mv, aff, smv[3], _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                     for j in range(3):
                         for k in range(3):
-                            wp.atomic_add(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
+                            add_node(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
             p = q
 
     @wp.kernel(module="unique")
@@ -462,10 +490,10 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False):
 _KERNELS: dict = {}
 
 
-def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False):
-    key = (models, collider, viscous)
+def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
+    key = (models, collider, viscous, vector_atomics)
     if key not in _KERNELS:
-        _KERNELS[key] = _make_kernels(models, collider, viscous)
+        _KERNELS[key] = _make_kernels(models, collider, viscous, vector_atomics)
     return _KERNELS[key]
 
 
@@ -485,7 +513,8 @@ class MPMSolver:
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
-                 run: int = RUN, planes: int = PLANES, aligned: bool = ALIGNED):
+                 run: int = RUN, planes: int = PLANES, aligned: bool = ALIGNED,
+                 vector_atomics: bool = VECTOR_ATOMICS):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
         ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
         on the CPU, which runs a tile's block on one lane."""
@@ -537,7 +566,8 @@ class MPMSolver:
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
         (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.p2g_runs, self.grid_update,
-         self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous)
+         self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous, bool(vector_atomics))
+        self.vector_atomics = bool(vector_atomics)
         if transfer is None:
             transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
         if transfer not in TRANSFERS:
