@@ -32,7 +32,8 @@ from raf.solvers.sph import SPHSolver, fluid_block, lattice
 DRAM_BYTES_PARTICLE = 28 + 16 + 40 + 48
 
 
-def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph", order: str = "lattice"):
+def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph", order: str = "lattice",
+              lists: bool = True):
     s = 0.01
     side = max(4, int(round(n_target ** (1 / 3))))
     lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
@@ -44,7 +45,7 @@ def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"
     xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
     before = device_memory_used(device)
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
-                    [0, 0, -9.81], device, plane_z=0.0, variant=variant)
+                    [0, 0, -9.81], device, plane_z=0.0, variant=variant, neighbour_lists=lists)
     if order == "sorted":
         sph.reorder()  # as the World does on CUDA once a step
     mem = None if before is None else (device_memory_used(device) - before) / sph.n
@@ -105,6 +106,9 @@ def main():
     ap.add_argument("--order", nargs="+", default=["sorted"], choices=["lattice", "shuffled", "sorted"],
                     help="memory order of RAF's particles: the lattice's, random, or sorted by hash cell "
                          "(SPHSolver.reorder, what the World does on CUDA once a step)")
+    ap.add_argument("--lists", type=int, nargs="+", default=[1], choices=[0, 1],
+                    help="WCSPH: the force pass reads the density pass's neighbour lists (1) or queries the "
+                         "hash grid again (0)")
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -112,8 +116,10 @@ def main():
     print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s | memory B / particle | "
           "of peak bandwidth (WCSPH) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    codes = [(f"RAF {v.upper()} ({o})", lambda n, d, t, v=v, o=o: bench_raf(n, d, t, v, o))
-             for v in ("wcsph", "dfsph") if v in args.codes for o in args.order]
+    codes = [(f"RAF {v.upper()} ({o}{'' if li or v != 'wcsph' else ', no lists'})",
+              lambda n, d, t, v=v, o=o, li=li: bench_raf(n, d, t, v, o, bool(li)))
+             for v in ("wcsph", "dfsph") if v in args.codes for o in args.order
+             for li in (args.lists if v == "wcsph" else [1])]
     if "warp" in args.codes:
         codes.append(("warp example_sph", bench_warp_example))
     for n in args.counts:

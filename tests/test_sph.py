@@ -25,13 +25,13 @@ def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
     return trimesh.boolean.difference([outer, cavity], engine="manifold")
 
 
-def fluid_in_tank(inner, column, s, mu, c, wall=0.03, **kw):
+def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     tank = open_box(inner, (0.0, 0.0), wall)
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(StaticWorld(tank, "cpu"), lo, hi, s, 2 * s)
     x = fluid_block([0, 0, 0], column, s, lo)
-    return SPHSolver(x, np.zeros_like(x), s, 1000.0, mu, 0.0, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
+    return SPHSolver(x, np.zeros_like(x), s, 1000.0, mu, tension, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
 
 
 @pytest.mark.slow
@@ -148,3 +148,29 @@ def test_reordered_fluid_gives_the_same_outputs(compose_cfg, variant):
     assert (ids1[n1:] == np.arange(n1, len(ids1))).all()  # what the nozzle has not emitted kept its slots
     assert np.abs(x1 - x0)[a0].max() < 1e-4
     assert np.abs(v1 - v0)[a0].max() < 1e-2
+
+
+@pytest.mark.parametrize("fluid_list", [None, 4])
+def test_neighbour_lists_give_the_grid_query_sums(monkeypatch, fluid_list):
+    """WCSPH's force pass reads the neighbours the density pass listed instead of querying the
+    hash grid again. Both visit the same neighbours in the same order, so a collapsing viscous,
+    cohesive column in a tank (fluid and boundary neighbours, the dam-break's splash) must give
+    bit for bit the states of a run without lists, over 60 substeps. ``fluid_list`` = 4 makes the
+    lists too short for every particle of the bulk: those particles must fall back to the grid
+    query (and still agree bit for bit), not drop neighbours."""
+    import raf.solvers.sph as sph_module
+
+    if fluid_list is not None:
+        monkeypatch.setattr(sph_module, "FLUID_LIST", fluid_list)
+    s = 0.02
+    runs = []
+    for lists in (False, True):
+        sph = fluid_in_tank([0.4, 0.2, 0.3], [0.16, 0.2, 0.2], s, 0.01, 25.0, tension=0.05, neighbour_lists=lists)
+        dt = sph.stable_dt(0.4, 2.0)
+        for _ in range(60):
+            sph.substep(dt)
+        runs.append((sph.x.numpy(), sph.v.numpy(), sph.nbr_count.numpy()))
+    (x0, v0, _), (x1, v1, counts) = runs
+    assert counts.max() > (fluid_list or 0)  # the lists were built (and, with 4, overflowed)
+    assert np.abs(v0).max() > 0.1  # the column is collapsing, not at rest
+    assert np.array_equal(x0, x1) and np.array_equal(v0, v1)

@@ -75,24 +75,79 @@ def cubic_grad(x: wp.vec3, r: float, h: float) -> wp.vec3:
     return g
 
 
+# WCSPH keeps each particle's neighbours within h (found by the density pass's hash-grid query)
+# for the force pass, which then reads about 33 neighbours instead of the ~216 candidates of 27
+# cells. A particle with more than a list holds (a compressed corner) is flagged by its count and
+# queries the hash grid again, so no neighbour is ever dropped. Sizes: 33 fluid neighbours in the
+# bulk at h = 2 s, up to ~25 boundary particles next to a flat wall.
+FLUID_LIST = 48
+BOUNDARY_LIST = 32
+
+
 def _make_kernels(viscous: bool, cohesive: bool):
+    @wp.func
+    def fluid_term(xij: wp.vec3, r: float, vi: wp.vec3, vj: wp.vec3, ri: float, rj: float, pi_: float, pj: float,
+                   m: float, h: float, mu: float, tension: float) -> wp.vec3:
+        """What fluid neighbour j (at x_i - x_ij, within h, j != i) adds to a_i."""
+        gw = cubic_grad(xij, r, h)
+        a = -m * (pi_ + pj / (rj * rj)) * gw
+        if wp.static(viscous):
+            a += (10.0 * mu * m / (ri * rj)) * wp.dot(vi - vj, xij) / (r * r + 0.01 * h * h) * gw
+        if wp.static(cohesive):
+            a -= tension * xij * cubic_w(r, h)  # F_i/m_i = -(gamma/m_i) sum m_j x_ij W_ij, equal masses
+        return a
+
+    @wp.func
+    def boundary_term(xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), pi_: float,
+                      m: float, h: float, dt: float, bbody: wp.array(dtype=int), body_pos: wp.array(dtype=wp.vec3),
+                      body_impulse: wp.array(dtype=wp.vec3), body_moment: wp.array(dtype=wp.vec3)) -> wp.vec3:
+        """Boundary particle b's pressure force on particle i (0 beyond h); a moving body's boundary
+        particle also adds the reaction impulse and moment to its body."""
+        xib = xi - xb[b]
+        r2 = wp.length_sq(xib)
+        f = wp.vec3(0.0)
+        if r2 < h * h:
+            f = -psi[b] * pi_ * cubic_grad(xib, wp.sqrt(r2), h)
+            if bbody[b] >= 0:  # its impulse on the fluid, and the moment
+                wp.atomic_add(body_impulse, bbody[b], m * dt * f)
+                wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
+        return f
+
     @wp.kernel(module="unique")
     def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
                 psi: wp.array(dtype=float), m: float, h: float, rho0: float, stiff: float,
-                rho: wp.array(dtype=float), p: wp.array(dtype=float)):
+                rho: wp.array(dtype=float), p: wp.array(dtype=float), listed: int,
+                nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+                bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
+        """Density and Tait pressure; with ``listed``, also each particle's neighbours within h
+        (fluid without itself, boundary) in nbr[:, i], bnbr[:, i], in the hash grid's order, and
+        their counts (past the lists' size: the count only, and the force pass queries again)."""
         # threads in the hash grid's cell order: a warp's particles are neighbours and share
-        # their neighbours' cache lines (the arrays themselves stay in particle order)
+        # their neighbours' cache lines
         i = wp.hash_grid_point_id(fgrid, wp.tid())
         xi = x[i]
         d = float(0.0)
+        c = int(0)
         for j in wp.hash_grid_query(fgrid, xi, h):
             r2 = wp.length_sq(xi - x[j])
             if r2 < h * h:  # W = 0 beyond h: most candidates of the 27 cells need no sqrt
                 d += m * cubic_w(wp.sqrt(r2), h)
+                if listed != 0 and j != i:
+                    if c < nbr.shape[0]:
+                        nbr[c, i] = j
+                    c += 1
+        cb = int(0)
         for b in wp.hash_grid_query(bgrid, xi, h):
             r2 = wp.length_sq(xi - xb[b])
             if r2 < h * h:
                 d += psi[b] * cubic_w(wp.sqrt(r2), h)
+                if listed != 0:
+                    if cb < bnbr.shape[0]:
+                        bnbr[cb, i] = b
+                    cb += 1
+        if listed != 0:
+            nbr_count[i] = c
+            bnbr_count[i] = cb
         rho[i] = d
         r = d / rho0
         p[i] = wp.max(0.0, stiff * (r * r * r * r * r * r * r - 1.0))
@@ -104,40 +159,49 @@ def _make_kernels(viscous: bool, cohesive: bool):
                mu: float, tension: float, gravity: wp.vec3, dt: float,
                a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
                body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
-               body_moment: wp.array(dtype=wp.vec3)):
-        # threads in the hash grid's cell order: a warp's particles are neighbours and share
-        # their neighbours' cache lines (the arrays themselves stay in particle order)
-        i = wp.hash_grid_point_id(fgrid, wp.tid())
+               body_moment: wp.array(dtype=wp.vec3), listed: int,
+               nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+               bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
+        """a_i: gravity, pressure, viscosity and cohesion, from the density pass's neighbour lists
+        (``listed``, where they hold every neighbour) or the hash grids. Both visit the neighbours
+        in the same order, so they give the same float sums."""
+        i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in density
         xi = x[i]
         vi = v[i]
         ri = rho[i]
         pi_ = p[i] / (ri * ri)
         a = gravity
-        for j in wp.hash_grid_query(fgrid, xi, h):
-            if j != i:
+        c = int(-1)
+        if listed != 0:
+            c = nbr_count[i]
+        if c >= 0 and c <= nbr.shape[0]:
+            for k in range(c):
+                j = nbr[k, i]
                 xij = xi - x[j]
-                r2 = wp.length_sq(xij)
-                if r2 < h * h:
-                    r = wp.sqrt(r2)
-                    gw = cubic_grad(xij, r, h)
-                    rj = rho[j]
-                    a -= m * (pi_ + p[j] / (rj * rj)) * gw
-                    if wp.static(viscous):
-                        a += (10.0 * mu * m / (ri * rj)) * wp.dot(vi - v[j], xij) / (r * r + 0.01 * h * h) * gw
-                    if wp.static(cohesive):
-                        a -= tension * xij * cubic_w(r, h)  # F_i/m_i = -(gamma/m_i) sum m_j x_ij W_ij, equal masses
-        ab = wp.vec3(0.0)
-        for b in wp.hash_grid_query(bgrid, xi, h):
-            xib = xi - xb[b]
-            r2 = wp.length_sq(xib)
-            if r2 < h * h:
-                r = wp.sqrt(r2)
-                f = -psi[b] * pi_ * cubic_grad(xib, r, h)
+                a += fluid_term(xij, wp.sqrt(wp.length_sq(xij)), vi, v[j], ri, rho[j], pi_, p[j], m, h, mu, tension)
+        else:
+            for j in wp.hash_grid_query(fgrid, xi, h):
+                if j != i:
+                    xij = xi - x[j]
+                    r2 = wp.length_sq(xij)
+                    if r2 < h * h:
+                        a += fluid_term(xij, wp.sqrt(r2), vi, v[j], ri, rho[j], pi_, p[j], m, h, mu, tension)
+        ab = wp.vec3(0.0)  # from the static boundary (the ledger's)
+        cb = int(-1)
+        if listed != 0:
+            cb = bnbr_count[i]
+        if cb >= 0 and cb <= bnbr.shape[0]:
+            for k in range(cb):
+                b = bnbr[k, i]
+                f = boundary_term(xi, b, xb, psi, pi_, m, h, dt, bbody, body_pos, body_impulse, body_moment)
                 if bbody[b] < 0:
                     ab += f
-                else:  # a moving body's boundary particle: its impulse on the fluid, and the moment
-                    wp.atomic_add(body_impulse, bbody[b], m * dt * f)
-                    wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
+                a += f
+        else:
+            for b in wp.hash_grid_query(bgrid, xi, h):
+                f = boundary_term(xi, b, xb, psi, pi_, m, h, dt, bbody, body_pos, body_impulse, body_moment)
+                if bbody[b] < 0:
+                    ab += f
                 a += f
         a_out[i] = a
         if wp.length_sq(ab) > 0.0:  # one shared address: an unconditional add serialises every thread
@@ -377,12 +441,14 @@ class SPHSolver:
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
                  speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
                  mesh_id: int | None = None, plane_z: float | None = None, contact=None, variant: str = "wcsph",
-                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None, softness: float = 0.0):
+                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None, softness: float = 0.0,
+                 neighbour_lists: bool = True):
         """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
         collider on top of the boundary particles; ``contact`` gives restitution and friction,
         ``softness`` (m) the contact blend's length (0: the full impulse within the band).
         ``emission`` (an EmissionSchedule) says when the last ``emission.total`` particles of ``x``
-        enter; until then they are inactive (not simulated, at rest)."""
+        enter; until then they are inactive (not simulated, at rest). ``neighbour_lists`` (WCSPH):
+        the force pass reads the neighbours the density pass found instead of querying the grid."""
         self.device = device
         self.n = len(x)  # capacity: every particle this solver will ever simulate
         self.emission = emission
@@ -456,6 +522,15 @@ class SPHSolver:
         if key not in _KERNELS:
             _KERNELS[key] = _make_kernels(*key)
         self.k_density, self.k_forces = _KERNELS[key]
+        # WCSPH's neighbour lists (FLUID_LIST, BOUNDARY_LIST) for every particle a nozzle will emit,
+        # so that a captured substep never reallocates them; DFSPH's many passes still query the grid
+        self.listed = variant == "wcsph" and neighbour_lists
+        k_f, k_b = (FLUID_LIST, BOUNDARY_LIST) if self.listed else (1, 1)
+        rows = self.n if self.listed else 1
+        self.nbr = wp.zeros((k_f, rows), dtype=int, device=dev)
+        self.nbr_count = wp.zeros(rows, dtype=int, device=dev)
+        self.bnbr = wp.zeros((k_b, rows), dtype=int, device=dev)
+        self.bnbr_count = wp.zeros(rows, dtype=int, device=dev)
 
     def _set_boundary(self, xb: np.ndarray, body: np.ndarray) -> None:
         dev = self.device
@@ -563,6 +638,10 @@ class SPHSolver:
             wp.launch(_df_accumulate, dim=self.n_active, inputs=[self.kappa, acc], device=dev)
         return self.max_iterations
 
+    def _lists(self) -> list:
+        """The neighbour-list arguments of the density and force kernels (unused unless listed)."""
+        return [int(self.listed), self.nbr, self.nbr_count, self.bnbr, self.bnbr_count]
+
     def _apply(self, dt: float, kappa) -> None:
         wp.launch(_df_apply, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h, self.rho, kappa,
@@ -573,7 +652,8 @@ class SPHSolver:
         self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
         wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
-                                                       self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
+                                                       self.h, self.rho0, self.stiff, self.rho, self.p]
+                  + self._lists(), device=dev)
         wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
                                                   self.rho, self.alpha, self.count], device=dev)
         self.iterations["divergence"] += self._solve(dt, density_solve=False)
@@ -581,7 +661,7 @@ class SPHSolver:
         wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.zero_p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
-                          self.ledger, self.bbody] + self._body_arrays(), device=dev)
+                          self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=dev)
         wp.launch(_kick, dim=self.n_active, inputs=[self.v, self.a, dt], device=dev)
         self.iterations["density"] += self._solve(dt, density_solve=True)
         self.iterations["steps"] += 1
@@ -600,11 +680,12 @@ class SPHSolver:
         self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
         wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
-                                                       self.h, self.rho0, self.stiff, self.rho, self.p], device=dev)
+                                                       self.h, self.rho0, self.stiff, self.rho, self.p]
+                  + self._lists(), device=dev)
         wp.launch(self.k_forces, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
-                          self.ledger, self.bbody] + self._body_arrays(), device=dev)
+                          self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=dev)
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
