@@ -5,11 +5,14 @@ SPH example (warp/examples/core/example_sph.py, shipped in warp-lang) at the sam
     python scripts/bench_sph.py --device cpu --counts 4096 32768
     python scripts/bench_sph.py --device cuda:0 --counts 65536 262144 1048576
     python scripts/bench_sph.py --device cuda:0 --counts 1048576 --codes wcsph --order lattice shuffled sorted
+    python scripts/bench_sph.py --device cuda:0 --counts 1048576 --codes wcsph --lists 0 1
 
 RAF: a resting block of water (spacing s, support h = 2s, ~33 neighbours) on a ground plane with
 dummy boundary particles and the SDF impulse on. Warp example: its kernels and step loop, with its
 smoothing length chosen so that it has the same number of particles (its particles start one
 smoothing length apart, so each has far fewer neighbours: the table reports both counts).
+``--lists 0`` runs RAF's WCSPH force pass on the hash grid instead of the density pass's
+neighbour lists (the default), to show what the lists buy.
 """
 
 from __future__ import annotations
