@@ -1,6 +1,7 @@
 """WCSPH against hydrostatics and the Koshizuka & Oka (1996) dam-break experiment (CPU)."""
 
 from pathlib import Path
+from types import SimpleNamespace as NS
 
 import numpy as np
 import pandas as pd
@@ -174,3 +175,30 @@ def test_neighbour_lists_give_the_grid_query_sums(monkeypatch, fluid_list):
     assert counts.max() > (fluid_list or 0)  # the lists were built (and, with 4, overflowed)
     assert np.abs(v0).max() > 0.1  # the column is collapsing, not at rest
     assert np.array_equal(x0, x1) and np.array_equal(v0, v1)
+
+
+def test_particle_deep_inside_the_static_mesh_is_pushed_out():
+    """The SPH integration searches M_static only within 2 h of a particle, so that a jet in the
+    air costs no BVH walk. A particle that got deeper than that into M_static must still be
+    found and put back on the surface: a 10 cm thick slab, a particle 4 cm inside it (4x the reach
+    at s = 5 mm), one substep; it must end on the slab's top at the fluid's rest distance from a
+    wall (s / 2 above it, the integration's rule), moving outward or not at all. The particle
+    and a second one far above the slab (no surface within reach, nothing to do) are the whole
+    fluid: there are no boundary particles, so only the SDF rule can move the first one up."""
+    import warp as wp
+
+    s = 0.005
+    slab = trimesh.creation.box(extents=[0.4, 0.4, 0.1])
+    slab.apply_translation([0.0, 0.0, -0.05])  # top face at z = 0
+    mesh = wp.Mesh(points=wp.array(np.asarray(slab.vertices, np.float32), dtype=wp.vec3),
+                   indices=wp.array(np.asarray(slab.faces, np.int32).ravel(), dtype=int))
+    x = np.array([[0.01, -0.02, -0.04], [0.0, 0.0, 0.3]])
+    lo, hi = np.array([-0.3, -0.3, -0.2]), np.array([0.3, 0.3, 0.5])
+    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10.0, np.zeros((0, 3)), lo, hi, [0, 0, -G], "cpu",
+                    mesh_id=mesh.id, contact=NS(restitution=0.0, friction=0.0))
+    assert sph.reach < 0.04  # the particle lies beyond the bounded search
+    sph.substep(1e-4)
+    xs, vs = sph.x.numpy(), sph.v.numpy()
+    assert abs(xs[0, 2] - 0.5 * s) < 1e-6 and np.allclose(xs[0, :2], [0.01, -0.02], atol=1e-6)
+    assert vs[0, 2] >= 0.0
+    assert abs(xs[1, 2] - (0.3 - G * 1e-8)) < 1e-6  # the free one only fell for 1e-4 s

@@ -59,12 +59,22 @@ def collider_distance(kind: int, mesh: wp.uint64, plane_z: float, x: wp.vec3, re
     """Against the collider of kind 1 (M_static as a wp.Mesh, searched within ``reach``: farther
     away, in or out, it reports 1e6) or 2 (the ablation's plane z = plane_z). The reach bounds the
     BVH search: a point far from every triangle is rejected near the BVH's root instead of
-    being walked to its closest triangle."""
+    being walked to its closest triangle. A point with no surface within reach may also lie deep
+    inside M_static (a particle that got through the wall layer): one ray cast upwards tells, as
+    the first surface it meets from inside faces the ray (M_static is closed, outward wound), and
+    such a point is searched without bound, so that it is still pushed out. With the search bounded
+    and nothing else, bear_in_garden at high blew up in DFSPH at step 17; unbounded, it got past it
+    (results/performance/README.md)."""
     d = float(1.0e6)
     n = wp.vec3(0.0, 0.0, 1.0)
     cp = x
     if kind == 1:
         d, n, cp = mesh_distance(mesh, x, reach)
+        if d >= 1.0e6:
+            up = wp.vec3(0.0, 0.0, 1.0)
+            ray = wp.mesh_query_ray(mesh, x, up, 1.0e6)
+            if ray.result and wp.dot(ray.normal, up) > 0.0:
+                d, n, cp = mesh_distance(mesh, x, 1.0e6)
     elif kind == 2:
         d = x[2] - plane_z
         cp = wp.vec3(x[0], x[1], plane_z)
