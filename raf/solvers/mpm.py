@@ -567,7 +567,6 @@ class MPMSolver:
         self.escaped = wp.zeros(1, dtype=int, device=dev)
         (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.p2g_runs, self.grid_update,
          self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous, bool(vector_atomics))
-        self.vector_atomics = bool(vector_atomics)
         if transfer is None:
             transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
         if transfer not in TRANSFERS:

@@ -84,6 +84,18 @@ FLUID_LIST = 48
 BOUNDARY_LIST = 32
 
 
+@wp.func
+def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> int:
+    """How many neighbours of particle i its list holds, or -1 where the grid must be queried
+    (no lists, or more neighbours than the list holds)."""
+    c = int(-1)
+    if listed != 0:
+        c = count[i]
+        if c > capacity:
+            c = -1
+    return c
+
+
 def _make_kernels(viscous: bool, cohesive: bool):
     @wp.func
     def fluid_term(xij: wp.vec3, r: float, vi: wp.vec3, vj: wp.vec3, ri: float, rj: float, pi_: float, pj: float,
@@ -171,10 +183,8 @@ def _make_kernels(viscous: bool, cohesive: bool):
         ri = rho[i]
         pi_ = p[i] / (ri * ri)
         a = gravity
-        c = int(-1)
-        if listed != 0:
-            c = nbr_count[i]
-        if c >= 0 and c <= nbr.shape[0]:
+        c = _listed(listed, nbr_count, i, nbr.shape[0])
+        if c >= 0:
             for k in range(c):
                 j = nbr[k, i]
                 xij = xi - x[j]
@@ -187,10 +197,8 @@ def _make_kernels(viscous: bool, cohesive: bool):
                     if r2 < h * h:
                         a += fluid_term(xij, wp.sqrt(r2), vi, v[j], ri, rho[j], pi_, p[j], m, h, mu, tension)
         ab = wp.vec3(0.0)  # from the static boundary (the ledger's)
-        cb = int(-1)
-        if listed != 0:
-            cb = bnbr_count[i]
-        if cb >= 0 and cb <= bnbr.shape[0]:
+        cb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+        if cb >= 0:
             for k in range(cb):
                 b = bnbr[k, i]
                 f = boundary_term(xi, b, xb, psi, pi_, m, h, dt, bbody, body_pos, body_impulse, body_moment)
