@@ -89,19 +89,25 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         _save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
     # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
     run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
-    rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
-    rec.static_mesh(world.static_mesh)
-    for name, g in world.static_renderings().items():  # static captures shown as Gaussians
-        write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
-        rec.static_splats(name, g)
-    for b in bodies:
-        rec.body_mesh(b.name, b.mesh)
+    # opening the outputs (importing Rerun and usd-core, the static layers) counts as their stage
+    static_splats = world.static_renderings()  # static captures shown as Gaussians
+    with timer("logging"):
+        rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
+        rec.static_mesh(world.static_mesh)
+        for name, g in static_splats.items():
+            rec.static_splats(name, g)
+        for b in bodies:
+            rec.body_mesh(b.name, b.mesh)
+    with timer("export"):
+        for name, g in static_splats.items():
+            write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
     usd = None
     if out.usd:
         from raf.io.usd_export import UsdSceneWriter
 
-        usd = UsdSceneWriter(run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians)
-        usd.static_mesh(world.static_mesh)
+        with timer("usd"):
+            usd = UsdSceneWriter(run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians)
+            usd.static_mesh(world.static_mesh)
     frames_dir = run_dir / "frames"
     digits = max(5, len(str(world.n_steps)))
     mpm = world.solvers.get("mpm")
@@ -171,36 +177,37 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         stages = stage_totals()
         t_frame = world.time
 
-        def export():
+        def export():  # this frame's files
             for name, g in displays.items():
                 if out.export_ply:
                     write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
                 if out.export_splat:
                     write_splat(frames_dir / f"{name}_{step:0{digits}d}.splat", g)
-                if usd is not None:
-                    usd.gaussians(name, step, g)
             if out.export_particles and len(x):
                 radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
                 write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x[act], v[act], ps.asset_id[act],
                                     radius[act])
-            for name, (verts, faces) in meshes.items():
-                if out.export_ply:
+            if out.export_ply:
+                for name, (verts, faces) in meshes.items():
                     _save_mesh(trimesh.Trimesh(verts, faces, process=False), frames_dir / f"{name}_{step:0{digits}d}.ply")
-                if usd is not None:
-                    usd.mesh(name, step, verts, faces)
-            if usd is not None:
-                for a in ps.assets:
-                    if a.kind in ("cloth", "mesh"):
-                        continue
-                    elif a.kind == "fluid":
-                        usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
-                    else:
-                        usd.particles(a.name, step, x[a.real], a.spacing)
-                if poses is not None:
-                    from raf.assets.gaussians import matrix_to_quat_wxyz
 
-                    for bi, b in enumerate(bodies):
-                        usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
+        def usd_samples():  # this frame's time samples on the USD stage
+            for name, g in displays.items():
+                usd.gaussians(name, step, g)
+            for name, (verts, faces) in meshes.items():
+                usd.mesh(name, step, verts, faces)
+            for a in ps.assets:
+                if a.kind in ("cloth", "mesh"):
+                    continue
+                elif a.kind == "fluid":
+                    usd.fluid(a.name, step, x[a.slice][act[a.slice]], a.spacing)
+                else:
+                    usd.particles(a.name, step, x[a.real], a.spacing)
+            if poses is not None:
+                from raf.assets.gaussians import matrix_to_quat_wxyz
+
+                for bi, b in enumerate(bodies):
+                    usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
 
         def log():
             rec.set_step(step, t_frame)
@@ -218,8 +225,12 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
             rec.scalars(scalars)
             rec.timing(stages)
 
+        # one worker per sink: the files, the USD stage and the Rerun stream are written side by side
         writer.submit("export", export)
-        writer.submit("logging", log)
+        if usd is not None:
+            writer.submit("usd", usd_samples)
+        if out.rerun:
+            writer.submit("logging", log)
 
     failure = None
     try:
@@ -243,7 +254,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     with timer("logging"):
         rec.close()
     if usd is not None:
-        with timer("export"):
+        with timer("usd"):
             usd.close()
     wall = time.perf_counter() - t_start
     if world.bodies is not None:

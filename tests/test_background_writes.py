@@ -40,3 +40,22 @@ def test_a_failing_write_is_raised_in_the_main_thread_and_nothing_after_it_runs(
     w.close()  # the thread has ended and no error is left
     assert done == [1]
     assert w.busy["export"] >= 0.0
+
+
+def test_each_stage_has_its_own_worker_and_keeps_its_order():
+    # the "usd" task can only finish once the "logging" task submitted after it has run: with one
+    # worker for every stage it would wait out its timeout instead (the sinks would not overlap)
+    import threading
+
+    w = BackgroundWriter()
+    logged = threading.Event()
+    seen = {}
+    order = []
+    w.submit("usd", lambda: seen.setdefault("usd_saw_log", logged.wait(timeout=10.0)))
+    w.submit("logging", logged.set)
+    for i in range(5):
+        w.submit("export", lambda i=i: order.append(i))
+    w.close()
+    assert seen["usd_saw_log"] is True
+    assert order == [0, 1, 2, 3, 4]
+    assert set(w.busy) == {"usd", "logging", "export"}

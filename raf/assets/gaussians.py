@@ -292,10 +292,9 @@ def write_gaussian_ply(path: str | os.PathLike, g: GaussianData) -> None:
         cols.append(g.normals)
     cols += [g.sh_dc, g.sh_rest.transpose(0, 2, 1).reshape(n, 3 * k), g.opacity_logit[:, None],
              g.log_scales, g.quats_wxyz]
-    flat = np.concatenate([np.asarray(c, np.float32).reshape(n, -1) for c in cols], axis=1)
-    rec = np.empty(n, dtype=[(nm, "<f4") for nm in names])
-    for i, nm in enumerate(names):
-        rec[nm] = flat[:, i]
+    flat = np.concatenate([np.asarray(c, "<f4").reshape(n, -1) for c in cols], axis=1)
+    # every property is a float32, so the rows of ``flat`` already are the records: view, not copy
+    rec = flat.view(np.dtype([(nm, "<f4") for nm in names])).reshape(n)
     with atomic_path(path) as tmp:
         PlyData([PlyElement.describe(rec, "vertex")], text=False, byte_order="<").write(str(tmp))
 

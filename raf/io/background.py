@@ -1,16 +1,21 @@
-"""Frame outputs written by a background thread while the next step is simulated.
+"""Frame outputs written by background threads while the next step is simulated.
 
 With the solvers on a GPU, writing a frame (3DGS .ply and .splat files, USD samples, the Rerun
-log) can take longer than computing it. The runner therefore hands each frame's outputs to one
-worker thread as a closure over that frame's own host arrays and goes on stepping. The main
-thread waits only when the worker is ``depth`` frames behind, which bounds the memory held in
-flight. Every file is still written atomically (raf.io.atomic), and frames are written in order
-by the single worker. An exception in the worker stops the run at the next ``submit`` or at
-``close``, re-raised in the main thread. Rerun's time cursor belongs to the thread that sets it,
-so a frame's ``set_step`` and its logs are submitted together.
+log) can take longer than computing it. The runner therefore hands each frame's outputs to
+worker threads as closures over that frame's own host arrays and goes on stepping. Each stage
+(``export`` files, ``usd`` samples, ``logging`` to Rerun) has its own worker, so the sinks
+overlap with each other as well as with stepping, and the frame rate is bound by the slowest
+sink rather than by their sum. Within a stage, tasks run in the order submitted: frames are
+written in order, a USD stage and a Rerun stream are only touched by one thread, and Rerun's
+time cursor (which belongs to the thread that sets it) is set in the same task as the frame's
+logs. The main thread waits only when a stage is ``depth`` frames behind, which bounds the memory
+held in flight. Every file is still written atomically (raf.io.atomic). An exception in a worker
+stops the run at the next ``submit`` or at ``close``, re-raised in the main thread, and every
+worker then drains its queue without running anything more.
 
-NumPy, plyfile, usd-core and Rerun release the GIL for their bulk work, and so do Warp's ctypes
-launches and synchronisations. That is why the two threads overlap.
+NumPy, plyfile, usd-core and Rerun release the GIL for their bulk work (array copies, type
+conversions, file writes), and so do Warp's ctypes launches and synchronisations. That is why
+the threads overlap.
 """
 
 from __future__ import annotations
@@ -22,32 +27,30 @@ from collections.abc import Callable
 
 
 class BackgroundWriter:
-    """Runs submitted tasks in order on one thread. ``busy`` holds the seconds spent per stage
-    (the writer's own time, off the critical path); ``waited`` is the main thread's time blocked
-    on a full queue or on ``close``."""
+    """Runs submitted tasks on one thread per stage, in order within a stage. ``busy`` holds the
+    seconds spent per stage (the workers' own time, off the critical path); ``waited`` is the main
+    thread's time blocked on a full queue or on ``close``."""
 
     def __init__(self, depth: int = 2, enabled: bool = True):
         self.enabled = enabled
+        self.depth = depth
         self.busy: dict[str, float] = {}
         self.waited = 0.0
         self._error: BaseException | None = None
-        if enabled:
-            self._queue: queue.Queue = queue.Queue(maxsize=depth)
-            self._thread = threading.Thread(target=self._work, name="raf-output-writer", daemon=True)
-            self._thread.start()
+        self._lanes: dict[str, tuple[queue.Queue, threading.Thread]] = {}
 
-    def _work(self) -> None:
+    def _work(self, stage: str, q: queue.Queue) -> None:
         while True:
-            item = self._queue.get()
-            if item is None:
+            task = q.get()
+            if task is None:
                 return
-            stage, task = item
-            if self._error is None:  # after a failure, drain without writing anything more
+            if self._error is None:  # after any failure, drain without writing anything more
                 t0 = time.perf_counter()
                 try:
                     task()
                 except BaseException as exc:  # re-raised in the main thread
-                    self._error = exc
+                    if self._error is None:
+                        self._error = exc
                 self.busy[stage] = self.busy.get(stage, 0.0) + time.perf_counter() - t0
 
     def _raise(self) -> None:
@@ -56,22 +59,32 @@ class BackgroundWriter:
             raise exc
 
     def submit(self, stage: str, task: Callable[[], None]) -> None:
-        """Run ``task()`` after the tasks submitted before it; ``stage`` names its time."""
+        """Run ``task()`` after the tasks of ``stage`` submitted before it; ``stage`` names its time
+        and its worker."""
         self._raise()
         if not self.enabled:
             t0 = time.perf_counter()
             task()
             self.busy[stage] = self.busy.get(stage, 0.0) + time.perf_counter() - t0
             return
+        lane = self._lanes.get(stage)
+        if lane is None:
+            q: queue.Queue = queue.Queue(maxsize=self.depth)
+            th = threading.Thread(target=self._work, args=(stage, q), name=f"raf-writer-{stage}", daemon=True)
+            th.start()
+            lane = self._lanes[stage] = (q, th)
         t0 = time.perf_counter()
-        self._queue.put((stage, task))  # blocks while the writer is ``depth`` tasks behind
+        lane[0].put(task)  # blocks while this stage's worker is ``depth`` tasks behind
         self.waited += time.perf_counter() - t0
 
     def close(self) -> None:
         """Wait for every submitted task; re-raise the first failure."""
-        if self.enabled and self._thread.is_alive():
-            t0 = time.perf_counter()
-            self._queue.put(None)
-            self._thread.join()
-            self.waited += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for q, th in self._lanes.values():
+            if th.is_alive():
+                q.put(None)
+        for _, th in self._lanes.values():
+            th.join()
+        self._lanes.clear()
+        self.waited += time.perf_counter() - t0
         self._raise()

@@ -76,10 +76,12 @@ class UsdSceneWriter:
     def gaussians(self, name: str, frame: int, g: GaussianData) -> None:
         t = self.Usd.TimeCode(frame)
         self.last_frame = max(self.last_frame, frame)
+        # activated in float32 (what USD stores): the float64 views of GaussianData cost a copy each
         pos = np.asarray(g.means, np.float32)
-        quat_xyzw = g.rotations_wxyz[:, [1, 2, 3, 0]].astype(np.float32)
-        scales = g.scales.astype(np.float32)
-        opac = g.opacities.astype(np.float32)
+        q = g.quats_wxyz[:, [1, 2, 3, 0]]
+        quat_xyzw = q / np.linalg.norm(q, axis=1, keepdims=True)
+        scales = np.exp(g.log_scales)
+        opac = (1.0 / (1.0 + np.exp(-g.opacity_logit))).astype(np.float32)
         pad = 3.0 * scales.max()
         if self.gaussians_as == "particle_field":
             from pxr import UsdVol
@@ -93,7 +95,7 @@ class UsdSceneWriter:
             prim.CreateOrientationsAttr().Set(self.Vt.QuatfArray.FromNumpy(quat_xyzw), t)
             prim.CreateScalesAttr().Set(self.Vt.Vec3fArray.FromNumpy(scales), t)
             prim.CreateOpacitiesAttr().Set(self.Vt.FloatArray.FromNumpy(opac), t)
-            sh = np.concatenate([g.sh_dc[:, None, :], g.sh_rest], axis=1).astype(np.float32).reshape(-1, 3)
+            sh = np.concatenate([g.sh_dc[:, None, :], g.sh_rest], axis=1).reshape(-1, 3)  # float32 already
             prim.CreateRadianceSphericalHarmonicsCoefficientsAttr().Set(self.Vt.Vec3fArray.FromNumpy(sh), t)
             prim.CreateExtentAttr().Set(self._extent(pos, pad), t)
         else:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raf.assets.gaussians import GaussianData
+from raf.assets.gaussians import SH_C0, GaussianData
 
 ASSET_COLORS = np.array([[230, 120, 60], [70, 150, 230], [120, 200, 90], [200, 90, 200], [240, 200, 60]], np.uint8)
 
@@ -92,16 +92,19 @@ class Recorder:
             self.rec.set_time("sim_time", duration=t)
 
     def _splats(self, g: GaussianData):
-        q = g.rotations_wxyz
-        rgba = np.concatenate([g.colors, g.opacities[:, None]], 1)
+        # activated in float32, and the SH padded straight into the float16 Rerun stores them as:
+        # GaussianData's float64 views and Rerun's own conversion would each cost another copy
+        q = g.quats_wxyz[:, [1, 2, 3, 0]]
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        alpha = 1.0 / (1.0 + np.exp(-g.opacity_logit))
+        rgba = np.concatenate([np.clip(0.5 + SH_C0 * g.sh_dc, 0.0, 1.0), alpha[:, None]], 1)
         sh = {}
         if g.sh_degree > 0:  # Rerun takes the 15 coefficients of degrees 1-3; pad lower degrees
-            coeffs = np.zeros((len(g), 15, 3), np.float32)
+            coeffs = np.zeros((len(g), 15, 3), np.float16)
             coeffs[:, : g.sh_rest.shape[1]] = g.sh_rest
             sh = {"sh_coefficients": coeffs, "spherical_harmonics_degree": g.sh_degree}
-        return self.rr.GaussianSplats3D(
-            centers=g.means, scales=g.scales.astype(np.float32), quaternions=q[:, [1, 2, 3, 0]].astype(np.float32),
-            colors=(rgba * 255).astype(np.uint8), **sh)
+        return self.rr.GaussianSplats3D(centers=g.means, scales=np.exp(g.log_scales), quaternions=q,
+                                        colors=(rgba * 255).astype(np.uint8), **sh)
 
     def splats(self, asset: str, g: GaussianData) -> None:
         if self.enabled:

@@ -1,0 +1,97 @@
+#!/usr/bin/env python3
+"""Compile a scene's CUDA kernels ahead of time, on a machine without a GPU.
+
+    python scripts/precompile.py scene=robot_arm_cube accuracy=high --arch 90
+    WARP_CACHE_PATH=/shared/warp python scripts/precompile.py scene=fruits_in_basket --arch 80 90
+
+Why: Warp compiles each kernel module the first time a device loads it and keeps the binary in
+its kernel cache. Newton's collision and XPBD modules are large: compiling them for sm_90 with
+NVRTC takes about 250 s of one CPU core (robot_arm_cube, measured on this project's 2-core CI
+machine), against a few seconds of simulation. On a cluster every fresh GPU node pays that again
+unless the cache is shared. This script runs the scene for two frames on the CPU (which loads
+every module the run uses, with the module hashes a CUDA device computes as well), compiles each
+of those modules for the given architectures with NVRTC, and files the binaries where Warp's
+kernel cache looks for them. A GPU run with the same Warp version, the same source and the same
+``WARP_CACHE_PATH`` then finds them and compiles nothing (a module it does not find it compiles
+as usual, so a stale cache costs time, never correctness).
+
+The cache layout (``<kernel_cache_dir>/<module id>/<module id>.sm<arch>.cubin`` and ``.meta``) is
+Warp 1.x's; after filing, the script checks that each module's folder holds a binary for every
+arch asked for. Warp's log on the GPU (``wp.config.quiet = False``) says "(cached)" for each one
+it found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import warp as wp
+
+
+def loaded_modules() -> list:
+    """Every Warp module with a loaded executable (the ones a run used)."""
+    from warp._src.context import user_modules  # Warp exposes no public registry of modules
+
+    return [m for m in user_modules.values() if m.execs]
+
+
+def file_into_cache(staging: Path, cache: Path) -> int:
+    """Move ``wp_<name>_<hash>.<suffix>`` files into ``cache/wp_<name>_<hash>/``, Warp's layout."""
+    moved = 0
+    for f in sorted(staging.iterdir()):
+        if f.suffix not in (".cubin", ".ptx", ".meta"):
+            continue  # the generated .cu source is not needed to load
+        ident = f.name.split(".")[0]
+        (cache / ident).mkdir(parents=True, exist_ok=True)
+        shutil.move(str(f), cache / ident / f.name)
+        moved += 1
+    return moved
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides, as for raf-sim (device is forced to cpu)")
+    ap.add_argument("--arch", type=int, nargs="+", default=[90], help="CUDA compute capabilities, e.g. 80 90")
+    ap.add_argument("--ptx", action="store_true", help="PTX instead of cubin (for a driver older than Warp's NVRTC)")
+    args = ap.parse_args()
+
+    from omegaconf import open_dict
+
+    from raf.config import compose
+    from raf.runner import run_scene
+
+    wp.config.quiet = True
+    wp.init()
+    cfg = compose(list(args.overrides) + ["device=cpu"])
+    with open_dict(cfg):
+        cfg.scene.duration = 2.0 / float(cfg.scene.fps)  # two frames load every module a run uses
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        run_scene(cfg, Path(tmp) / "run", log=lambda *a: None)
+    print(f"ran {cfg.scene.name} ({cfg.accuracy.name}) for two frames on the CPU in {time.perf_counter() - t0:.1f} s")
+
+    cache = Path(wp.config.kernel_cache_dir)
+    mods = loaded_modules()
+    total = 0.0
+    with tempfile.TemporaryDirectory() as staging:
+        for m in mods:
+            t0 = time.perf_counter()
+            wp.compile_aot_module(m, arch=args.arch, module_dir=staging, use_ptx=args.ptx)
+            dt = time.perf_counter() - t0
+            total += dt
+            print(f"  {dt:7.1f} s  {m.name}")
+        n = file_into_cache(Path(staging), cache)
+    kind = "ptx" if args.ptx else "cubin"
+    missing = [f"{m.name} sm{a}" for m in mods for a in args.arch
+               if not list((cache / m.get_module_identifier()).glob(f"*.sm{a}*.{kind}"))]
+    if missing:
+        raise SystemExit(f"not filed in {cache}: {', '.join(missing)}")
+    print(f"{len(mods)} modules for sm {', '.join(map(str, args.arch))} in {total:.1f} s; {n} files into {cache}")
+
+
+if __name__ == "__main__":
+    main()
