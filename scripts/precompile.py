@@ -24,12 +24,16 @@ it found.
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
 import tempfile
 import time
 from pathlib import Path
 
 import warp as wp
+
+
+_BINARY_SUFFIX = re.compile(r"(\.sm\d+[a-z]?\.(cubin|ptx)|\.meta)$")
 
 
 def loaded_modules() -> list:
@@ -45,7 +49,7 @@ def file_into_cache(staging: Path, cache: Path) -> int:
     for f in sorted(staging.iterdir()):
         if f.suffix not in (".cubin", ".ptx", ".meta"):
             continue  # the generated .cu source is not needed to load
-        ident = f.name.split(".")[0]
+        ident = _BINARY_SUFFIX.sub("", f.name)  # module names hold dots: strip the known suffix only
         (cache / ident).mkdir(parents=True, exist_ok=True)
         shutil.move(str(f), cache / ident / f.name)
         moved += 1
