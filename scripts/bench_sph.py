@@ -110,8 +110,8 @@ def main():
                     help="memory order of RAF's particles: the lattice's, random, or sorted by hash cell "
                          "(SPHSolver.reorder, what the World does on CUDA once a step)")
     ap.add_argument("--lists", type=int, nargs="+", default=[1], choices=[0, 1],
-                    help="WCSPH: the force pass reads the density pass's neighbour lists (1) or queries the "
-                         "hash grid again (0)")
+                    help="the passes after the density pass read its neighbour lists (1) or query the hash "
+                         "grids again (0)")
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
@@ -119,10 +119,9 @@ def main():
     print("| device | code | particles | neighbours | dt (s) | ms / step | particle-steps / s | memory B / particle | "
           "of peak bandwidth (WCSPH) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    codes = [(f"RAF {v.upper()} ({o}{'' if li or v != 'wcsph' else ', no lists'})",
+    codes = [(f"RAF {v.upper()} ({o}{'' if li else ', no lists'})",
               lambda n, d, t, v=v, o=o, li=li: bench_raf(n, d, t, v, o, bool(li)))
-             for v in ("wcsph", "dfsph") if v in args.codes for o in args.order
-             for li in (args.lists if v == "wcsph" else [1])]
+             for v in ("wcsph", "dfsph") if v in args.codes for o in args.order for li in args.lists]
     if "warp" in args.codes:
         codes.append(("warp example_sph", bench_warp_example))
     for n in args.counts:

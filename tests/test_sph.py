@@ -151,12 +151,14 @@ def test_reordered_fluid_gives_the_same_outputs(compose_cfg, variant):
     assert np.abs(v1 - v0)[a0].max() < 1e-2
 
 
-@pytest.mark.parametrize("fluid_list", [None, 4])
-def test_neighbour_lists_give_the_grid_query_sums(monkeypatch, fluid_list):
-    """WCSPH's force pass reads the neighbours the density pass listed instead of querying the
-    hash grid again. Both visit the same neighbours in the same order, so a collapsing viscous,
-    cohesive column in a tank (fluid and boundary neighbours, the dam-break's splash) must give
-    bit for bit the states of a run without lists, over 60 substeps. ``fluid_list`` = 4 makes the
+@pytest.mark.parametrize("variant,fluid_list", [("wcsph", None), ("wcsph", 4), ("dfsph", None), ("dfsph", 4)])
+def test_neighbour_lists_give_the_grid_query_sums(monkeypatch, variant, fluid_list):
+    """The passes after the density pass (WCSPH's forces; DFSPH's alpha, every solver iteration's
+    rate and apply, and the forces) read the neighbours the density pass listed instead of
+    querying the hash grids again. Both visit the same neighbours in the same order, so a
+    collapsing viscous, cohesive column in a tank (fluid and boundary neighbours, the dam-break's
+    splash) must give bit for bit the states of a run without lists, over 60 substeps (DFSPH: 20,
+    at its larger step, with the same solver iteration counts). ``fluid_list`` = 4 makes the
     lists too short for every particle of the bulk: those particles must fall back to the grid
     query (and still agree bit for bit), not drop neighbours."""
     import raf.solvers.sph as sph_module
@@ -166,14 +168,16 @@ def test_neighbour_lists_give_the_grid_query_sums(monkeypatch, fluid_list):
     s = 0.02
     runs = []
     for lists in (False, True):
-        sph = fluid_in_tank([0.4, 0.2, 0.3], [0.16, 0.2, 0.2], s, 0.01, 25.0, tension=0.05, neighbour_lists=lists)
+        sph = fluid_in_tank([0.4, 0.2, 0.3], [0.16, 0.2, 0.2], s, 0.01, 25.0, tension=0.05, neighbour_lists=lists,
+                            variant=variant, tolerance=1e-3)
         dt = sph.stable_dt(0.4, 2.0)
-        for _ in range(60):
+        for _ in range(60 if variant == "wcsph" else 20):
             sph.substep(dt)
-        runs.append((sph.x.numpy(), sph.v.numpy(), sph.nbr_count.numpy()))
-    (x0, v0, _), (x1, v1, counts) = runs
+        runs.append((sph.x.numpy(), sph.v.numpy(), sph.nbr_count.numpy(), dict(sph.iterations)))
+    (x0, v0, _, it0), (x1, v1, counts, it1) = runs
     assert counts.max() > (fluid_list or 0)  # the lists were built (and, with 4, overflowed)
     assert np.abs(v0).max() > 0.1  # the column is collapsing, not at rest
+    assert it0 == it1
     assert np.array_equal(x0, x1) and np.array_equal(v0, v1)
 
 

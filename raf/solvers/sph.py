@@ -267,10 +267,16 @@ _INTEGRATE: dict = {}
 
 # ---- DFSPH (Bender & Koschier 2015/2017): divergence-free and constant-density solves ----------
 
+# The neighbour lists of the density pass (``listed``): a DFSPH substep moves no particle until it
+# integrates, so every pass of it (alpha, each iteration's rate and apply, the forces) reads the
+# same lists instead of querying the grids again; a particle whose list overflowed queries them.
+# Lists and queries visit the neighbours in the same order: the sums are the same floats.
+
 @wp.kernel
 def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
               psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
-              count: wp.array(dtype=int)):
+              count: wp.array(dtype=int), listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+              bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2);
     # count_i: fluid and boundary neighbours within h (the divergence solve skips sparse particles)
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in the kernels above
@@ -278,23 +284,38 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
     g = wp.vec3(0.0)
     s2 = float(0.0)
     c = int(0)
-    for j in wp.hash_grid_query(fgrid, xi, h):
-        if j != i:
-            xij = xi - x[j]
-            r2 = wp.length_sq(xij)
+    nf = _listed(listed, nbr_count, i, nbr.shape[0])
+    if nf >= 0:
+        for k in range(nf):
+            xij = xi - x[nbr[k, i]]
+            gw = m * cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h)
+            g += gw
+            s2 += wp.dot(gw, gw)
+        c = nf
+    else:
+        for j in wp.hash_grid_query(fgrid, xi, h):
+            if j != i:
+                xij = xi - x[j]
+                r2 = wp.length_sq(xij)
+                if r2 < h * h:
+                    gw = m * cubic_grad(xij, wp.sqrt(r2), h)
+                    g += gw
+                    s2 += wp.dot(gw, gw)
+                    c += 1
+    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+    if nb >= 0:
+        for k in range(nb):
+            b = bnbr[k, i]
+            xib = xi - xb[b]
+            g += psi[b] * cubic_grad(xib, wp.sqrt(wp.length_sq(xib)), h)
+        c += nb
+    else:
+        for b in wp.hash_grid_query(bgrid, xi, h):
+            xib = xi - xb[b]
+            r2 = wp.length_sq(xib)
             if r2 < h * h:
-                r = wp.sqrt(r2)
-                gw = m * cubic_grad(xij, r, h)
-                g += gw
-                s2 += wp.dot(gw, gw)
+                g += psi[b] * cubic_grad(xib, wp.sqrt(r2), h)
                 c += 1
-    for b in wp.hash_grid_query(bgrid, xi, h):
-        xib = xi - xb[b]
-        r2 = wp.length_sq(xib)
-        if r2 < h * h:
-            r = wp.sqrt(r2)
-            g += psi[b] * cubic_grad(xib, r, h)
-            c += 1
     count[i] = c
     d = wp.dot(g, g) + s2
     alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
@@ -303,25 +324,38 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
 @wp.kernel
 def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
              bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, vb: wp.array(dtype=wp.vec3),
-             out: wp.array(dtype=float)):
+             out: wp.array(dtype=float), listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+             bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi (v_i - v_b) . grad W_ib
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order
     xi = x[i]
     vi = v[i]
     d = float(0.0)
-    for j in wp.hash_grid_query(fgrid, xi, h):
-        if j != i:
+    nf = _listed(listed, nbr_count, i, nbr.shape[0])
+    if nf >= 0:
+        for k in range(nf):
+            j = nbr[k, i]
             xij = xi - x[j]
-            r2 = wp.length_sq(xij)
+            d += m * wp.dot(vi - v[j], cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h))
+    else:
+        for j in wp.hash_grid_query(fgrid, xi, h):
+            if j != i:
+                xij = xi - x[j]
+                r2 = wp.length_sq(xij)
+                if r2 < h * h:
+                    d += m * wp.dot(vi - v[j], cubic_grad(xij, wp.sqrt(r2), h))
+    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+    if nb >= 0:
+        for k in range(nb):
+            b = bnbr[k, i]
+            xib = xi - xb[b]
+            d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, wp.sqrt(wp.length_sq(xib)), h))
+    else:
+        for b in wp.hash_grid_query(bgrid, xi, h):
+            xib = xi - xb[b]
+            r2 = wp.length_sq(xib)
             if r2 < h * h:
-                r = wp.sqrt(r2)
-                d += m * wp.dot(vi - v[j], cubic_grad(xij, r, h))
-    for b in wp.hash_grid_query(bgrid, xi, h):
-        xib = xi - xb[b]
-        r2 = wp.length_sq(xib)
-        if r2 < h * h:
-            r = wp.sqrt(r2)
-            d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, r, h))
+                d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, wp.sqrt(r2), h))
     out[i] = d
 
 
@@ -342,37 +376,63 @@ def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp
         err[i] = e * dt / rho0
 
 
+@wp.func
+def _df_boundary_dv(xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), ki: float,
+                    m: float, h: float, dt: float, bbody: wp.array(dtype=int), body_pos: wp.array(dtype=wp.vec3),
+                    body_impulse: wp.array(dtype=wp.vec3), body_moment: wp.array(dtype=wp.vec3)) -> wp.vec3:
+    """Boundary particle b's pressure velocity change on particle i (0 beyond h); a moving body's
+    boundary particle takes the reaction impulse and moment."""
+    xib = xi - xb[b]
+    r2 = wp.length_sq(xib)
+    dvb = wp.vec3(0.0)
+    if r2 < h * h:
+        dvb = -dt * psi[b] * ki * cubic_grad(xib, wp.sqrt(r2), h)
+        if bbody[b] >= 0:
+            wp.atomic_add(body_impulse, bbody[b], m * dvb)
+            wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dvb))
+    return dvb
+
+
 @wp.kernel
 def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
               bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
               kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
               body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
-              body_moment: wp.array(dtype=wp.vec3)):
+              body_moment: wp.array(dtype=wp.vec3), listed: int, nbr: wp.array2d(dtype=int),
+              nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # threads in the hash grid's cell order: a warp's particles are neighbours and share
     # their neighbours' cache lines (the arrays themselves stay in particle order)
     i = wp.hash_grid_point_id(fgrid, wp.tid())
     xi = x[i]
     ki = kappa[i] / rho[i]
     dv = wp.vec3(0.0)
-    for j in wp.hash_grid_query(fgrid, xi, h):
-        if j != i:
+    nf = _listed(listed, nbr_count, i, nbr.shape[0])
+    if nf >= 0:
+        for k in range(nf):
+            j = nbr[k, i]
             xij = xi - x[j]
-            r2 = wp.length_sq(xij)
-            if r2 < h * h:
-                r = wp.sqrt(r2)
-                dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, r, h)
-    db = wp.vec3(0.0)
-    for b in wp.hash_grid_query(bgrid, xi, h):
-        xib = xi - xb[b]
-        r2 = wp.length_sq(xib)
-        if r2 < h * h:
-            r = wp.sqrt(r2)
-            dvb = -dt * psi[b] * ki * cubic_grad(xib, r, h)
+            dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h)
+    else:
+        for j in wp.hash_grid_query(fgrid, xi, h):
+            if j != i:
+                xij = xi - x[j]
+                r2 = wp.length_sq(xij)
+                if r2 < h * h:
+                    dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, wp.sqrt(r2), h)
+    db = wp.vec3(0.0)  # from the static boundary (the ledger's)
+    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+    if nb >= 0:
+        for k in range(nb):
+            b = bnbr[k, i]
+            dvb = _df_boundary_dv(xi, b, xb, psi, ki, m, h, dt, bbody, body_pos, body_impulse, body_moment)
             if bbody[b] < 0:
                 db += dvb
-            else:
-                wp.atomic_add(body_impulse, bbody[b], m * dvb)
-                wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dvb))
+            dv += dvb
+    else:
+        for b in wp.hash_grid_query(bgrid, xi, h):
+            dvb = _df_boundary_dv(xi, b, xb, psi, ki, m, h, dt, bbody, body_pos, body_impulse, body_moment)
+            if bbody[b] < 0:
+                db += dvb
             dv += dvb
     v[i] = v[i] + dv
     if wp.length_sq(db) > 0.0:
@@ -455,8 +515,9 @@ class SPHSolver:
         collider on top of the boundary particles; ``contact`` gives restitution and friction,
         ``softness`` (m) the contact blend's length (0: the full impulse within the band).
         ``emission`` (an EmissionSchedule) says when the last ``emission.total`` particles of ``x``
-        enter; until then they are inactive (not simulated, at rest). ``neighbour_lists`` (WCSPH):
-        the force pass reads the neighbours the density pass found instead of querying the grid."""
+        enter; until then they are inactive (not simulated, at rest). ``neighbour_lists``: the passes
+        after the density pass (WCSPH's forces; DFSPH's alpha, solves and forces) read the neighbours
+        it found instead of querying the grids again."""
         self.device = device
         self.n = len(x)  # capacity: every particle this solver will ever simulate
         self.emission = emission
@@ -530,9 +591,9 @@ class SPHSolver:
         if key not in _KERNELS:
             _KERNELS[key] = _make_kernels(*key)
         self.k_density, self.k_forces = _KERNELS[key]
-        # WCSPH's neighbour lists (FLUID_LIST, BOUNDARY_LIST) for every particle a nozzle will emit,
-        # so that a captured substep never reallocates them; DFSPH's many passes still query the grid
-        self.listed = variant == "wcsph" and neighbour_lists
+        # neighbour lists (FLUID_LIST, BOUNDARY_LIST) for every particle a nozzle will emit, so that
+        # a captured substep never reallocates them; WCSPH's force pass and every DFSPH pass read them
+        self.listed = bool(neighbour_lists)
         k_f, k_b = (FLUID_LIST, BOUNDARY_LIST) if self.listed else (1, 1)
         rows = self.n if self.listed else 1
         self.nbr = wp.zeros((k_f, rows), dtype=int, device=dev)
@@ -637,7 +698,7 @@ class SPHSolver:
         wp.launch(_df_halve, dim=self.n_active, inputs=[acc, self.kappa_warm], device=dev)
         self._apply(dt, self.kappa_warm)
         for it in range(1, self.max_iterations + 1):
-            wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate], device=dev)
+            wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate] + self._lists(), device=dev)
             wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
                                                       self.count, DF_MIN_NEIGHBOURS, self.kappa, self.err], device=dev)
             if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
@@ -653,7 +714,7 @@ class SPHSolver:
     def _apply(self, dt: float, kappa) -> None:
         wp.launch(_df_apply, dim=self.n_active,
                   inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h, self.rho, kappa,
-                          dt, self.ledger, self.bbody] + self._body_arrays(), device=self.device)
+                          dt, self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=self.device)
 
     def _substep_dfsph(self, dt: float) -> None:
         dev = self.device
@@ -663,7 +724,7 @@ class SPHSolver:
                                                        self.h, self.rho0, self.stiff, self.rho, self.p]
                   + self._lists(), device=dev)
         wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
-                                                  self.rho, self.alpha, self.count], device=dev)
+                                                  self.rho, self.alpha, self.count] + self._lists(), device=dev)
         self.iterations["divergence"] += self._solve(dt, density_solve=False)
         # non-pressure accelerations (gravity, viscosity, cohesion): the WCSPH force kernel with p = 0
         wp.launch(self.k_forces, dim=self.n_active,
