@@ -78,23 +78,26 @@ def main() -> None:
         run_scene(cfg, Path(tmp) / "run", log=lambda *a: None)
     print(f"ran {cfg.scene.name} ({cfg.accuracy.name}) for two frames on the CPU in {time.perf_counter() - t0:.1f} s")
 
-    cache = Path(wp.config.kernel_cache_dir)
-    mods = loaded_modules()
+    compile_into_cache(loaded_modules(), args.arch, Path(wp.config.kernel_cache_dir), args.ptx)
+
+
+def compile_into_cache(mods: list, archs: list[int], cache: Path, ptx: bool = False) -> None:
+    """Compile ``mods`` for ``archs`` with NVRTC and file the binaries in the kernel cache ``cache``."""
     total = 0.0
     with tempfile.TemporaryDirectory() as staging:
         for m in mods:
             t0 = time.perf_counter()
-            wp.compile_aot_module(m, arch=args.arch, module_dir=staging, use_ptx=args.ptx)
+            wp.compile_aot_module(m, arch=archs, module_dir=staging, use_ptx=ptx)
             dt = time.perf_counter() - t0
             total += dt
             print(f"  {dt:7.1f} s  {m.name}")
         n = file_into_cache(Path(staging), cache)
-    kind = "ptx" if args.ptx else "cubin"
-    missing = [f"{m.name} sm{a}" for m in mods for a in args.arch
+    kind = "ptx" if ptx else "cubin"
+    missing = [f"{m.name} sm{a}" for m in mods for a in archs
                if not list((cache / m.get_module_identifier()).glob(f"*.sm{a}*.{kind}"))]
     if missing:
         raise SystemExit(f"not filed in {cache}: {', '.join(missing)}")
-    print(f"{len(mods)} modules for sm {', '.join(map(str, args.arch))} in {total:.1f} s; {n} files into {cache}")
+    print(f"{len(mods)} modules for sm {', '.join(map(str, archs))} in {total:.1f} s; {n} files into {cache}")
 
 
 if __name__ == "__main__":

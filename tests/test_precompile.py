@@ -1,0 +1,28 @@
+"""scripts/precompile.py files CUDA binaries where Warp's kernel cache looks for them, so a GPU job
+that finds them compiles nothing (NVRTC compiles for sm_90 without a GPU)."""
+
+import sys
+from pathlib import Path
+
+import pytest
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from precompile import compile_into_cache  # noqa: E402
+
+
+def test_binaries_land_where_warp_looks_for_them(tmp_path):
+    wp.init()
+    from warp._src.context import runtime  # which archs this Warp's NVRTC can build
+
+    if 90 not in (runtime.nvrtc_supported_archs or ()):
+        pytest.skip("this Warp has no NVRTC that builds sm_90")
+    import raf.solvers.common  # noqa: F401  (a small module whose name holds dots, as Newton's do)
+
+    m = wp.get_module("raf.solvers.common")
+    compile_into_cache([m], [90], tmp_path)
+    # the names Warp itself computes when a CUDA device loads this module (Module.load)
+    folder = tmp_path / m.get_module_identifier()
+    assert (folder / m._get_compile_output_name(None, output_arch=90, use_ptx=False)).is_file()
+    assert (folder / m._get_meta_name()).is_file()
+    assert [p.name for p in tmp_path.iterdir()] == [folder.name]  # nothing filed anywhere else
