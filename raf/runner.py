@@ -11,8 +11,6 @@ Files of a run directory (all written atomically; a failed run keeps what finish
 
 from __future__ import annotations
 
-import importlib
-import threading
 import time
 from pathlib import Path
 
@@ -44,36 +42,17 @@ def _save_mesh(mesh: trimesh.Trimesh, path: Path) -> None:
         mesh.export(str(tmp), file_type="ply")
 
 
-def _import_in_background(names: list[str]) -> threading.Thread:
-    """Import the output libraries (Rerun about 0.5 s, usd-core 0.15 s on the CI machine) while the
-    World is built: much of a build is compiling and launching kernels, which releases the GIL. A
-    failed import is left for the main thread's own import to report."""
-
-    def work():
-        for name in names:
-            try:
-                importlib.import_module(name)
-            except Exception:
-                pass
-
-    th = threading.Thread(target=work, name="raf-import-outputs", daemon=True)
-    th.start()
-    return th
-
-
 def run_scene(cfg, run_dir: Path, log=print) -> dict:
     t_start = time.perf_counter()
     run_dir = Path(run_dir)
     wp.config.quiet = True
     wp.init()
     validate(cfg)
-    out = cfg.output
-    importing = _import_in_background((["rerun", "rerun.blueprint"] if out.rerun else [])
-                                      + (["pxr.Usd", "pxr.UsdGeom", "pxr.UsdVol", "pxr.Vt"] if out.usd else []))
     world = World.build(cfg, log=log)
     timer = world.timer
     ps = world.particles
     rng = np.random.default_rng(cfg.seed)
+    out = cfg.output
 
     # covariance-scoring subset and the no_recoupling display colours, per 3DGS asset
     eval_sel, splat_rgb = {}, {}
@@ -113,7 +92,6 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     # opening the outputs (importing Rerun and usd-core, the static layers) counts as their stage
     static_splats = world.static_renderings()  # static captures shown as Gaussians
     with timer("logging"):
-        importing.join()  # what the imports took beyond the build
         rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
         rec.static_mesh(world.static_mesh)
         for name, g in static_splats.items():
