@@ -567,6 +567,7 @@ class SPHSolver:
             self.rate = wp.zeros(self.n, dtype=float, device=dev)
             self.kappa = wp.zeros(self.n, dtype=float, device=dev)
             self.err = wp.zeros(self.n, dtype=float, device=dev)
+            self.err_sum = wp.zeros(1, dtype=float, device=dev)
             self.zero_p = wp.zeros(self.n, dtype=float, device=dev)
             self.kappa_div = wp.zeros(self.n, dtype=float, device=dev)  # summed kappa of the last solves
             self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
@@ -701,11 +702,17 @@ class SPHSolver:
             wp.launch(_df_rate, dim=self.n_active, inputs=args + [self.vb, self.rate] + self._lists(), device=dev)
             wp.launch(_df_kappa, dim=self.n_active, inputs=[self.rate, self.rho, self.alpha, self.rho0, dt, int(density_solve),
                                                       self.count, DF_MIN_NEIGHBOURS, self.kappa, self.err], device=dev)
-            if float(self.err.numpy()[:self.n_active].mean()) < self.tolerance and (it > 1 or not density_solve):
+            if self._mean_error() < self.tolerance and (it > 1 or not density_solve):
                 return it
             self._apply(dt, self.kappa)
             wp.launch(_df_accumulate, dim=self.n_active, inputs=[self.kappa, acc], device=dev)
         return self.max_iterations
+
+    def _mean_error(self) -> float:
+        """The mean of ``err`` over the active particles, reduced on the device: the host reads
+        4 bytes an iteration instead of the whole array (4 MB at 1M particles)."""
+        wp.utils.array_sum(self.err, out=self.err_sum, value_count=self.n_active)
+        return float(self.err_sum.numpy()[0]) / self.n_active
 
     def _lists(self) -> list:
         """The neighbour-list arguments of the density and force kernels (unused unless listed)."""
