@@ -15,6 +15,11 @@ kernel cache looks for them. A GPU run with the same Warp version, the same sour
 ``WARP_CACHE_PATH`` then finds them and compiles nothing (a module it does not find it compiles
 as usual, so a stale cache costs time, never correctness).
 
+Run it with the same Python, Warp and Newton as the GPU jobs. Modules with fixed names (Newton's
+XPBD, collide and BVH modules, RAF's own) hashed the same on this project's Python 3.11 host and
+on a Python 3.12 GPU machine, but the modules Newton generates at run time (one per narrow-phase
+variant, among them the two slowest to compile) did not, and the GPU compiled those itself.
+
 The cache layout (``<kernel_cache_dir>/<module id>/<module id>.sm<arch>.cubin`` and ``.meta``) is
 Warp 1.x's; after filing, the script checks that each module's folder holds a binary for every
 arch asked for. Warp's log on the GPU (``wp.config.quiet = False``) says "(cached)" for each one
