@@ -206,3 +206,41 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
     assert abs(xs[0, 2] - 0.5 * s) < 1e-6 and np.allclose(xs[0, :2], [0.01, -0.02], atol=1e-6)
     assert vs[0, 2] >= 0.0
     assert abs(xs[1, 2] - (0.3 - G * 1e-8)) < 1e-6  # the free one only fell for 1e-4 s
+
+
+@pytest.mark.parametrize("walls", [True, False])
+def test_dfsph_thrown_into_a_corner_of_the_domain_box_gains_no_energy(walls):
+    """A DFSPH block thrown at 3.2 m/s into a corner of the domain box, with no M_static: the
+    box's walls hold it. A viscous fluid against inelastic walls can only lose mechanical energy
+    (kinetic + potential), so its energy must never exceed the initial value; 2 % is left for
+    SPH's exchange with compression energy and the time discretisation (measured: 0.0 %). With
+    the walls' boundary particles (domain_wall_particles, what World gives DFSPH) that holds; the
+    walls as a clamp alone let the pile in the corner blow up (measured: 3.8x the initial
+    energy within 115 substeps, 55 m/s), which the second case asserts, so that this setup is
+    known to be a hard case and not one any solver passes."""
+    from raf.solvers.sph import domain_wall_particles
+
+    s = 0.005
+    lo, hi = np.zeros(3), np.array([0.1, 0.1, 0.15])
+    x = fluid_block([0.02, 0.02, 0.03], [0.06, 0.06, 0.07], s, lo)
+    v = np.tile([-1.0, -3.0, 0.0], (len(x), 1))
+    xb = domain_wall_particles(None, lo, hi, s, 2 * s) if walls else np.zeros((0, 3))
+    sph = SPHSolver(x, v, s, 1000.0, 0.05, 0.0, 20.0, xb, lo, hi, [0, 0, -G], "cpu", variant="dfsph",
+                    tolerance=5e-4)
+
+    def energy():
+        xx, vv = sph.x.numpy().astype(np.float64), sph.v.numpy().astype(np.float64)
+        return sph.m * (0.5 * (vv**2).sum() + G * xx[:, 2].sum())
+
+    e0, e_max, t = energy(), energy(), 0.0
+    while t < 0.3 and e_max < 2 * e0:
+        vmax = float(np.linalg.norm(sph.v.numpy(), axis=1).max())
+        dt = min(sph.stable_dt(0.4, vmax), 1e-3)
+        sph.substep(dt)
+        t += dt
+        e_max = max(e_max, energy())
+    if walls:
+        assert e_max <= 1.02 * e0
+        assert energy() < 0.5 * e0  # and it did dissipate: the block hit the walls and settled
+    else:
+        assert e_max > 1.5 * e0

@@ -39,7 +39,7 @@ from raf.solvers.mpm import WALL_CELLS, Collider, MPMSolver
 from raf.assets.meshes import read_mesh
 from raf.config import resolve_path
 from raf.solvers.pbd import PBDCloth, cloth_grid
-from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
+from raf.solvers.sph import SPHSolver, boundary_particles, domain_wall_particles, fluid_block
 
 
 GRAPH_CACHE = 16  # substep graphs kept per World (keyed by substep count and active particles)
@@ -391,6 +391,8 @@ class World:
             lo = np.asarray(sc.domain_lower, float)
             hi = np.asarray(sc.domain_upper, float)
             xb = boundary_particles(self.collider_world, lo, hi, sp, 2 * sp)
+            if cfg.accuracy.sph_variant == "dfsph":  # DFSPH needs the box's walls as a boundary too
+                xb = np.concatenate([xb, domain_wall_particles(self.collider_world, lo, hi, sp, 2 * sp)])
             # 10x the fastest expected flow: free fall over the domain height, a nozzle's jet, what
             # moves at the start (fluids, rigid bodies), and at least 1 m/s (a still, weightless fluid)
             v_fast = max([1.0, float(np.sqrt(2 * np.linalg.norm(self.gravity) * (hi[2] - lo[2])))]

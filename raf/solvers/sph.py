@@ -501,6 +501,28 @@ def boundary_particles(collider, lo, hi, spacing: float, depth: float) -> np.nda
     return pts[(sdf < 0) & (sdf >= -depth)]
 
 
+def domain_wall_particles(collider, lo, hi, spacing: float, depth: float) -> np.ndarray:
+    """Dummy boundary particles behind the domain box's floor and four side walls (its top stays
+    open): the points of the fluid's lattice (origin ``lo``) within ``depth`` outside the box.
+    Points deeper than ``depth`` inside the collider are left out: no fluid gets near them.
+
+    Why: the box's walls hold the fluid by clamping (SPHSolver's integration), and a clamp alone
+    gives a particle at a wall no neighbours beyond it. WCSPH tolerates that; DFSPH does not. A
+    DFSPH block thrown into a corner of the box blew up within 60 substeps (the particles piled
+    on the clamped planes have large alpha, and the density solve's kappa drove them to 100 m/s),
+    and in bear_in_garden at high the splash that ran off the captured lawn did the same in the
+    box's bottom corner. With these particles the wall is a boundary like M_static's."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    ext_lo, ext_hi = lo - depth, hi + depth
+    ext_hi[2] = hi[2]  # no ceiling
+    pts = lattice(ext_lo, ext_hi, spacing, lo)
+    pts = pts[np.any((pts < lo) | (pts > hi), axis=1)]
+    if collider is not None and len(pts):
+        sdf, _, _ = collider.query(pts, max_dist=depth + spacing)
+        pts = pts[sdf >= -depth]
+    return pts
+
+
 class SPHSolver:
     """Owns the fluid particles of a scene (one fluid material) on one device."""
 
