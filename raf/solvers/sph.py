@@ -518,7 +518,7 @@ def domain_wall_particles(collider, lo, hi, spacing: float, depth: float) -> np.
     pts = lattice(ext_lo, ext_hi, spacing, lo)
     pts = pts[np.any((pts < lo) | (pts > hi), axis=1)]
     if collider is not None and len(pts):
-        sdf, _, _ = collider.query(pts, max_dist=depth + spacing)
+        sdf, _, _ = collider.query(pts, max_dist=10.0)  # far enough that a deep point's sign is known
         pts = pts[sdf >= -depth]
     return pts
 
