@@ -108,6 +108,12 @@ class GaussianData:
         """View-independent RGB in [0,1] from the DC coefficient (what 3DGS viewers show head-on)."""
         return np.clip(0.5 + SH_C0 * self.sh_dc.astype(np.float64), 0.0, 1.0)
 
+    def activated_f32(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(scales, unit quaternions wxyz, opacities) in float32, what the frame writers store:
+        the float64 views above would cost each writer a copy more per frame."""
+        q = self.quats_wxyz / np.linalg.norm(self.quats_wxyz, axis=1, keepdims=True)
+        return np.exp(self.log_scales), q, 1.0 / (1.0 + np.exp(-self.opacity_logit))
+
     def covariances(self) -> np.ndarray:
         """Sigma = R S S^T R^T per Gaussian, (N,3,3) float64."""
         return covariance_from_scale_rotation(self.scales, self.rotations_wxyz)

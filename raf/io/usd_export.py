@@ -76,12 +76,9 @@ class UsdSceneWriter:
     def gaussians(self, name: str, frame: int, g: GaussianData) -> None:
         t = self.Usd.TimeCode(frame)
         self.last_frame = max(self.last_frame, frame)
-        # activated in float32 (what USD stores): the float64 views of GaussianData cost a copy each
         pos = np.asarray(g.means, np.float32)
-        q = g.quats_wxyz[:, [1, 2, 3, 0]]
-        quat_xyzw = q / np.linalg.norm(q, axis=1, keepdims=True)
-        scales = np.exp(g.log_scales)
-        opac = (1.0 / (1.0 + np.exp(-g.opacity_logit))).astype(np.float32)
+        scales, q, opac = g.activated_f32()
+        quat_xyzw = np.ascontiguousarray(q[:, [1, 2, 3, 0]])
         pad = 3.0 * scales.max()
         if self.gaussians_as == "particle_field":
             from pxr import UsdVol

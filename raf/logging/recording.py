@@ -92,18 +92,16 @@ class Recorder:
             self.rec.set_time("sim_time", duration=t)
 
     def _splats(self, g: GaussianData):
-        # activated in float32, and the SH padded straight into the float16 Rerun stores them as:
-        # GaussianData's float64 views and Rerun's own conversion would each cost another copy
-        q = g.quats_wxyz[:, [1, 2, 3, 0]]
-        q = q / np.linalg.norm(q, axis=1, keepdims=True)
-        alpha = 1.0 / (1.0 + np.exp(-g.opacity_logit))
+        # the SH padded straight into the float16 Rerun stores them as (its own conversion would
+        # cost another copy)
+        scales, q, alpha = g.activated_f32()
         rgba = np.concatenate([np.clip(0.5 + SH_C0 * g.sh_dc, 0.0, 1.0), alpha[:, None]], 1)
         sh = {}
         if g.sh_degree > 0:  # Rerun takes the 15 coefficients of degrees 1-3; pad lower degrees
             coeffs = np.zeros((len(g), 15, 3), np.float16)
             coeffs[:, : g.sh_rest.shape[1]] = g.sh_rest
             sh = {"sh_coefficients": coeffs, "spherical_harmonics_degree": g.sh_degree}
-        return self.rr.GaussianSplats3D(centers=g.means, scales=np.exp(g.log_scales), quaternions=q,
+        return self.rr.GaussianSplats3D(centers=g.means, scales=scales, quaternions=q[:, [1, 2, 3, 0]],
                                         colors=(rgba * 255).astype(np.uint8), **sh)
 
     def splats(self, asset: str, g: GaussianData) -> None:
