@@ -29,10 +29,12 @@ it found.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import warp as wp
@@ -66,6 +68,8 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, as for raf-sim (device is forced to cpu)")
     ap.add_argument("--arch", type=int, nargs="+", default=[90], help="CUDA compute capabilities, e.g. 80 90")
     ap.add_argument("--ptx", action="store_true", help="PTX instead of cubin (for a driver older than Warp's NVRTC)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="modules compiled at once (NVRTC runs outside the GIL; default: one per core)")
     args = ap.parse_args()
 
     from omegaconf import open_dict
@@ -83,26 +87,44 @@ def main() -> None:
         run_scene(cfg, Path(tmp) / "run", log=lambda *a: None)
     print(f"ran {cfg.scene.name} ({cfg.accuracy.name}) for two frames on the CPU in {time.perf_counter() - t0:.1f} s")
 
-    compile_into_cache(loaded_modules(), args.arch, Path(wp.config.kernel_cache_dir), args.ptx)
+    compile_into_cache(loaded_modules(), args.arch, Path(wp.config.kernel_cache_dir), args.ptx, args.jobs)
 
 
-def compile_into_cache(mods: list, archs: list[int], cache: Path, ptx: bool = False) -> None:
-    """Compile ``mods`` for ``archs`` with NVRTC and file the binaries in the kernel cache ``cache``."""
-    total = 0.0
+def _source_size(module) -> int:
+    parts = list(module.kernels.values()) + list(getattr(module, "functions", {}).values())
+    return sum(len(getattr(getattr(p, "adj", None), "source", "") or "") for p in parts)
+
+
+def compile_into_cache(mods: list, archs: list[int], cache: Path, ptx: bool = False, jobs: int = 1) -> None:
+    """Compile ``mods`` for ``archs`` with NVRTC and file the binaries in the kernel cache ``cache``.
+
+    ``jobs`` modules compile at once on threads: NVRTC is called through ctypes, which releases the
+    GIL, and a scene's time is dominated by two or three large modules (Newton's narrow phase), so
+    on a many-core login node the wall time approaches that of the largest module."""
+    t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as staging:
-        for m in mods:
+
+        def build(m) -> tuple[float, str]:
             t0 = time.perf_counter()
             wp.compile_aot_module(m, arch=archs, module_dir=staging, use_ptx=ptx)
-            dt = time.perf_counter() - t0
-            total += dt
-            print(f"  {dt:7.1f} s  {m.name}")
+            return time.perf_counter() - t0, m.name
+
+        # largest first (by the source Warp generates code from), so the long modules start first
+        order = sorted(mods, key=lambda m: -_source_size(m))
+        total = 0.0
+        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+            for dt, name in pool.map(build, order):
+                total += dt
+                print(f"  {dt:7.1f} s  {name}")
         n = file_into_cache(Path(staging), cache)
+    wall = time.perf_counter() - t_start
     kind = "ptx" if ptx else "cubin"
     missing = [f"{m.name} sm{a}" for m in mods for a in archs
                if not list((cache / m.get_module_identifier()).glob(f"*.sm{a}*.{kind}"))]
     if missing:
         raise SystemExit(f"not filed in {cache}: {', '.join(missing)}")
-    print(f"{len(mods)} modules for sm {', '.join(map(str, archs))} in {total:.1f} s; {n} files into {cache}")
+    print(f"{len(mods)} modules for sm {', '.join(map(str, archs))}: {total:.1f} s of compiling in {wall:.1f} s "
+          f"of wall time ({jobs} at once); {n} files into {cache}")
 
 
 if __name__ == "__main__":
