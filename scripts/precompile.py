@@ -90,11 +90,6 @@ def main() -> None:
     compile_into_cache(loaded_modules(), args.arch, Path(wp.config.kernel_cache_dir), args.ptx, args.jobs)
 
 
-def _source_size(module) -> int:
-    parts = list(module.kernels.values()) + list(getattr(module, "functions", {}).values())
-    return sum(len(getattr(getattr(p, "adj", None), "source", "") or "") for p in parts)
-
-
 def compile_into_cache(mods: list, archs: list[int], cache: Path, ptx: bool = False, jobs: int = 1) -> None:
     """Compile ``mods`` for ``archs`` with NVRTC and file the binaries in the kernel cache ``cache``.
 
@@ -109,11 +104,9 @@ def compile_into_cache(mods: list, archs: list[int], cache: Path, ptx: bool = Fa
             wp.compile_aot_module(m, arch=archs, module_dir=staging, use_ptx=ptx)
             return time.perf_counter() - t0, m.name
 
-        # largest first (by the source Warp generates code from), so the long modules start first
-        order = sorted(mods, key=lambda m: -_source_size(m))
         total = 0.0
         with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-            for dt, name in pool.map(build, order):
+            for dt, name in pool.map(build, mods):
                 total += dt
                 print(f"  {dt:7.1f} s  {name}")
         n = file_into_cache(Path(staging), cache)
