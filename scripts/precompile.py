@@ -9,16 +9,20 @@ its kernel cache. Newton's collision and XPBD modules are large: compiling them 
 NVRTC takes about 250 s of one CPU core (robot_arm_cube, measured on this project's 2-core CI
 machine), against a few seconds of simulation. On a cluster every fresh GPU node pays that again
 unless the cache is shared. This script runs the scene for two frames on the CPU (which loads
-every module the run uses, with the module hashes a CUDA device computes as well), compiles each
+every module the run uses; RAF's and most of Newton's hash the same on a CUDA device), compiles each
 of those modules for the given architectures with NVRTC, and files the binaries where Warp's
 kernel cache looks for them. A GPU run with the same Warp version, the same source and the same
 ``WARP_CACHE_PATH`` then finds them and compiles nothing (a module it does not find it compiles
 as usual, so a stale cache costs time, never correctness).
 
-Run it with the same Python, Warp and Newton as the GPU jobs. Modules with fixed names (Newton's
-XPBD, collide and BVH modules, RAF's own) hashed the same on this project's Python 3.11 host and
-on a Python 3.12 GPU machine, but the modules Newton generates at run time (one per narrow-phase
-variant, among them the two slowest to compile) did not, and the GPU compiled those itself.
+Run it with the same Python, Warp and Newton as the GPU jobs. What it cannot cover: Newton builds
+its narrow phase differently for a CUDA device (block sizes, tile sizes, split GJK/MPR kernels:
+``device.is_cuda`` in newton/_src/geometry/narrow_phase.py), so the modules it generates in a CPU
+run are other modules than a GPU run loads. On an H100, with this script run on the same machine
+in the same environment, robot_arm_cube's first GPU run still compiled six such modules (195 s,
+two of them about 95 s each); the fixed-name modules (Newton's XPBD, articulation, BVH, broad
+phase; RAF's own) were found in the cache. For those six, one short run on a GPU node (two frames,
+outputs off) with the same ``WARP_CACHE_PATH`` fills the cache for the jobs of a sweep.
 
 The cache layout (``<kernel_cache_dir>/<module id>/<module id>.sm<arch>.cubin`` and ``.meta``) is
 Warp 1.x's; after filing, the script checks that each module's folder holds a binary for every
