@@ -5,24 +5,23 @@
     WARP_CACHE_PATH=/shared/warp python scripts/precompile.py scene=fruits_in_basket --arch 80 90
 
 Why: Warp compiles each kernel module the first time a device loads it and keeps the binary in
-its kernel cache. Newton's collision and XPBD modules are large: compiling them for sm_90 with
-NVRTC takes about 250 s of one CPU core (robot_arm_cube, measured on this project's 2-core CI
-machine), against a few seconds of simulation. On a cluster every fresh GPU node pays that again
-unless the cache is shared. This script runs the scene for two frames on the CPU (which loads
-every module the run uses; RAF's and most of Newton's hash the same on a CUDA device), compiles each
-of those modules for the given architectures with NVRTC, and files the binaries where Warp's
-kernel cache looks for them. A GPU run with the same Warp version, the same source and the same
-``WARP_CACHE_PATH`` then finds them and compiles nothing (a module it does not find it compiles
-as usual, so a stale cache costs time, never correctness).
+its kernel cache. On a cluster every fresh GPU node pays that again unless the cache is shared.
+This script runs the scene for two frames on the CPU (which loads every module the run uses),
+compiles each of those modules for the given architectures with NVRTC, and files the binaries
+where Warp's kernel cache looks for them. A GPU run with the same Warp version, the same source
+and the same ``WARP_CACHE_PATH`` then finds the modules that hash the same on a CUDA device (a
+module it does not find it compiles as usual, so a stale cache costs time, never correctness).
 
-Run it with the same Python, Warp and Newton as the GPU jobs. What it cannot cover: Newton builds
-its narrow phase differently for a CUDA device (block sizes, tile sizes, split GJK/MPR kernels:
-``device.is_cuda`` in newton/_src/geometry/narrow_phase.py), so the modules it generates in a CPU
-run are other modules than a GPU run loads. On an H100, with this script run on the same machine
-in the same environment, robot_arm_cube's first GPU run still compiled six such modules (195 s,
-two of them about 95 s each); the fixed-name modules (Newton's XPBD, articulation, BVH, broad
-phase; RAF's own) were found in the cache. For those six, one short run on a GPU node (two frames,
-outputs off) with the same ``WARP_CACHE_PATH`` fills the cache for the jobs of a sweep.
+Run it with the same Python, Warp and Newton as the GPU jobs. Which modules hash the same: RAF's
+own and Newton's fixed-name ones (XPBD, BVH, collide, broad phase). Not Newton's narrow phase:
+Newton builds it differently for a CUDA device (block sizes, tile sizes, split GJK/MPR kernels:
+``device.is_cuda`` in newton/_src/geometry/narrow_phase.py), so a CPU run generates other
+modules than a GPU run loads. Measured for robot_arm_cube at high on an H100 host, this script
+run there in the same environment: 285 s of NVRTC compiling, of which the first GPU run found 16
+modules (about 58 s) in the cache and still compiled six narrow-phase modules itself (195 s); the
+CPU-built twins of those (about 200 s, the two largest about 100 s each) no GPU run loads. For
+scenes with Newton bodies, one short run on a GPU node (two frames, outputs off) with the same
+``WARP_CACHE_PATH`` fills the cache for the jobs of a sweep.
 
 The cache layout (``<kernel_cache_dir>/<module id>/<module id>.sm<arch>.cubin`` and ``.meta``) is
 Warp 1.x's; after filing, the script checks that each module's folder holds a binary for every
