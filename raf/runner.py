@@ -11,6 +11,7 @@ Files of a run directory (all written atomically; a failed run keeps what finish
 
 from __future__ import annotations
 
+import importlib
 import time
 from pathlib import Path
 
@@ -27,9 +28,9 @@ from raf.config import validate
 from raf.errors import SimulationBlowUp
 from raf.io.atomic import atomic_path, write_json
 from raf.io.background import BackgroundWriter
+from raf.io.sink_process import SinkProcess, mesh_arrays
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
-from raf.logging.recording import Recorder
 from raf.metrics.score import score
 from raf.recoupling.gaussians import particle_splats
 
@@ -42,13 +43,56 @@ def _save_mesh(mesh: trimesh.Trimesh, path: Path) -> None:
         mesh.export(str(tmp), file_type="ply")
 
 
+def _open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
+    """The Rerun recording and the USD stage by stage name (None where switched off), opened
+    first thing; ``seconds`` gets this thread's time spent opening each. With background writes
+    each lives in a child process of its own (raf/io/sink_process.py), which imports and opens
+    it while this one builds the world; without, here and now."""
+    out = cfg.output
+    # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
+    run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
+    wanted = {"logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES)),
+              "usd": (out.usd, "raf.io.usd_export:UsdSceneWriter",
+                      (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians))}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    sinks = {}
+    for stage, (on, target, args) in wanted.items():
+        t0 = time.perf_counter()
+        if not on:
+            sinks[stage] = None
+        elif out.background_writes:
+            sinks[stage] = SinkProcess(target, *args, name=stage)
+        else:
+            mod, _, cls = target.partition(":")
+            sinks[stage] = getattr(importlib.import_module(mod), cls)(*args)
+        seconds[stage] = time.perf_counter() - t0
+    return sinks
+
+
 def run_scene(cfg, run_dir: Path, log=print) -> dict:
     t_start = time.perf_counter()
     run_dir = Path(run_dir)
+    validate(cfg)
+    sink_seconds: dict[str, float] = {}  # this thread's time opening and closing the sinks
+    sinks = _open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
+    started = []  # set once the world is built: from then on a failed run keeps its partial files
+    try:
+        return _run(cfg, run_dir, log, t_start, sinks, sink_seconds, started)
+    finally:
+        for sink in sinks.values():
+            if isinstance(sink, SinkProcess):
+                sink.abandon() if started else sink.discard()
+            elif sink is not None and not started:
+                sink.discard()
+
+
+def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dict, started: list) -> dict:
+    rec, usd = sinks["logging"], sinks["usd"]
+    close_wait = [0.0]  # this thread's wait for the sink processes to finish
     wp.config.quiet = True
     wp.init()
-    validate(cfg)
     world = World.build(cfg, log=log)
+    started.append(True)
     timer = world.timer
     ps = world.particles
     rng = np.random.default_rng(cfg.seed)
@@ -87,44 +131,48 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     bodies = world.bodies.bodies if world.bodies is not None else []
     for b in bodies:
         _save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
-    # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
-    run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
-    # opening the outputs (importing Rerun and usd-core, the static layers) counts as their stage
     static_splats = world.static_renderings()  # static captures shown as Gaussians
-    with timer("logging"):
-        rec = Recorder(run_dir / "recording.rrd", run_name, METRIC_NAMES, enabled=out.rerun)
-        rec.static_mesh(world.static_mesh)
-        for name, g in static_splats.items():
-            rec.static_splats(name, g)
-        for b in bodies:
-            rec.body_mesh(b.name, b.mesh)
+    writer = BackgroundWriter(enabled=out.background_writes)
+    # the static layers go through the writer like every frame: a sink process may still be
+    # importing, and this thread does not wait for it
+    if rec is not None:
+        static_mesh, body_meshes = mesh_arrays(world.static_mesh), [mesh_arrays(b.mesh) for b in bodies]
+
+        def log_static():
+            rec.static_mesh(static_mesh)
+            for name, g in static_splats.items():
+                rec.static_splats(name, g)
+            for b, m in zip(bodies, body_meshes):
+                rec.body_mesh(b.name, m)
+
+        writer.submit("logging", log_static)
+    if usd is not None:
+        writer.submit("usd", lambda m=mesh_arrays(world.static_mesh): usd.static_mesh(m))
     with timer("export"):
         for name, g in static_splats.items():
             write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
-    usd = None
-    if out.usd:
-        from raf.io.usd_export import UsdSceneWriter
-
-        with timer("usd"):
-            usd = UsdSceneWriter(run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians)
-            usd.static_mesh(world.static_mesh)
     frames_dir = run_dir / "frames"
     digits = max(5, len(str(world.n_steps)))
     mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
-
-    writer = BackgroundWriter(enabled=out.background_writes)
+    body_usd_meshes = [mesh_arrays(b.mesh) for b in bodies] if usd is not None else []
 
     def stage_totals() -> dict:
-        """Seconds per stage, the writer's export and logging included; ``output_wait`` is the
-        time the stepping thread waited for the writer. With background writes, export and logging
-        overlap with stepping (the stages can sum to more than the wall time); what outputs cost
-        the run is ``output_wait``."""
+        """Seconds per stage, the writers' export, usd and logging included (their threads' time,
+        and the sink processes' own time as they last reported it); ``output_wait`` is the time
+        the stepping thread waited for the outputs. With background writes the outputs overlap
+        with stepping (the stages can sum to more than the wall time); what they cost the run is
+        ``output_wait``."""
         tot = dict(timer.totals)
         for k, val in writer.busy.items():
             tot[k] = tot.get(k, 0.0) + val
-        tot["output_wait"] = writer.waited
+        for k, val in sink_seconds.items():
+            tot[k] = tot.get(k, 0.0) + val
+        for k, sink in (("logging", rec), ("usd", usd)):
+            if isinstance(sink, SinkProcess):
+                tot[k] = tot.get(k, 0.0) + sink.busy
+        tot["output_wait"] = writer.waited + close_wait[0]
         return tot
 
     def emit(step: int):
@@ -207,7 +255,8 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
                 from raf.assets.gaussians import matrix_to_quat_wxyz
 
                 for bi, b in enumerate(bodies):
-                    usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]), mesh=b.mesh)
+                    usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]),
+                             mesh=body_usd_meshes[bi] if step == 0 else None)  # the mesh is read once
 
         def log():
             rec.set_step(step, t_frame)
@@ -229,7 +278,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
         writer.submit("export", export)
         if usd is not None:
             writer.submit("usd", usd_samples)
-        if out.rerun:
+        if rec is not None:
             writer.submit("logging", log)
 
     failure = None
@@ -250,12 +299,21 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     finally:
         writer.close()  # every frame submitted so far is written (or its error raised) before anything else
     # the recording and the USD stage are finished before the wall time is read: closing them
-    # writes what they buffered (scene.usdc is written whole here), and that is part of a run
-    with timer("logging"):
-        rec.close()
-    if usd is not None:
-        with timer("usd"):
-            usd.close()
+    # writes what they buffered (scene.usdc is written whole here), and that is part of a run.
+    # A sink process has done that work on its own time (its busy seconds); here it is waited for.
+    for sink in sinks.values():
+        if isinstance(sink, SinkProcess):
+            sink.finish()  # every sink process writes its end at once; each is waited for below
+    for stage in ("logging", "usd"):
+        sink = sinks.pop(stage)
+        if sink is None:
+            continue
+        t0 = time.perf_counter()
+        sink.close()
+        if isinstance(sink, SinkProcess):
+            close_wait[0] += time.perf_counter() - t0
+        else:
+            sink_seconds[stage] = sink_seconds.get(stage, 0.0) + time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     if world.bodies is not None:
         meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}

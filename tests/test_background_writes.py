@@ -1,5 +1,6 @@
-"""Frames written by the background writer (raf/io/background.py) are the frames the stepping
-thread would have written itself, and a writer failure stops the run instead of being lost."""
+"""Frames written by the background writer (raf/io/background.py), and the USD stage written by
+its own process (raf/io/sink_process.py), are what the stepping thread would have written
+itself; a writer failure stops the run instead of being lost."""
 
 import filecmp
 
@@ -10,7 +11,7 @@ from raf.runner import run_scene
 
 
 def test_background_and_inline_writes_give_the_same_files(compose_cfg, tmp_path):
-    base = ["scene=gs_drop", "accuracy=draft", "scene.duration=0.2", "output.rerun=false", "output.usd=false"]
+    base = ["scene=gs_drop", "accuracy=draft", "scene.duration=0.2", "output.rerun=false"]
     dirs = {}
     for bw in (True, False):
         d = tmp_path / f"bw_{bw}"
@@ -23,6 +24,8 @@ def test_background_and_inline_writes_give_the_same_files(compose_cfg, tmp_path)
     # byte for byte: same arrays, same writers, only the thread differs
     _, mismatch, errors = filecmp.cmpfiles(dirs[True] / "frames", dirs[False] / "frames", frames, shallow=False)
     assert mismatch == [] and errors == []
+    # the stage built in a child process from pickled frames is the stage built in this one
+    assert (dirs[True] / "scene.usdc").read_bytes() == (dirs[False] / "scene.usdc").read_bytes()
 
 
 def test_a_failing_write_is_raised_in_the_main_thread_and_nothing_after_it_runs():

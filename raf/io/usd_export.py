@@ -170,6 +170,10 @@ class UsdSceneWriter:
         ops[0].Set(self.Gf.Vec3d(*map(float, position)), t)
         ops[1].Set(self.Gf.Quatf(w, x, y, z), t)
 
+    def discard(self) -> None:
+        """Drop the stage: it lives in memory until :meth:`close`, so nothing is on disk to remove."""
+        self.stage = None
+
     def close(self) -> None:
         self.stage.SetEndTimeCode(self.last_frame)
         with atomic_path(self.path) as tmp:

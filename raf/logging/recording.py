@@ -43,11 +43,8 @@ def _blueprint(metric_names: list[str]):
 
 
 class Recorder:
-    def __init__(self, path: Path, run_name: str, metric_names: list[str], enabled: bool = True):
-        self.enabled = enabled
+    def __init__(self, path: Path, run_name: str, metric_names: list[str]):
         self.path = Path(path)
-        if not enabled:
-            return
         import rerun as rr
 
         self.rr = rr
@@ -56,7 +53,7 @@ class Recorder:
         self.rec.save(str(self.tmp), default_blueprint=_blueprint(metric_names))
 
     def static_mesh(self, mesh) -> None:
-        if not self.enabled or mesh is None:
+        if mesh is None:
             return
         self.rec.log("world/static_mesh", self.rr.Mesh3D(
             vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
@@ -64,16 +61,12 @@ class Recorder:
 
     def body_mesh(self, name: str, mesh) -> None:
         """A body's mesh in its own frame, once; :meth:`body_pose` moves it."""
-        if not self.enabled:
-            return
         self.rec.log(f"world/bodies/{name}", self.rr.Mesh3D(
             vertex_positions=np.asarray(mesh.vertices, np.float32), triangle_indices=np.asarray(mesh.faces, np.uint32),
             vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[200, 160, 90, 255]), static=True)
 
     def deforming_mesh(self, name: str, vertices: np.ndarray, faces: np.ndarray) -> None:
         """A cloth's or a skinned soft body's mesh, per output frame."""
-        if not self.enabled:
-            return
         import trimesh
 
         mesh = trimesh.Trimesh(vertices, faces, process=False)
@@ -82,14 +75,12 @@ class Recorder:
             vertex_normals=np.asarray(mesh.vertex_normals, np.float32), albedo_factor=[90, 120, 200, 255]))
 
     def body_pose(self, name: str, rot: np.ndarray, pos: np.ndarray) -> None:
-        if self.enabled:
-            self.rec.log(f"world/bodies/{name}", self.rr.Transform3D(translation=np.asarray(pos, np.float32),
-                                                                      mat3x3=np.asarray(rot, np.float32)))
+        self.rec.log(f"world/bodies/{name}", self.rr.Transform3D(translation=np.asarray(pos, np.float32),
+                                                                  mat3x3=np.asarray(rot, np.float32)))
 
     def set_step(self, step: int, t: float) -> None:
-        if self.enabled:
-            self.rec.set_time("step", sequence=step)
-            self.rec.set_time("sim_time", duration=t)
+        self.rec.set_time("step", sequence=step)
+        self.rec.set_time("sim_time", duration=t)
 
     def _splats(self, g: GaussianData):
         # the SH padded straight into the float16 Rerun stores them as (its own conversion would
@@ -105,42 +96,35 @@ class Recorder:
                                         colors=(rgba * 255).astype(np.uint8), **sh)
 
     def splats(self, asset: str, g: GaussianData) -> None:
-        if self.enabled:
-            self.rec.log(f"world/assets/{asset}/splats", self._splats(g))
+        self.rec.log(f"world/assets/{asset}/splats", self._splats(g))
 
     def static_splats(self, name: str, g: GaussianData) -> None:
         """A static capture's Gaussians (what is left after its objects were split out)."""
-        if self.enabled:
-            self.rec.log(f"world/static/{name}", self._splats(g), static=True)
+        self.rec.log(f"world/static/{name}", self._splats(g), static=True)
 
     def particles(self, asset: str, x: np.ndarray, radius: float, asset_index: int) -> None:
-        if not self.enabled:
-            return
         self.rec.log(f"world/particles/{asset}", self.rr.Points3D(
             x, radii=np.float32(radius), colors=ASSET_COLORS[asset_index % len(ASSET_COLORS)]))
 
     def fluid(self, asset: str, x: np.ndarray, radius: float) -> None:
-        if not self.enabled:
-            return
         self.rec.log(f"world/fluids/{asset}", self.rr.Points3D(x, radii=np.float32(radius), colors=[90, 150, 235]))
 
     def scalars(self, values: dict) -> None:
-        if not self.enabled:
-            return
         for k, v in values.items():
             self.rec.log(f"metrics/{k}", self.rr.Scalars(float(v)))
 
     def timing(self, stages: dict) -> None:
         """Cumulative wall seconds per stage (abstraction, each solver, recoupling, export, logging)."""
-        if not self.enabled:
-            return
         for k, v in stages.items():
             self.rec.log(f"timing/{k}", self.rr.Scalars(float(v)))
 
     def close(self) -> None:
         """Flush and move the recording into place (a failed run keeps its partial file aside)."""
-        if not self.enabled:
-            return
         self.rec.flush()
         self.rec.disconnect()
         self.tmp.replace(self.path)
+
+    def discard(self) -> None:
+        """Drop the recording of a run that never started (its build failed): no file is left."""
+        self.rec.disconnect()
+        self.tmp.unlink(missing_ok=True)
