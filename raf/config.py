@@ -227,7 +227,7 @@ class OutputConfig:
     log_particles: bool = True  # physics particles as a toggleable Points3D entity
     eval_gaussians: int = 4096  # Gaussians per asset kept in the trajectory for covariance scoring
     particle_splat_scale: float = 0.5  # no_recoupling: splat radius as a fraction of the particle spacing
-    background_writes: bool = True  # frames written and logged by a worker thread while the next step runs
+    background_writes: bool = True  # each output sink in its own process, fed frames while the next step runs
 
 
 @dataclass

@@ -16,18 +16,16 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 import warp as wp
 from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from raf.assets.gaussians import write_gaussian_ply
-from raf.assets.splat_formats import write_splat
-from raf.io.particles_ply import write_particles_ply
 from raf.config import validate
 from raf.errors import SimulationBlowUp
-from raf.io.atomic import atomic_path, write_json
+from raf.io.atomic import write_json
 from raf.io.background import BackgroundWriter
+from raf.io.frame_files import save_mesh
 from raf.io.sink_process import SinkProcess, mesh_arrays
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
@@ -38,20 +36,19 @@ STATIC_DIR = "static"
 METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
 
 
-def _save_mesh(mesh: trimesh.Trimesh, path: Path) -> None:
-    with atomic_path(path) as tmp:
-        mesh.export(str(tmp), file_type="ply")
-
-
 def _open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
-    """The Rerun recording and the USD stage by stage name (None where switched off), opened
-    first thing; ``seconds`` gets this thread's time spent opening each. With background writes
-    each lives in a child process of its own (raf/io/sink_process.py), which imports and opens
-    it while this one builds the world; without, here and now."""
+    """The output sinks by stage name (None where switched off): the frame files, the Rerun
+    recording and the USD stage, opened first thing; ``seconds`` gets this thread's time spent
+    opening each. With background writes each lives in a child process of its own
+    (raf/io/sink_process.py), which imports and opens it while this one builds the world;
+    without, here and now."""
     out = cfg.output
     # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
     run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
-    wanted = {"logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES)),
+    frame_files = out.export_ply or out.export_splat or out.export_particles
+    wanted = {"export": (frame_files, "raf.io.frame_files:FrameFiles",
+                         (run_dir / "frames", out.export_ply, out.export_splat, out.export_particles)),
+              "logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES)),
               "usd": (out.usd, "raf.io.usd_export:UsdSceneWriter",
                       (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians))}
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -87,7 +84,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
 
 
 def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dict, started: list) -> dict:
-    rec, usd = sinks["logging"], sinks["usd"]
+    files, rec, usd = sinks["export"], sinks["logging"], sinks["usd"]
     close_wait = [0.0]  # this thread's wait for the sink processes to finish
     wp.config.quiet = True
     wp.init()
@@ -127,10 +124,10 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
                       eval_asset=eval_asset, eval_rest_centre=eval_centre, eval_rest_cov=eval_cov)
 
     if world.static_mesh is not None:
-        _save_mesh(world.static_mesh, run_dir / MESH_FILE)
+        save_mesh(world.static_mesh, run_dir / MESH_FILE)
     bodies = world.bodies.bodies if world.bodies is not None else []
     for b in bodies:
-        _save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
+        save_mesh(b.mesh, run_dir / BODIES_DIR / f"{b.name}.ply")
     static_splats = world.static_renderings()  # static captures shown as Gaussians
     writer = BackgroundWriter(enabled=out.background_writes)
     # the static layers go through the writer like every frame: a sink process may still be
@@ -151,8 +148,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
     with timer("export"):
         for name, g in static_splats.items():
             write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
-    frames_dir = run_dir / "frames"
     digits = max(5, len(str(world.n_steps)))
+    particle_radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
     mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
@@ -169,7 +166,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
             tot[k] = tot.get(k, 0.0) + val
         for k, val in sink_seconds.items():
             tot[k] = tot.get(k, 0.0) + val
-        for k, sink in (("logging", rec), ("usd", usd)):
+        for k, sink in (("export", files), ("logging", rec), ("usd", usd)):
             if isinstance(sink, SinkProcess):
                 tot[k] = tot.get(k, 0.0) + sink.busy
         tot["output_wait"] = writer.waited + close_wait[0]
@@ -226,18 +223,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
         t_frame = world.time
 
         def export():  # this frame's files
-            for name, g in displays.items():
-                if out.export_ply:
-                    write_gaussian_ply(frames_dir / f"{name}_{step:0{digits}d}.ply", g)
-                if out.export_splat:
-                    write_splat(frames_dir / f"{name}_{step:0{digits}d}.splat", g)
-            if out.export_particles and len(x):
-                radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
-                write_particles_ply(frames_dir / f"particles_{step:0{digits}d}.ply", x[act], v[act], ps.asset_id[act],
-                                    radius[act])
-            if out.export_ply:
-                for name, (verts, faces) in meshes.items():
-                    _save_mesh(trimesh.Trimesh(verts, faces, process=False), frames_dir / f"{name}_{step:0{digits}d}.ply")
+            shown = (x[act], v[act], ps.asset_id[act], particle_radius[act]) if out.export_particles else None
+            files.frame(f"{step:0{digits}d}", displays, shown, meshes)
 
         def usd_samples():  # this frame's time samples on the USD stage
             for name, g in displays.items():
@@ -275,7 +262,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
             rec.timing(stages)
 
         # one worker per sink: the files, the USD stage and the Rerun stream are written side by side
-        writer.submit("export", export)
+        if files is not None:
+            writer.submit("export", export)
         if usd is not None:
             writer.submit("usd", usd_samples)
         if rec is not None:
@@ -304,7 +292,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dic
     for sink in sinks.values():
         if isinstance(sink, SinkProcess):
             sink.finish()  # every sink process writes its end at once; each is waited for below
-    for stage in ("logging", "usd"):
+    for stage in ("export", "logging", "usd"):
         sink = sinks.pop(stage)
         if sink is None:
             continue

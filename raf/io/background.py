@@ -1,4 +1,4 @@
-"""Frame outputs written by background threads while the next step is simulated.
+"""Frame outputs handed to background threads while the next step is simulated.
 
 With the solvers on a GPU, writing a frame (3DGS .ply and .splat files, USD samples, the Rerun
 log) can take longer than computing it. The runner therefore hands each frame's outputs to
@@ -6,16 +6,15 @@ worker threads as closures over that frame's own host arrays and goes on steppin
 (``export`` files, ``usd`` samples, ``logging`` to Rerun) has its own worker, so the sinks
 overlap with each other as well as with stepping, and the frame rate is bound by the slowest
 sink rather than by their sum. Within a stage, tasks run in the order submitted: frames are
-written in order, a USD stage and a Rerun stream are only touched by one thread, and Rerun's
-time cursor (which belongs to the thread that sets it) is set in the same task as the frame's
-logs. The main thread waits only when a stage is ``depth`` frames behind, which bounds the memory
-held in flight. Every file is still written atomically (raf.io.atomic). An exception in a worker
-stops the run at the next ``submit`` or at ``close``, re-raised in the main thread, and every
-worker then drains its queue without running anything more.
+written in order. The main thread waits only when a stage is ``depth`` frames behind, which
+bounds the memory held in flight. An exception in a worker stops the run at the next ``submit``
+or at ``close``, re-raised in the main thread, and every worker then drains its queue without
+running anything more.
 
-NumPy, plyfile, usd-core and Rerun release the GIL for their bulk work (array copies, type
-conversions, file writes), and so do Warp's ctypes launches and synchronisations. That is why
-the threads overlap.
+In a run the sinks themselves live in child processes (raf/io/sink_process.py), so a worker's
+task is to pickle the frame and write it to its sink's pipe: that copy is all the GIL it holds,
+and a pipe that is full makes the worker wait, never the stepping thread, until ``depth`` frames
+are queued.
 """
 
 from __future__ import annotations

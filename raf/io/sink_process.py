@@ -1,9 +1,10 @@
-"""An output sink (the Rerun recording, the USD stage) owned by a child Python process.
+"""An output sink (the frame files, the Rerun recording, the USD stage) owned by a child Python
+process.
 
 Why a process and not a thread: opening these sinks costs a fixed second or so a run (importing
 rerun-sdk and usd-core, building the recording's blueprint) however short the run is, and their
-per-frame work (archetype conversion, USD value arrays) holds the GIL that the stepping thread
-needs to launch kernels. A child interpreter starts importing at the top of the run, while the
+per-frame work (archetype conversion, USD value arrays, .ply records) holds the GIL that the
+stepping thread needs to launch kernels. A child interpreter starts importing at the top of the run, while the
 scene is being abstracted, and does its per-frame work on another core with its own GIL. Opening
 the sinks on the writer threads instead was tried and once deadlocked in the imports
 (results/performance/README.md, eighth session); a separate interpreter shares no import locks.
