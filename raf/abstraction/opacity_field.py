@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 MAX_RADIUS_CELLS = 16
 DILATION_DX = 0.25
 

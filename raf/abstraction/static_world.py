@@ -17,6 +17,8 @@ from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.assets.gaussians import GaussianData, euler_xyz_deg_to_matrix, transform_gaussians
 from raf.errors import AssetError, StaticWorldError
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 FAR = 1.0e6  # signed distance reported where no surface lies within the query radius
 
 

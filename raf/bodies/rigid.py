@@ -27,6 +27,8 @@ import warp as wp
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from raf.errors import ConfigError
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @dataclass
 class RigidBody:

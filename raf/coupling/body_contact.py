@@ -20,6 +20,8 @@ import warp as wp
 
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @wp.func
 def _body_hit(mesh: wp.uint64, rot: wp.mat33, pos: wp.vec3, xw: wp.vec3, reach: float):

@@ -18,6 +18,8 @@ import warp as wp
 
 from raf.solvers.mpm import _bspline, _stencil_weight
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @wp.func
 def _inside(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:

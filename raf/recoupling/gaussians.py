@@ -23,6 +23,8 @@ from raf.abstraction.particles import GaussianCache
 from raf.assets.gaussians import GaussianData, covariance_factor
 from raf.recoupling import sh
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @wp.kernel
 def _recouple(

@@ -18,6 +18,8 @@ from typing import Any
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @wp.func
 def block_of(x: wp.vec3, origin: wp.vec3, inv_dx: float, block: int, first: int, nbx: int, nby: int,

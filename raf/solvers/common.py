@@ -3,6 +3,8 @@ contact softness blend and the signed distance to a collider mesh."""
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 
 @wp.kernel
 def fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):

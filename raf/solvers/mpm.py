@@ -29,6 +29,8 @@ import warp as wp
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
@@ -193,7 +195,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         affine = -dt * vol[p] * 4.0 * inv_dx * inv_dx * tau + m * c[p]
         return base, fx, w0, w1, w2, m * v[p], affine, m
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g(
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
         f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
@@ -213,7 +215,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                     term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                     add_node(grid, base[0] + i, base[1] + j, base[2] + k, term)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_tiled(
         order: wp.array(dtype=int), start: wp.array(dtype=int), count: wp.array(dtype=int), nby: int, nbz: int,
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
@@ -249,7 +251,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                         wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, term, ok)
         wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_sources(
         order: wp.array(dtype=int),
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
@@ -275,7 +277,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         src_mv[t] = wp.vec4(mv[0], mv[1], mv[2], m)
         src_affine[t] = affine
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_gather(
         start: wp.array(dtype=int), count: wp.array(dtype=int),
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
@@ -306,7 +308,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                                                   _stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
         grid[i, j, k] = acc
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_runs(
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
         n: int, run: int, planes: int, aligned: int, origin: wp.vec3, inv_dx: float,
@@ -358,7 +360,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                             add_node(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
             p = q
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def grid_update(
         grid: wp.array3d(dtype=wp.vec4), grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=wp.vec3),
         gravity: wp.vec3, dt: float,
@@ -403,7 +405,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                 wp.atomic_add(ledger, 1, m * (vel - before))
         grid_v[i, j, k] = vel
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def g2p(
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
         f: wp.array(dtype=wp.mat33), f_total: wp.array(dtype=wp.mat33),

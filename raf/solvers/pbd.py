@@ -38,6 +38,8 @@ import warp as wp
 
 from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 PBD_LEDGER = {"static_collider": 0}
 REACH_RADII = 16  # M_static is searched within this many collision radii of a vertex (PBDCloth.reach)
 
@@ -165,7 +167,7 @@ def _offsets_to_impulse(offset: wp.array(dtype=wp.vec3), mass: wp.array(dtype=fl
 def _make_collide(collider: int):
     """collider: 0 none, 1 M_static (wp.Mesh), 2 the ideal plane z = plane_z."""
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def collide(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 w: wp.array(dtype=float), m: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
                 friction: float, dt: float, lo: wp.vec3, hi: wp.vec3, reach: float, ledger: wp.array(dtype=wp.vec3)):

@@ -40,6 +40,8 @@ import warp as wp
 from raf.solvers.binning import permute_in_place
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
 SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
 # DFSPH's divergence solve leaves out particles with fewer neighbours (fluid and boundary within h,
 # about 33 in the bulk at h = 2 s): their alpha is 1e4 times the bulk's, and two droplets closing in
@@ -125,7 +127,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
                 wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
         return f
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
                 psi: wp.array(dtype=float), m: float, h: float, rho0: float, stiff: float,
                 rho: wp.array(dtype=float), p: wp.array(dtype=float), listed: int,
@@ -164,7 +166,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
         r = d / rho0
         p[i] = wp.max(0.0, stiff * (r * r * r * r * r * r * r - 1.0))
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def forces(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64,
                xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, psi: wp.array(dtype=float),
                rho: wp.array(dtype=float), p: wp.array(dtype=float), m: float, h: float,
@@ -224,7 +226,7 @@ _KERNELS: dict = {}
 def _make_integrate(collider: int):
     """collider: 0 none, 1 M_static (wp.Mesh), 2 the ideal plane z = plane_z."""
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
                   m: float, lo: wp.vec3, hi: wp.vec3, mesh: wp.uint64, plane_z: float, band: float,
                   restitution: float, friction: float, softness: float, reach: float,
