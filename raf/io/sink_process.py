@@ -238,7 +238,7 @@ def _serve(cap: int = 1 << 30) -> None:
         if method == "__discard__":
             if sink is not None:
                 sink.discard()
-            return
+            os._exit(0)
         if failed:
             continue
         t0 = time.perf_counter()
@@ -256,7 +256,9 @@ def _serve(cap: int = 1 << 30) -> None:
         busy += time.perf_counter() - t0
         if method == "close":
             send("closed", busy)
-            return
+            # the sink has written and renamed its files: skip the interpreter's teardown (Rerun's
+            # shutdown alone took 0.14 s), which the parent would otherwise wait for
+            os._exit(0)
         send("busy", busy)
 
 
