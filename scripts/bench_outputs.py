@@ -6,7 +6,9 @@
 
 Times each per-frame writer of a run on this machine's CPU (they run on the host whatever device
 the solvers use): the 3DGS .ply and .splat files, the USD stage's time samples, the Rerun splats,
-and the activated views they are built from. The Gaussians are the shared donut capture
+and the activated views they are built from. In a run those writers work in the sink processes
+(raf/io/sink_process.py); what the run's own process pays per frame and sink is the last row,
+pickling the frame's Gaussians for the pipe. The Gaussians are the shared donut capture
 (../shared/assets/donut/donut.ply) when it is there, else a synthetic set; the SH coefficients
 beyond DC are filled with random values of the chosen degree, as a recoupled frame carries them.
 Each row is the mean of ``--frames`` writes after one untimed write.
@@ -15,6 +17,7 @@ Each row is the mean of ``--frames`` writes after one untimed write.
 from __future__ import annotations
 
 import argparse
+import pickle
 import tempfile
 import time
 from pathlib import Path
@@ -72,6 +75,7 @@ def main() -> None:
         (".splat", each_frame(lambda k: write_splat(d / f"g_{k:05d}.splat", g))),
         ("USD time samples", each_frame(lambda k: usd.gaussians("asset", k, g))),
         ("Rerun splats", lambda: rec.splats("asset", g)),
+        ("pickled for a sink process", lambda: pickle.dumps(("splats", ("asset", g), {}), protocol=pickle.HIGHEST_PROTOCOL)),
     ]
     print(f"{len(g)} Gaussians, SH degree {g.sh_degree}, {args.frames} frames each")
     print("| writer | ms / frame |")
@@ -85,7 +89,8 @@ def main() -> None:
         ms = (time.perf_counter() - t0) / args.frames * 1e3
         total += ms
         print(f"| {name} | {ms:.1f} |", flush=True)
-    print(f"| sum of the sinks | {total:.1f} |")
+        if name == "Rerun splats":
+            print(f"| sum of the sinks | {total:.1f} |")
     rec.close()
     usd.close()
 
