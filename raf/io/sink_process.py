@@ -219,7 +219,11 @@ class _Inbox:
 def _serve(cap: int = 1 << 30) -> None:
     """The child: build the sink named by the first message, then run each call in order."""
     import importlib
+    import signal
 
+    # Ctrl-C reaches the whole process group: the parent handles it (it abandons its sinks and this
+    # child then ends at end of file), so the child does not die mid-write with a traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     reply = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # what libraries print goes to stderr, never into the replies
     sys.stdout = sys.stderr
