@@ -53,17 +53,32 @@ def _open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
                       (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians))}
     run_dir.mkdir(parents=True, exist_ok=True)
     sinks = {}
-    for stage, (on, target, args) in wanted.items():
-        t0 = time.perf_counter()
-        if not on:
-            sinks[stage] = None
-        elif out.background_writes:
-            sinks[stage] = SinkProcess(target, *args, name=stage)
-        else:
-            mod, _, cls = target.partition(":")
-            sinks[stage] = getattr(importlib.import_module(mod), cls)(*args)
-        seconds[stage] = time.perf_counter() - t0
+    try:
+        for stage, (on, target, args) in wanted.items():
+            t0 = time.perf_counter()
+            if not on:
+                sinks[stage] = None
+            elif out.background_writes:
+                sinks[stage] = SinkProcess(target, *args, name=stage)
+            else:
+                mod, _, cls = target.partition(":")
+                sinks[stage] = getattr(importlib.import_module(mod), cls)(*args)
+            seconds[stage] = time.perf_counter() - t0
+    except BaseException:
+        _drop_sinks(sinks, discard=True)
+        raise
     return sinks
+
+
+def _drop_sinks(sinks: dict, discard: bool) -> None:
+    """The sinks still open: ``discard`` those of a run that never started (nothing is left);
+    otherwise a failed run's sink processes are abandoned (what they wrote stays, a recording
+    aside as .partial) and an in-process sink is left as it is."""
+    for sink in sinks.values():
+        if discard and sink is not None:
+            sink.discard()
+        elif isinstance(sink, SinkProcess):
+            sink.abandon()
 
 
 def run_scene(cfg, run_dir: Path, log=print) -> dict:
@@ -72,24 +87,22 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
     validate(cfg)
     sink_seconds: dict[str, float] = {}  # this thread's time opening and closing the sinks
     sinks = _open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
-    started = []  # set once the world is built: from then on a failed run keeps its partial files
     try:
-        return _run(cfg, run_dir, log, t_start, sinks, sink_seconds, started)
+        wp.config.quiet = True
+        wp.init()
+        world = World.build(cfg, log=log)
+    except BaseException:  # bad input found while building: the run leaves nothing behind
+        _drop_sinks(sinks, discard=True)
+        raise
+    try:
+        return _run(cfg, run_dir, log, t_start, world, sinks, sink_seconds)
     finally:
-        for sink in sinks.values():
-            if isinstance(sink, SinkProcess):
-                sink.abandon() if started else sink.discard()
-            elif sink is not None and not started:
-                sink.discard()
+        _drop_sinks(sinks, discard=False)
 
 
-def _run(cfg, run_dir: Path, log, t_start: float, sinks: dict, sink_seconds: dict, started: list) -> dict:
+def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict) -> dict:
     files, rec, usd = sinks["export"], sinks["logging"], sinks["usd"]
     close_wait = [0.0]  # this thread's wait for the sink processes to finish
-    wp.config.quiet = True
-    wp.init()
-    world = World.build(cfg, log=log)
-    started.append(True)
     timer = world.timer
     ps = world.particles
     rng = np.random.default_rng(cfg.seed)
