@@ -224,6 +224,11 @@ def _serve(cap: int = 1 << 30) -> None:
     # Ctrl-C reaches the whole process group: the parent handles it (it abandons its sinks and this
     # child then ends at end of file), so the child does not die mid-write with a traceback of its own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "nice"):
+        # where cores are scarce the simulation goes first and the outputs take what is left (on
+        # 2 cores: 0.10-1.0 s less wall time a gs_drop run in 6 of 6 pairs); with cores to spare
+        # it changes nothing
+        os.nice(10)
     reply = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # what libraries print goes to stderr, never into the replies
     sys.stdout = sys.stderr
