@@ -11,7 +11,6 @@ Files of a run directory (all written atomically; a failed run keeps what finish
 
 from __future__ import annotations
 
-import importlib
 import time
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from raf.errors import SimulationBlowUp
 from raf.io.atomic import write_json
 from raf.io.background import BackgroundWriter
 from raf.io.frame_files import save_mesh
-from raf.io.sink_process import SinkProcess, mesh_arrays
+from raf.io.sink_process import SinkProcess, build_sink, mesh_arrays
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
 from raf.metrics.score import score
@@ -61,8 +60,7 @@ def _open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
             elif out.background_writes:
                 sinks[stage] = SinkProcess(target, *args, name=stage)
             else:
-                mod, _, cls = target.partition(":")
-                sinks[stage] = getattr(importlib.import_module(mod), cls)(*args)
+                sinks[stage] = build_sink(target, *args)
             seconds[stage] = time.perf_counter() - t0
     except BaseException:
         _drop_sinks(sinks, discard=True)
@@ -102,7 +100,7 @@ def run_scene(cfg, run_dir: Path, log=print) -> dict:
 
 def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict) -> dict:
     files, rec, usd = sinks["export"], sinks["logging"], sinks["usd"]
-    close_wait = [0.0]  # this thread's wait for the sink processes to finish
+    close_wait = 0.0  # this thread's wait for the sink processes to finish (read by stage_totals)
     timer = world.timer
     ps = world.particles
     rng = np.random.default_rng(cfg.seed)
@@ -145,8 +143,9 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     writer = BackgroundWriter(enabled=out.background_writes)
     # the static layers go through the writer like every frame: a sink process may still be
     # importing, and this thread does not wait for it
-    if rec is not None:
+    if rec is not None or usd is not None:  # the meshes as the sinks read them, made once for both
         static_mesh, body_meshes = mesh_arrays(world.static_mesh), [mesh_arrays(b.mesh) for b in bodies]
+    if rec is not None:
 
         def log_static():
             rec.static_mesh(static_mesh)
@@ -157,7 +156,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
 
         writer.submit("logging", log_static)
     if usd is not None:
-        writer.submit("usd", lambda m=mesh_arrays(world.static_mesh): usd.static_mesh(m))
+        writer.submit("usd", lambda: usd.static_mesh(static_mesh))
     with timer("export"):
         for name, g in static_splats.items():
             write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
@@ -166,7 +165,6 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
-    body_usd_meshes = [mesh_arrays(b.mesh) for b in bodies] if usd is not None else []
 
     def stage_totals() -> dict:
         """Seconds per stage, the writers' export, usd and logging included (their threads' time,
@@ -182,7 +180,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         for k, sink in (("export", files), ("logging", rec), ("usd", usd)):
             if isinstance(sink, SinkProcess):
                 tot[k] = tot.get(k, 0.0) + sink.busy
-        tot["output_wait"] = writer.waited + close_wait[0]
+        tot["output_wait"] = writer.waited + close_wait
         return tot
 
     def emit(step: int):
@@ -256,7 +254,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
 
                 for bi, b in enumerate(bodies):
                     usd.body(b.name, step, poses[1][bi], matrix_to_quat_wxyz(poses[0][bi]),
-                             mesh=body_usd_meshes[bi] if step == 0 else None)  # the mesh is read once
+                             mesh=body_meshes[bi] if step == 0 else None)  # the mesh is read once
 
         def log():
             rec.set_step(step, t_frame)
@@ -312,7 +310,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         t0 = time.perf_counter()
         sink.close()
         if isinstance(sink, SinkProcess):
-            close_wait[0] += time.perf_counter() - t0
+            close_wait += time.perf_counter() - t0
         else:
             sink_seconds[stage] = sink_seconds.get(stage, 0.0) + time.perf_counter() - t0
     wall = time.perf_counter() - t_start

@@ -4,8 +4,9 @@ process.
 Why a process and not a thread: opening these sinks costs a fixed second or so a run (importing
 rerun-sdk and usd-core, building the recording's blueprint) however short the run is, and their
 per-frame work (archetype conversion, USD value arrays, .ply records) holds the GIL that the
-stepping thread needs to launch kernels. A child interpreter starts importing at the top of the run, while the
-scene is being abstracted, and does its per-frame work on another core with its own GIL. Opening
+stepping thread needs to launch kernels. A child interpreter starts importing at the top of the
+run, while the scene is being abstracted, and does its per-frame work on another core with its
+own GIL. Opening
 the sinks on the writer threads instead was tried and once deadlocked in the imports
 (results/performance/README.md, eighth session); a separate interpreter shares no import locks.
 
@@ -32,6 +33,7 @@ import sys
 import threading
 import time
 import traceback
+from collections import deque
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -40,6 +42,15 @@ PROTOCOL = pickle.HIGHEST_PROTOCOL
 
 class SinkError(RuntimeError):
     """The child that owns an output sink failed or died; names the sink and carries its traceback."""
+
+
+def build_sink(target: str, *args, **kwargs):
+    """The sink named ``"module:Class"``, built from ``args``: what a child does first, and what the
+    runner does itself without background writes."""
+    import importlib
+
+    mod, _, cls = target.partition(":")
+    return getattr(importlib.import_module(mod), cls)(*args, **kwargs)
 
 
 def mesh_arrays(mesh):
@@ -179,7 +190,7 @@ class _Inbox:
 
     def __init__(self, stream, cap: int):
         self._stream, self._cap = stream, cap
-        self._items: list[bytes | None] = []
+        self._items: deque[bytes | None] = deque()
         self._bytes = 0
         self._cv = threading.Condition()
         threading.Thread(target=self._fill, name="raf-sink-inbox", daemon=True).start()
@@ -210,7 +221,7 @@ class _Inbox:
         with self._cv:
             while not self._items:
                 self._cv.wait()
-            data = self._items.pop(0)
+            data = self._items.popleft()
             self._bytes -= len(data or b"")
             self._cv.notify_all()
             return data
@@ -218,7 +229,6 @@ class _Inbox:
 
 def _serve(cap: int = 1 << 30) -> None:
     """The child: build the sink named by the first message, then run each call in order."""
-    import importlib
     import signal
 
     # Ctrl-C reaches the whole process group: the parent handles it (it abandons its sinks and this
@@ -254,8 +264,7 @@ def _serve(cap: int = 1 << 30) -> None:
         try:
             if method == "__open__":
                 target, targs = args
-                mod, _, cls = target.partition(":")
-                sink = getattr(importlib.import_module(mod), cls)(*targs, **kwargs)
+                sink = build_sink(target, *targs, **kwargs)
             else:
                 getattr(sink, method)(*args, **kwargs)
         except BaseException:
