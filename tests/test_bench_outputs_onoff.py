@@ -1,0 +1,30 @@
+"""scripts/bench_outputs_onoff.py: the outputs' extra is each variant's mean wall time less the mean
+of the runs with every output off, and its share is taken of the latter."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from bench_outputs_onoff import OFF, summary  # noqa: E402
+
+
+def row(variant, wall, **stages):
+    return {"variant": variant, "wall_s": wall, "process_s": wall + 2.0, "stages_s": stages}
+
+
+def test_extra_and_share_over_the_off_runs():
+    rows = [row("on", 2.0, logging=0.5), row("off", 1.0), row("on", 4.0, logging=1.5), row("off", 1.5)]
+    table = summary(rows, ["on", "off"]).splitlines()
+    on = [c.strip() for c in table[2].strip("|").split("|")]
+    off = [c.strip() for c in table[3].strip("|").split("|")]
+    # on: mean 3.0 s; off: mean 1.25 s; extra 1.75 s = 140 % of off; logging mean 1.0 s, 0 when off
+    assert on[:7] == ["on", "2", "3.000", "2.000-4.000", "+1.750", "140.0 %", "5.00"]
+    assert on[7] == "1.000" and off[7] == "0.000"
+    assert off[4:6] == ["", ""]
+
+
+def test_off_turns_every_output_off():
+    from raf.config import compose
+
+    cfg = compose(["scene=gs_drop", *OFF])
+    assert not any(v for k, v in cfg.output.items() if k in ("rerun", "usd") or k.startswith("export_"))
