@@ -13,7 +13,7 @@ machine warming up or slowing down does not favour one. One untimed ``off`` run 
 Warp's kernel cache. ``--old DIR`` adds a third variant, ``old``: the same command with outputs
 on, run from another checkout's ``raf`` and ``conf`` (``git archive <commit> raf conf``).
 
-Prints the card or CPU, then per variant the mean and spread of the run's own wall time
+Prints the card or CPU and the host's core count (the sink processes run on other cores), then per variant the mean and spread of the run's own wall time
 (``timing.wall_s`` of metrics.json), the extra over ``off`` and its share of ``off``, the whole
 process's seconds, and the mean of each stage; ``--json`` keeps every run's timings.
 """
@@ -30,22 +30,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from raf.benchmark import device_label
+
 ROOT = Path(__file__).resolve().parents[1]
 OFF = ["output.rerun=false", "output.usd=false", "output.export_ply=false", "output.export_splat=false",
        "output.export_particles=false"]
-
-
-def device_name(device: str) -> str:
-    """The card's name, or the CPU's model, and the host's core count."""
-    code = ("import os, warp as wp; wp.config.quiet = True; wp.init(); d = wp.get_device(%r); "
-            "print('\\n' + (d.name if d.is_cuda else 'cpu'))" % device)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    name = out.stdout.strip().splitlines()[-1]
-    if name == "cpu":
-        models = [ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                  if ln.startswith("model name")] if Path("/proc/cpuinfo").is_file() else []
-        name = f"CPU {models[0]}" if models else "CPU"
-    return f"{name}, {os.cpu_count()} host cores"
 
 
 def run(variant: str, args, runs_dir: Path, tag: str) -> dict:
@@ -64,22 +53,19 @@ def run(variant: str, args, runs_dir: Path, tag: str) -> dict:
 
 
 def summary(rows: list[dict], variants: list[str]) -> str:
-    def mean(xs):
-        return statistics.fmean(xs) if xs else float("nan")
-
     by = {v: [r for r in rows if r["variant"] == v] for v in variants}
-    off = mean([r["wall_s"] for r in by["off"]])
+    off = statistics.fmean([r["wall_s"] for r in by["off"]])
     stages = sorted({k for r in rows for k in r["stages_s"]})
     head = ["variant", "runs", "wall s mean", "wall s min-max", "extra s", "extra / off", "process s", *stages]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
         walls = [r["wall_s"] for r in by[v]]
-        w = mean(walls)
+        w = statistics.fmean(walls)
         extra = "" if v == "off" else f"{w - off:+.3f}"
         share = "" if v == "off" else f"{100 * (w - off) / off:.1f} %"
-        st = [f"{mean([r['stages_s'].get(k, 0.0) for r in by[v]]):.3f}" for k in stages]
+        st = [f"{statistics.fmean([r['stages_s'].get(k, 0.0) for r in by[v]]):.3f}" for k in stages]
         lines.append(f"| {v} | {len(walls)} | {w:.3f} | {min(walls):.3f}-{max(walls):.3f} | {extra} | {share} | "
-                     f"{mean([r['process_s'] for r in by[v]]):.2f} | " + " | ".join(st) + " |")
+                     f"{statistics.fmean([r['process_s'] for r in by[v]]):.2f} | " + " | ".join(st) + " |")
     return "\n".join(lines)
 
 
@@ -93,8 +79,11 @@ def main() -> None:
     p.add_argument("--json", type=Path, help="write every run's timings here")
     p.add_argument("override", nargs="*", help="further Hydra overrides for every run")
     args = p.parse_args()
+    if args.rounds < 1:
+        p.error(f"--rounds must be at least 1 (got {args.rounds})")
     variants = ["on", "off"] + (["old"] if args.old else [])
-    print(f"{args.scene}, accuracy={args.accuracy}, on {device_name(args.device)}", flush=True)
+    print(f"{args.scene}, accuracy={args.accuracy}, on {device_label(args.device)}, {os.cpu_count()} host cores",
+          flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="raf-onoff-") as tmp:
         run("off", args, Path(tmp), "warmup")  # fills Warp's kernel cache; not counted
