@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import platform
 import time
+from pathlib import Path
 
 import warp as wp
 
@@ -24,9 +26,21 @@ def ms_per_call(step, device: str, seconds: float, warmup: int = 3) -> float:
     return (time.perf_counter() - t0) / reps * 1e3
 
 
+def cpu_model() -> str:
+    """The host CPU's model name (Linux's /proc/cpuinfo; elsewhere what ``platform`` knows)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
 def device_label(device: str) -> str:
+    """The card's name, or for the CPU its model: every benchmark figure names where it ran."""
     d = wp.get_device(device)
-    return d.name if d.is_cuda else f"CPU ({d.name}, single-threaded Warp)"
+    return d.name if d.is_cuda else f"CPU ({cpu_model()}, single-threaded Warp)"
 
 
 # Peak DRAM bandwidth of the cards the benchmarks have run on (bytes/s, NVIDIA's data sheets:
