@@ -13,9 +13,10 @@ machine warming up or slowing down does not favour one. One untimed ``off`` run 
 Warp's kernel cache. ``--old DIR`` adds a third variant, ``old``: the same command with outputs
 on, run from another checkout's ``raf`` and ``conf`` (``git archive <commit> raf conf``).
 
-Prints the card or CPU and the host's core count (the sink processes run on other cores), then per variant the mean and spread of the run's own wall time
-(``timing.wall_s`` of metrics.json), the extra over ``off`` and its share of ``off``, the whole
-process's seconds, and the mean of each stage; ``--json`` keeps every run's timings.
+Prints the card or CPU and the host's core count (the sink processes run on other cores), then
+per variant the mean and spread of the run's own wall time (``timing.wall_s`` of metrics.json),
+the extra over ``off`` and its share of ``off``, the whole process's seconds, and the mean of each
+stage; ``--json`` keeps every run's timings.
 """
 
 from __future__ import annotations
