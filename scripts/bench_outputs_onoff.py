@@ -4,6 +4,7 @@ every output off, in fresh processes, alternated.
 
     python scripts/bench_outputs_onoff.py --scene gs_drop --accuracy default --device cuda:0
     python scripts/bench_outputs_onoff.py --scene gs_drop --accuracy draft --device cpu --rounds 4
+    python scripts/bench_outputs_onoff.py --scene gs_drop --device cuda:0 --durations 1,3
 
 Each round runs ``python -m raf.app`` once per variant (``on``: the Rerun recording, the USD
 stage, the 3DGS .ply and .splat frames and the particle frames, as a user gets them; ``off``:
@@ -17,6 +18,13 @@ Prints the card or CPU and the host's core count (the sink processes run on othe
 per variant the mean and spread of the run's own wall time (``timing.wall_s`` of metrics.json),
 the extra over ``off`` and its share of ``off``, the whole process's seconds, and the mean of each
 stage; ``--json`` keeps every run's timings.
+
+``--durations 1,3`` runs every variant at each simulated duration (``scene.duration``) and then
+splits what the outputs cost into a part per frame and a fixed part: for each variant, a line
+through its runs' wall time against their frame count (least squares). Its slope is the run's
+seconds per frame once every sink is open, its intercept the fixed seconds (opening and closing
+the sinks, building the world); the outputs' share of a frame is the slope's excess over ``off``'s
+slope, taken of ``off``'s slope. A run long enough to hide the fixed part tends to that share.
 """
 
 from __future__ import annotations
@@ -31,6 +39,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from raf.benchmark import device_label
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,11 +48,12 @@ OFF = ["output.rerun=false", "output.usd=false", "output.export_ply=false", "out
        "output.export_particles=false"]
 
 
-def run(variant: str, args, runs_dir: Path, tag: str) -> dict:
+def run(variant: str, args, runs_dir: Path, tag: str, duration: float | None = None) -> dict:
     root = Path(args.old).resolve() if variant == "old" else ROOT
     run_dir = runs_dir / tag
     cmd = [sys.executable, "-m", "raf.app", f"hydra.run.dir={run_dir}", f"scene={args.scene}",
-           f"accuracy={args.accuracy}", f"device={args.device}", *args.override, *(OFF if variant == "off" else [])]
+           f"accuracy={args.accuracy}", f"device={args.device}", *args.override, *(OFF if variant == "off" else []),
+           *([f"scene.duration={duration}"] if duration is not None else [])]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), *filter(None, [os.environ.get("PYTHONPATH")])]))
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
@@ -50,7 +61,7 @@ def run(variant: str, args, runs_dir: Path, tag: str) -> dict:
     if proc.returncode != 0:
         sys.exit(f"{variant} run failed ({' '.join(cmd)}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
     timing = json.loads((run_dir / "metrics.json").read_text())["timing"]
-    return {"variant": variant, "tag": tag, "process_s": process_s, **timing}
+    return {"variant": variant, "tag": tag, "duration": duration, "process_s": process_s, **timing}
 
 
 def summary(rows: list[dict], variants: list[str]) -> str:
@@ -70,6 +81,28 @@ def summary(rows: list[dict], variants: list[str]) -> str:
     return "\n".join(lines)
 
 
+def per_frame(rows: list[dict], variants: list[str]) -> str:
+    """Each variant's seconds per frame and fixed seconds: the least-squares line of its runs'
+    ``wall_s`` against their frame count (``steps``); the outputs' share is the excess of a
+    variant's slope over ``off``'s, taken of ``off``'s."""
+    fit = {}
+    for v in variants:
+        steps = np.array([r["steps"] for r in rows if r["variant"] == v], float)
+        walls = np.array([r["wall_s"] for r in rows if r["variant"] == v], float)
+        if len(np.unique(steps)) < 2:
+            raise ValueError(f"variant {v!r}: a line needs runs of at least two frame counts (got {sorted(set(steps))})")
+        fit[v] = np.polyfit(steps, walls, 1)
+    off_slope = fit["off"][0]
+    head = ["variant", "ms per frame", "fixed s", "extra ms per frame", "extra / off per frame"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for v in variants:
+        slope, fixed = fit[v]
+        extra = "" if v == "off" else f"{1e3 * (slope - off_slope):+.2f}"
+        share = "" if v == "off" else f"{100 * (slope - off_slope) / off_slope:.1f} %"
+        lines.append(f"| {v} | {1e3 * slope:.2f} | {fixed:.3f} | {extra} | {share} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", default="gs_drop")
@@ -77,25 +110,40 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--old", help="another checkout's root (its raf/ and conf/) to run as the variant 'old'")
+    p.add_argument("--durations", help="comma-separated simulated seconds (scene.duration) to run every variant "
+                   "at, e.g. 1,3; with two or more, also each variant's seconds per frame and fixed seconds")
     p.add_argument("--json", type=Path, help="write every run's timings here")
     p.add_argument("override", nargs="*", help="further Hydra overrides for every run")
     args = p.parse_args()
     if args.rounds < 1:
         p.error(f"--rounds must be at least 1 (got {args.rounds})")
+    try:
+        durations = [float(d) for d in args.durations.split(",")] if args.durations else [None]
+    except ValueError:
+        p.error(f"--durations takes comma-separated seconds, e.g. 1,3 (got {args.durations!r})")
+    if any(d is not None and d <= 0 for d in durations):
+        p.error(f"--durations must be positive (got {args.durations!r})")
     variants = ["on", "off"] + (["old"] if args.old else [])
     print(f"{args.scene}, accuracy={args.accuracy}, on {device_label(args.device)}, {os.cpu_count()} host cores",
           flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="raf-onoff-") as tmp:
-        run("off", args, Path(tmp), "warmup")  # fills Warp's kernel cache; not counted
+        run("off", args, Path(tmp), "warmup", durations[0])  # fills Warp's kernel cache; not counted
         if args.old:
-            run("old", args, Path(tmp), "warmup_old")
-        for i in range(args.rounds):
-            for v in (variants if i % 2 == 0 else variants[::-1]):
-                rows.append(run(v, args, Path(tmp), f"{v}_{i}"))
-                print(f"  {v} round {i}: wall {rows[-1]['wall_s']:.3f} s, process {rows[-1]['process_s']:.2f} s",
-                      flush=True)
-    print(summary(rows, variants))
+            run("old", args, Path(tmp), "warmup_old", durations[0])
+        for d in durations:
+            for i in range(args.rounds):
+                for v in (variants if i % 2 == 0 else variants[::-1]):
+                    rows.append(run(v, args, Path(tmp), f"{v}_{d}_{i}", d))
+                    print(f"  {v}{'' if d is None else f' {d:g} s'} round {i}: wall {rows[-1]['wall_s']:.3f} s, "
+                          f"{rows[-1]['steps']} frames, process {rows[-1]['process_s']:.2f} s", flush=True)
+    for d in durations:
+        if d is not None:
+            print(f"\nscene.duration={d:g} s")
+        print(summary([r for r in rows if r["duration"] == d], variants))
+    if len(durations) > 1:
+        print("\nper frame and fixed (a line through each variant's runs against their frame count):")
+        print(per_frame(rows, variants))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
 

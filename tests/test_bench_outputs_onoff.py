@@ -5,7 +5,8 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-from bench_outputs_onoff import OFF, summary  # noqa: E402
+import pytest  # noqa: E402
+from bench_outputs_onoff import OFF, per_frame, summary  # noqa: E402
 
 
 def row(variant, wall, **stages):
@@ -28,3 +29,21 @@ def test_off_turns_every_output_off():
 
     cfg = compose(["scene=gs_drop", *OFF])
     assert not any(v for k, v in cfg.output.items() if k in ("rerun", "usd") or k.startswith("export_"))
+
+
+def test_per_frame_and_fixed_seconds_are_a_line_through_each_variant():
+    # off: 0.5 s fixed + 10 ms a frame; on: 1.5 s fixed + 12 ms a frame, so the outputs cost
+    # 2 ms a frame, 20 % of off's frame, and 1 s once; exact data, so the fit is exact
+    rows = [{"variant": v, "steps": n, "wall_s": fixed + ms * 1e-3 * n}
+            for v, fixed, ms in (("on", 1.5, 12.0), ("off", 0.5, 10.0)) for n in (30, 90, 90)]
+    table = per_frame(rows, ["on", "off"]).splitlines()
+    on = [c.strip() for c in table[2].strip("|").split("|")]
+    off = [c.strip() for c in table[3].strip("|").split("|")]
+    assert on == ["on", "12.00", "1.500", "+2.00", "20.0 %"]
+    assert off == ["off", "10.00", "0.500", "", ""]
+
+
+def test_per_frame_needs_two_frame_counts():
+    rows = [{"variant": v, "steps": 30, "wall_s": 1.0} for v in ("on", "off")]
+    with pytest.raises(ValueError, match="two frame counts"):
+        per_frame(rows, ["on", "off"])
