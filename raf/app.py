@@ -9,8 +9,9 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 
-from raf.config import register_configs
+from raf.config import register_configs, validate
 from raf.errors import RafError, SimulationBlowUp
+from raf.io.sinks import drop_sinks, open_sinks
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 
@@ -19,13 +20,21 @@ register_configs()
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def _main(cfg) -> None:
-    from raf.runner import run_scene
-
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     log = logging.getLogger("raf").info  # Hydra sends it to the console and to the run's app.log
     log(f"scene={cfg.scene.name} ablation={cfg.ablation.name} accuracy={cfg.accuracy.name} device={cfg.device}")
     try:
-        m = run_scene(cfg, run_dir, log=log)
+        validate(cfg)  # bad input: an error before any sink is opened
+        # the sink processes import rerun-sdk / usd-core and open their files while this process
+        # imports the solvers (raf.runner: Warp, Newton, SciPy) and builds the world
+        sink_seconds: dict[str, float] = {}
+        sinks = open_sinks(cfg, run_dir, sink_seconds)
+        try:
+            from raf.runner import run_scene
+        except BaseException:
+            drop_sinks(sinks, discard=True)
+            raise
+        m = run_scene(cfg, run_dir, log=log, sinks=sinks, sink_seconds=sink_seconds)
     except RafError as exc:
         logging.getLogger("raf").error(f"{type(exc).__name__}: {exc}")
         print(f"raf-sim: error: {exc}", file=sys.stderr)

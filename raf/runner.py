@@ -25,77 +25,39 @@ from raf.errors import SimulationBlowUp
 from raf.io.atomic import write_json
 from raf.io.background import BackgroundWriter
 from raf.io.frame_files import save_mesh
-from raf.io.sink_process import SinkProcess, build_sink, mesh_arrays
+from raf.io.sink_process import SinkProcess, mesh_arrays
+from raf.io.sinks import drop_sinks, open_sinks
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
 from raf.metrics.score import score
 from raf.recoupling.gaussians import particle_splats
 
 STATIC_DIR = "static"
-METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
 
 
-def _open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
-    """The output sinks by stage name (None where switched off): the frame files, the Rerun
-    recording and the USD stage, opened first thing; ``seconds`` gets this thread's time spent
-    opening each. With background writes each lives in a child process of its own
-    (raf/io/sink_process.py), which imports and opens it while this one builds the world;
-    without, here and now."""
-    out = cfg.output
-    # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
-    run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
-    frame_files = out.export_ply or out.export_splat or out.export_particles
-    wanted = {"export": (frame_files, "raf.io.frame_files:FrameFiles",
-                         (run_dir / "frames", out.export_ply, out.export_splat, out.export_particles)),
-              "logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES)),
-              "usd": (out.usd, "raf.io.usd_export:UsdSceneWriter",
-                      (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians))}
-    run_dir.mkdir(parents=True, exist_ok=True)
-    sinks = {}
-    try:
-        for stage, (on, target, args) in wanted.items():
-            t0 = time.perf_counter()
-            if not on:
-                sinks[stage] = None
-            elif out.background_writes:
-                sinks[stage] = SinkProcess(target, *args, name=stage)
-            else:
-                sinks[stage] = build_sink(target, *args)
-            seconds[stage] = time.perf_counter() - t0
-    except BaseException:
-        _drop_sinks(sinks, discard=True)
-        raise
-    return sinks
-
-
-def _drop_sinks(sinks: dict, discard: bool) -> None:
-    """The sinks still open: ``discard`` those of a run that never started (nothing is left);
-    otherwise a failed run's sink processes are abandoned (what they wrote stays, a recording
-    aside as .partial) and an in-process sink is left as it is."""
-    for sink in sinks.values():
-        if discard and sink is not None:
-            sink.discard()
-        elif isinstance(sink, SinkProcess):
-            sink.abandon()
-
-
-def run_scene(cfg, run_dir: Path, log=print) -> dict:
+def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_seconds: dict | None = None) -> dict:
+    """Run ``cfg`` into ``run_dir``; returns the metrics. ``sinks`` (with ``sink_seconds``, the
+    time spent opening them) are what :func:`raf.io.sinks.open_sinks` returned for this run when
+    the caller opened them already (raf.app does, before importing this module); from here the
+    run owns them. Without, they are opened here once the config is validated."""
     t_start = time.perf_counter()
     run_dir = Path(run_dir)
-    validate(cfg)
-    sink_seconds: dict[str, float] = {}  # this thread's time opening and closing the sinks
-    sinks = _open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
+    sink_seconds = {} if sink_seconds is None else sink_seconds  # this thread's time opening and closing the sinks
     try:
+        validate(cfg)
+        if sinks is None:
+            sinks = open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
         wp.config.quiet = True
         wp.init()
         world = World.build(cfg, log=log)
     except BaseException:  # bad input found while building: the run leaves nothing behind
-        _drop_sinks(sinks, discard=True)
+        if sinks is not None:
+            drop_sinks(sinks, discard=True)
         raise
     try:
         return _run(cfg, run_dir, log, t_start, world, sinks, sink_seconds)
     finally:
-        _drop_sinks(sinks, discard=False)
+        drop_sinks(sinks, discard=False)
 
 
 def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict) -> dict:

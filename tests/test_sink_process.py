@@ -8,6 +8,7 @@ from pxr import Usd
 
 from raf.config import ConfigError
 from raf.io.sink_process import SinkError, SinkProcess
+from raf.io.sinks import open_sinks
 from raf.runner import run_scene
 
 USD = "raf.io.usd_export:UsdSceneWriter"
@@ -62,12 +63,15 @@ def test_discarded_recording_leaves_no_file_and_abandoned_one_stays_aside(tmp_pa
     assert [p.name for p in kept.iterdir()] == [".recording.rrd.partial"]
 
 
-@pytest.mark.parametrize("background", [True, False])
-def test_a_scene_that_fails_to_build_leaves_an_empty_run_directory(compose_cfg, tmp_path, background):
-    # the sinks open before the world is built (a sink process imports meanwhile); a bad scene
-    # must still leave nothing behind, as before any work starts
+@pytest.mark.parametrize("background,opened_by", [(True, "runner"), (False, "runner"), (True, "caller")])
+def test_a_scene_that_fails_to_build_leaves_an_empty_run_directory(compose_cfg, tmp_path, background, opened_by):
+    # the sinks open before the world is built (a sink process imports meanwhile; raf.app opens
+    # them even before importing the runner); a bad scene must still leave nothing behind, as
+    # before any work starts
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.transform.position=[0.0,0.0,0.33]",
                        f"output.background_writes={background}"])
+    seconds = {}
+    sinks = open_sinks(cfg, tmp_path / "run", seconds) if opened_by == "caller" else None
     with pytest.raises(ConfigError, match="outside the grid interior"):
-        run_scene(cfg, tmp_path / "run", log=lambda *_: None)
+        run_scene(cfg, tmp_path / "run", log=lambda *_: None, sinks=sinks, sink_seconds=seconds)
     assert list((tmp_path / "run").iterdir()) == []
