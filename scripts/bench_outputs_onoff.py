@@ -24,7 +24,8 @@ splits what the outputs cost into a part per frame and a fixed part: for each va
 through its runs' wall time against their frame count (least squares). Its slope is the run's
 seconds per frame once every sink is open, its intercept the fixed seconds (opening and closing
 the sinks, building the world); the outputs' share of a frame is the slope's excess over ``off``'s
-slope, taken of ``off``'s slope. A run long enough to hide the fixed part tends to that share.
+slope, taken of ``off``'s slope, with its standard error from the scatter of the runs about the
+lines. A run long enough to hide the fixed part tends to that share.
 """
 
 from __future__ import annotations
@@ -81,25 +82,41 @@ def summary(rows: list[dict], variants: list[str]) -> str:
     return "\n".join(lines)
 
 
+def line_fit(steps, walls) -> tuple[float, float, float]:
+    """Least-squares ``wall = slope * steps + fixed``: (slope, fixed, the slope's standard error
+    from the residuals; nan with only two runs)."""
+    x, y = np.asarray(steps, float), np.asarray(walls, float)
+    A = np.column_stack([x, np.ones_like(x)])
+    (slope, fixed), *_ = np.linalg.lstsq(A, y, rcond=None)
+    dof = len(x) - 2
+    if dof < 1:
+        return float(slope), float(fixed), float("nan")
+    s2 = float(((y - A @ (slope, fixed)) ** 2).sum()) / dof
+    return float(slope), float(fixed), float(np.sqrt(s2 * np.linalg.inv(A.T @ A)[0, 0]))
+
+
 def per_frame(rows: list[dict], variants: list[str]) -> str:
     """Each variant's seconds per frame and fixed seconds: the least-squares line of its runs'
     ``wall_s`` against their frame count (``steps``); the outputs' share is the excess of a
-    variant's slope over ``off``'s, taken of ``off``'s."""
+    variant's slope over ``off``'s, taken of ``off``'s, with its standard error (the two slopes'
+    errors combined), so that a share within noise of zero is not read as a bound."""
     fit = {}
     for v in variants:
-        steps = np.array([r["steps"] for r in rows if r["variant"] == v], float)
-        walls = np.array([r["wall_s"] for r in rows if r["variant"] == v], float)
-        if len(np.unique(steps)) < 2:
+        steps = [r["steps"] for r in rows if r["variant"] == v]
+        if len(set(steps)) < 2:
             raise ValueError(f"variant {v!r}: a line needs runs of at least two frame counts (got {sorted(set(steps))})")
-        fit[v] = np.polyfit(steps, walls, 1)
-    off_slope = fit["off"][0]
+        fit[v] = line_fit(steps, [r["wall_s"] for r in rows if r["variant"] == v])
+    off_slope, _, off_se = fit["off"]
     head = ["variant", "ms per frame", "fixed s", "extra ms per frame", "extra / off per frame"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
-        slope, fixed = fit[v]
-        extra = "" if v == "off" else f"{1e3 * (slope - off_slope):+.2f}"
-        share = "" if v == "off" else f"{100 * (slope - off_slope) / off_slope:.1f} %"
-        lines.append(f"| {v} | {1e3 * slope:.2f} | {fixed:.3f} | {extra} | {share} |")
+        slope, fixed, se = fit[v]
+        extra = share = ""
+        if v != "off":
+            d, d_se = slope - off_slope, float(np.hypot(se, off_se))
+            extra = f"{1e3 * d:+.2f} ± {1e3 * d_se:.2f}"
+            share = f"{100 * d / off_slope:.1f} ± {100 * d_se / off_slope:.1f} %"
+        lines.append(f"| {v} | {1e3 * slope:.2f} ± {1e3 * se:.2f} | {fixed:.3f} | {extra} | {share} |")
     return "\n".join(lines)
 
 

@@ -39,8 +39,19 @@ def test_per_frame_and_fixed_seconds_are_a_line_through_each_variant():
     table = per_frame(rows, ["on", "off"]).splitlines()
     on = [c.strip() for c in table[2].strip("|").split("|")]
     off = [c.strip() for c in table[3].strip("|").split("|")]
-    assert on == ["on", "12.00", "1.500", "+2.00", "20.0 %"]
-    assert off == ["off", "10.00", "0.500", "", ""]
+    assert on == ["on", "12.00 ± 0.00", "1.500", "+2.00 ± 0.00", "20.0 ± 0.0 %"]
+    assert off == ["off", "10.00 ± 0.00", "0.500", "", ""]
+
+
+def test_the_slope_error_follows_the_scatter_of_the_runs():
+    # runs at 0 and 2 frames, 1 s -/+ 0.1 s at each: slope 0, residuals 0.1 s each; the
+    # textbook standard error of the slope is sqrt(s^2 / sum((x - mean x)^2)) with
+    # s^2 = 4 * 0.01 / (4 - 2) = 0.02 and sum((x - 1)^2) = 4, i.e. sqrt(0.005)
+    from bench_outputs_onoff import line_fit
+
+    slope, fixed, se = line_fit([0, 0, 2, 2], [0.9, 1.1, 0.9, 1.1])
+    assert abs(slope) < 1e-12 and abs(fixed - 1.0) < 1e-12
+    assert abs(se - 0.005 ** 0.5) < 1e-12
 
 
 def test_per_frame_needs_two_frame_counts():
