@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("warp", "newton", "scipy", "trimesh", "rerun", "pxr")
 
@@ -29,3 +31,44 @@ def test_a_bad_scene_through_the_app_leaves_no_output_file(tmp_path):
     assert proc.returncode == 1
     assert "outside the grid interior" in proc.stderr
     assert sorted(p.name for p in run.iterdir()) == [".hydra", "app.log"]
+
+
+PROBE = '''
+import json, sys
+from pathlib import Path
+
+class Probe:
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def close(self):
+        found = {}
+        for mod in ("pandas", "json"):
+            try:
+                __import__(mod)
+                found[mod] = True
+            except ImportError:
+                found[mod] = False
+        import numpy as np, pyarrow as pa
+        arr = pa.array(np.arange(3, dtype=np.float32))  # what makes pyarrow look for pandas
+        found["pyarrow_values"] = arr.to_pylist()
+        self.path.write_text(json.dumps(found))
+'''
+
+
+def test_a_sink_process_treats_the_modules_it_is_told_of_as_not_installed(tmp_path, monkeypatch):
+    # the Rerun child is told pandas is not there (raf/io/sinks.py, CHILD_UNIMPORTABLE), so that
+    # pyarrow's first conversion does not import it; pyarrow must still convert arrays
+    pytest.importorskip("pandas", reason="pandas is a dependency of the reports; without it there is nothing to block")
+    from raf.io.sink_process import SinkProcess
+    from raf.io.sinks import CHILD_UNIMPORTABLE
+
+    (tmp_path / "probe_sink.py").write_text(PROBE)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    out = tmp_path / "found.json"
+    probe = SinkProcess("probe_sink:Probe", out, name="probe", unimportable=CHILD_UNIMPORTABLE["logging"])
+    probe.close()
+    assert json.loads(out.read_text()) == {"pandas": False, "json": True, "pyarrow_values": [0.0, 1.0, 2.0]}
+    probe = SinkProcess("probe_sink:Probe", out, name="probe")  # told nothing: pandas imports as usual
+    probe.close()
+    assert json.loads(out.read_text())["pandas"] is True

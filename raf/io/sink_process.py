@@ -68,9 +68,11 @@ class SinkProcess:
     """``SinkProcess("raf.logging.recording:Recorder", path, ...)`` starts a child that builds
     ``Recorder(path, ...)``; ``proxy.splats(name, g)`` then runs ``splats(name, g)`` there.
     ``busy`` is the child's seconds spent in the sink so far (opening it included), as last
-    reported. :meth:`close` finishes the sink; :meth:`discard` and :meth:`abandon` drop it."""
+    reported. :meth:`close` finishes the sink; :meth:`discard` and :meth:`abandon` drop it.
+    ``unimportable`` names modules the child is to treat as not installed (it never needs them,
+    and a library would otherwise import them on the side)."""
 
-    def __init__(self, target: str, *args, name: str | None = None, **kwargs):
+    def __init__(self, target: str, *args, name: str | None = None, unimportable: tuple[str, ...] = (), **kwargs):
         self._name = name or target
         self.busy = 0.0
         self._error: str | None = None
@@ -83,7 +85,7 @@ class SinkProcess:
         self._lock = threading.Lock()  # one message at a time on the pipe
         self._reader = threading.Thread(target=self._read_replies, name=f"raf-sink-{self._name}", daemon=True)
         self._reader.start()
-        self._send(("__open__", (target, args), kwargs))
+        self._send(("__open__", (target, args, tuple(unimportable)), kwargs))
 
     def _read_replies(self) -> None:
         out = self._proc.stdout
@@ -227,6 +229,20 @@ class _Inbox:
             return data
 
 
+class _Unimportable:
+    """A meta-path finder under which importing the named top-level modules raises
+    ModuleNotFoundError, as if they were not installed. (A ``None`` in sys.modules is not enough:
+    Cython's import, pyarrow's, returns it instead of raising.)"""
+
+    def __init__(self, names):
+        self.names = frozenset(names)
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname.partition(".")[0] in self.names:
+            raise ModuleNotFoundError(f"No module named {fullname!r} (not used in this sink process)", name=fullname)
+        return None
+
+
 def _serve(cap: int = 1 << 30) -> None:
     """The child: build the sink named by the first message, then run each call in order."""
     import signal
@@ -263,7 +279,9 @@ def _serve(cap: int = 1 << 30) -> None:
         t0 = time.perf_counter()
         try:
             if method == "__open__":
-                target, targs = args
+                target, targs, unimportable = args
+                if unimportable:
+                    sys.meta_path.insert(0, _Unimportable(unimportable))
                 sink = build_sink(target, *targs, **kwargs)
             else:
                 getattr(sink, method)(*args, **kwargs)

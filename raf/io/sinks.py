@@ -16,6 +16,12 @@ from pathlib import Path
 
 from raf.io.sink_process import SinkProcess, build_sink
 
+# modules a sink's child process treats as not installed. pyarrow's first conversion of a NumPy
+# array (Rerun converts every logged array with it) imports pandas, if it is installed, to check
+# whether the array is a pandas object: 0.45 s of a child's start on this project's CPU, for an
+# object the recording never gets (tests/test_sinks.py)
+CHILD_UNIMPORTABLE = {"logging": ("pandas",)}
+
 # the per-frame scalars logged to Rerun (one time-series view each in the recording's blueprint)
 METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
 
@@ -43,7 +49,7 @@ def open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
             if not on:
                 sinks[stage] = None
             elif out.background_writes:
-                sinks[stage] = SinkProcess(target, *args, name=stage)
+                sinks[stage] = SinkProcess(target, *args, name=stage, unimportable=CHILD_UNIMPORTABLE.get(stage, ()))
             else:
                 sinks[stage] = build_sink(target, *args)
             seconds[stage] = time.perf_counter() - t0
