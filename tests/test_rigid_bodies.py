@@ -179,6 +179,49 @@ def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
         assert x < 0.097 - 0.02 + 2e-3  # never past the wall's near face (minus its radius, 2 mm margin)
 
 
+def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compose_cfg):
+    """Hard case: a 6 mm kinematic paddle at 20 m/s hits a 4 cm ball at rest, no gravity. Newton
+    poses a kinematic body at the start of each substep, it does not sweep it, so the substep must
+    keep the paddle's move as short as a dynamic body's: the CFL rule counts its speed. (With the
+    ball's speed alone the substep was 2 ms, the paddle jumped 4 cm into the ball and pushed it out
+    backwards.) The ball stays in front of the paddle where Newton had it (at most 3 mm inside, the
+    bound of tests/test_robot.py) and, restitution 0, leaves at the paddle's speed (within 5 %)."""
+    u, half = 20.0, 0.003
+    cfg = compose_cfg(["scene=block_drop", "~scene.dynamic.block", "~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]",
+                       "scene.fps=200", "scene.duration=0.03", "scene.domain_lower=[-0.2,-0.2,-0.2]",
+                       "scene.domain_upper=[0.8,0.2,0.2]"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {k: OmegaConf.merge(OmegaConf.structured(BodyConfig), v) for k, v in dict(
+            paddle=dict(kind="kinematic", shape="box", size=[2 * half, 0.1, 0.1],
+                        keyframes=[{"t": 0.0, "position": [-0.1, 0, 0]}, {"t": 0.015, "position": [-0.1 + u * 0.015, 0, 0]}]),
+            ball=dict(kind="rigid", shape="sphere", radius=0.02)).items()}
+    w = World.build(cfg, log=quiet)
+    names = [b.name for b in w.bodies.bodies]
+    pi, bi = names.index("paddle"), names.index("ball")
+    for _ in range(w.n_steps):
+        w.step()
+        _, pos, vel, _ = w.rigid.frames()
+        assert pos[bi][0] > pos[pi][0] + half + 0.02 - 3e-3
+    assert pos[bi][0] > 0.2 and abs(vel[bi][0] - u) < 0.05 * u
+
+
+def test_contact_gap_is_set_or_derived_from_the_substep(compose_cfg):
+    """contact.gap given: Newton gets it (half on each shape, which it sums). Null: twice what two
+    bodies close in one substep, 2 x 2 x dt_scale x cfl x the smallest dynamic half-size; for a 2 cm
+    ball at draft (cfl 0.5) 40 mm, and twice that at dt_scale 2."""
+    bodies = dict(ball=dict(kind="rigid", shape="sphere", radius=0.02, transform={"position": [0.05, 0, 0.15]}),
+                  big=dict(kind="rigid", shape="box", size=[0.1, 0.1, 0.1], transform={"position": [-0.05, 0, 0.15]}))
+    assert world_with(compose_cfg, bodies).rigid.gap == pytest.approx(0.04, rel=1e-6)
+    assert world_with(compose_cfg, bodies, ["accuracy.dt_scale=2.0"]).rigid.gap == pytest.approx(0.08, rel=1e-6)
+    w = world_with(compose_cfg, bodies, ["scene.contact.gap=0.05"])
+    assert w.rigid.gap == 0.05 and np.allclose(w.rigid.model.shape_gap.numpy(), 0.025)
+    from raf.config import validate
+    from raf.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"scene.contact.gap: 0.0 m; need > 0"):
+        validate(compose_cfg(["scene=block_drop", "scene.contact.gap=0.0"]))
+
+
 def test_articulated_pendulum_period(compose_cfg):
     """A URDF pendulum (assets/robots/pendulum.urdf: a 4 cm bob 0.3 m below a hinge) that Newton
     simulates as an articulation, released from 5 degrees: its period is the physical pendulum's

@@ -1,24 +1,41 @@
 """RAF compiles its kernels forward only: no module of RAF's, nor of Newton's that a build makes,
 carries adjoint code (which RAF never launches and which cost a third of robot_arm_cube's cold
-compile: raf/kernel/world.py, _forward_only_modules), and Warp's global default is left as it was."""
+compile: raf/kernel/world.py, _forward_only_modules), and Warp's global default is left as it was.
 
+In a fresh interpreter: a Warp module takes its options when its Python module is first imported,
+and a test earlier in the same process may have imported Newton outside a build (test_robot.py's
+KinematicArm does)."""
+
+import json
+import subprocess
+import sys
+
+CHECK = """
+import json
 import warp as wp
-
+from warp._src.context import user_modules  # Warp exposes no public registry of modules
+from raf.config import compose
 from raf.kernel.world import World
 
+wp.config.quiet = True
+default = wp.config.enable_backward
+before = set(user_modules)
+World.build(compose(["scene=fruits_in_basket", "accuracy=draft"]), log=lambda *_: None)
+made_by_build = [k for k in user_modules if k not in before]
+ours = [k for k in user_modules if k.startswith(("raf.", "newton."))] + made_by_build
+# Warp's own geometry modules (marching cubes, ...) are imported by RAF's abstraction with
+# Warp's default; they are Warp's to set
+checked = [k for k in ours if not k.startswith("warp.")]
+print(json.dumps({"restored": wp.config.enable_backward == default, "checked": checked,
+                  "with_adjoints": [k for k in checked if user_modules[k].options["enable_backward"]]}))
+"""
 
-def test_raf_and_newton_modules_have_no_adjoints_and_the_default_is_restored(compose_cfg):
-    from warp._src.context import user_modules  # Warp exposes no public registry of modules
 
-    default = wp.config.enable_backward
-    before = set(user_modules)
-    World.build(compose_cfg(["scene=fruits_in_basket", "accuracy=draft"]), log=lambda *_: None)
-    assert wp.config.enable_backward == default
-    made_by_build = [k for k in user_modules if k not in before]
-    ours = [k for k in user_modules if k.startswith(("raf.", "newton."))] + made_by_build
-    # Warp's own geometry modules (marching cubes, ...) are imported by RAF's abstraction with
-    # Warp's default; they are Warp's to set
-    checked = [k for k in ours if not k.startswith("warp.")]
+def test_raf_and_newton_modules_have_no_adjoints_and_the_default_is_restored():
+    proc = subprocess.run([sys.executable, "-c", CHECK], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["restored"]
+    checked = out["checked"]
     assert any(k.startswith("newton.") for k in checked) and any(k.startswith("raf.solvers") for k in checked)
-    with_adjoints = [k for k in checked if user_modules[k].options["enable_backward"]]
-    assert with_adjoints == []
+    assert out["with_adjoints"] == []

@@ -100,9 +100,11 @@ class RigidBodies:
     rigid bodies as the scene lists them, then the links of dynamic articulations."""
 
     def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
-                 device: str, iterations: int = 10, articulations: list | None = None):
+                 device: str, iterations: int = 10, articulations: list | None = None,
+                 cfl_scale: float = 1.0):
         """``articulations``: (name, key, cfg) of ``kind: articulated`` bodies (URDF, base transform,
-        initial joint_q, floating)."""
+        initial joint_q, floating). ``cfl_scale``: accuracy.cfl x accuracy.dt_scale, what a body may move
+        in one substep in its half-sizes (``stable_dt``), for the contact gap when ``contact.gap`` is null."""
         import newton
 
         self.newton = newton
@@ -169,11 +171,17 @@ class RigidBodies:
                 self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
                 self.index.append(k)
                 self.dynamic.append(True)
+        # one detection distance for every pair (Newton sums the two shapes' gaps)
+        self._reach = [float(np.linalg.norm(b.mesh.vertices, axis=1).max()) for b in self.bodies]  # m, from the frame origin
+        self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
+        b.shape_gap = [0.5 * self.gap] * len(b.shape_gap)
         self.model = b.finalize(device=device)
         self.solver = newton.solvers.SolverXPBD(self.model, iterations=iterations, enable_restitution=True)
         self.state0, self.state1 = self.model.state(), self.model.state()
         self.control = self.model.control()
-        self.pipeline = newton.CollisionPipeline(self.model)
+        # a kinematic link on the static table cannot move either; Newton keeps such pairs by default, and
+        # their triangle tests were 60 % of robot_arm_cube's CPU step (measured)
+        self.pipeline = newton.CollisionPipeline(self.model, include_static_kinematic_pairs=False)
         self.contacts = self.pipeline.contacts()
         qd = self.state0.body_qd.numpy()
         for body, k in zip(bodies, self.index):
@@ -197,10 +205,33 @@ class RigidBodies:
         self.qd_before = wp.zeros_like(self.state0.body_qd)
         self.contact_impulse = wp.zeros(self.model.body_count, dtype=wp.vec3d, device=device)  # N s, inferred
 
+    def _closable_gap(self, cfl_scale: float) -> float:
+        """Twice what two bodies can close in one substep. The substep lets every body, dynamic or
+        kinematic, move at most cfl x dt_scale x the smallest dynamic half-size (``stable_dt`` with
+        ``max_speed`` and ``kinematic_speed``), so two close at most twice that. Twice again: in the
+        hard case of a cube squeezed between the Panda's tool and the table (tests/test_robot.py,
+        which gets 50 mm), gaps of 10-13.9 mm let it jump at 0.5-1.0 m/s and 25 mm let it sink 14.2 mm
+        where 16, 28, 35, 40, 50 mm and Newton's 200 mm kept it at 0.18-0.29 m/s and 11-12 mm (measured)."""
+        sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
+        return 2.0 * 2.0 * cfl_scale * min(sizes, default=0.0)
+
     def stable_dt(self, cfl: float, vmax: float, max_dt: float) -> float:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
         sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
         return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in sizes])
+
+    def kinematic_speed(self, t0: float, t1: float) -> float:
+        """The fastest surface point of a kinematic body between t0 and t1: |v| + |w| r, at t0, t1 and
+        the keyframes between (Newton sets a kinematic body's pose each substep, it does not sweep it,
+        so the substep must keep its move as short as a dynamic body's)."""
+        speed = 0.0
+        for body, d, reach in zip(self.bodies, self.dynamic, self._reach):
+            if d:
+                continue
+            t = np.union1d([t0, t1], body.times[(body.times > t0) & (body.times < t1)])
+            v, w = body.velocities(t)
+            speed = max(speed, float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * reach)))
+        return speed
 
     def max_speed(self) -> float:
         qd = self.state0.body_qd.numpy()

@@ -303,8 +303,9 @@ class World:
         static = self.static_mesh if cfg.ablation.static_mesh else None  # what rigid bodies collide with
         plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
         if articulations or any(not isinstance(b, KinematicBody) for b in bodies):
-            self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device,
-                                     cfg.accuracy.rigid_iterations, articulations)
+            acc = cfg.accuracy
+            self.rigid = RigidBodies(bodies, static, plane, self.gravity, sc.contact, self.device, acc.rigid_iterations,
+                                     articulations, acc.cfl * acc.dt_scale)
             bodies = self.rigid.bodies  # with the articulations' links
         self.bodies = BodyColliders(bodies, self.device)
         for b in bodies:
@@ -321,7 +322,8 @@ class World:
             self.bodies.set_frames(*self._body_frames(0.0, 0.0))
             log(f"[kernel] rigid (Newton XPBD): {sum(self.rigid.dynamic)} dynamic, "
                 f"{len(bodies) - sum(self.rigid.dynamic)} kinematic bodies against "
-                f"{'M_static' if static is not None else ('the ground plane' if plane is not None else 'nothing')}")
+                f"{'M_static' if static is not None else ('the ground plane' if plane is not None else 'nothing')}, "
+                f"contact gap {self.rigid.gap * 1e3:.2f} mm")
 
     def _body_frames(self, t: float, t_next: float):
         """Every body's (R, p, v, w): kinematic ones from their keyframes (pose at t_next, velocity of
@@ -528,8 +530,9 @@ class World:
         if self.solvers or self.rigid is not None:
             dts = {}
             if self.rigid is not None:
-                dts["rigid"] = self.rigid.stable_dt(acc.cfl, self.rigid.max_speed() + float(np.linalg.norm(self.gravity))
-                                                    * self.frame_dt, acc.rigid_max_dt)
+                vmax = max(self.rigid.max_speed(), self.rigid.kinematic_speed(self.time, self.time + self.frame_dt))
+                dts["rigid"] = self.rigid.stable_dt(acc.cfl, vmax + float(np.linalg.norm(self.gravity)) * self.frame_dt,
+                                                    acc.rigid_max_dt)
             for name, solver in self.solvers.items():
                 v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
