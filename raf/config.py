@@ -168,8 +168,8 @@ class ContactConfig:
     # the same blend for SPH particles; 0 (full impulse within the band) by default: a soft blend let
     # resting fluid reach the reset depth, and the resets kicked it (measured in a lifted tank)
     fluid_softness_dx: float = 0.0
-    # m: Newton's contact detection distance between two rigid shapes; null: what one rigid substep
-    # can close (docs/coupling/bodies.md, "Contact gap"), not Newton's 0.2 m
+    # m: Newton's contact detection distance between two rigid shapes; null: twice what two bodies
+    # close in one substep (docs/coupling/bodies.md, "Contact gap"), not Newton's 0.2 m
     gap: Optional[float] = None
 
 
@@ -303,7 +303,7 @@ def validate(cfg) -> None:
     if acc.dt_scale <= 0:
         raise ConfigError(f"accuracy.dt_scale: {acc.dt_scale}; need > 0 (1 = the CFL rule's step)")
     if sc.contact.gap is not None and sc.contact.gap <= 0:
-        raise ConfigError(f"scene.contact.gap: {sc.contact.gap} m; need > 0, or null for what one rigid substep can close")
+        raise ConfigError(f"scene.contact.gap: {sc.contact.gap} m; need > 0, or null to derive it from the substep")
     if acc.coupling_iterations < 1:
         raise ConfigError(f"accuracy.coupling_iterations: {acc.coupling_iterations}; need >= 1")
     order = list(sc.solver_order)

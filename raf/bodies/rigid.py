@@ -171,8 +171,9 @@ class RigidBodies:
                 self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
                 self.index.append(k)
                 self.dynamic.append(True)
-        # one detection distance for every pair (Newton sums the two shapes' gaps)
         self._reach = [float(np.linalg.norm(b.mesh.vertices, axis=1).max()) for b in self.bodies]  # m, from the frame origin
+        self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
+        # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
         b.shape_gap = [0.5 * self.gap] * len(b.shape_gap)
         self.model = b.finalize(device=device)
@@ -180,7 +181,7 @@ class RigidBodies:
         self.state0, self.state1 = self.model.state(), self.model.state()
         self.control = self.model.control()
         # a kinematic link on the static table cannot move either; Newton keeps such pairs by default, and
-        # their triangle tests were 60 % of robot_arm_cube's CPU step (measured)
+        # their triangle tests took more than half of robot_arm_cube's CPU step (measured)
         self.pipeline = newton.CollisionPipeline(self.model, include_static_kinematic_pairs=False)
         self.contacts = self.pipeline.contacts()
         qd = self.state0.body_qd.numpy()
@@ -212,13 +213,11 @@ class RigidBodies:
         hard case of a cube squeezed between the Panda's tool and the table (tests/test_robot.py,
         which gets 50 mm), gaps of 10-13.9 mm let it jump at 0.5-1.0 m/s and 25 mm let it sink 14.2 mm
         where 16, 28, 35, 40, 50 mm and Newton's 200 mm kept it at 0.18-0.29 m/s and 11-12 mm (measured)."""
-        sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
-        return 2.0 * 2.0 * cfl_scale * min(sizes, default=0.0)
+        return 2.0 * 2.0 * cfl_scale * min(self._half_sizes, default=0.0)
 
     def stable_dt(self, cfl: float, vmax: float, max_dt: float) -> float:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
-        sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
-        return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in sizes])
+        return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
 
     def kinematic_speed(self, t0: float, t1: float) -> float:
         """The fastest surface point of a kinematic body between t0 and t1: |v| + |w| r, at t0, t1 and
