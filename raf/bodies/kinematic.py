@@ -32,6 +32,7 @@ class KinematicBody:
         # each segment's rotation R_{k+1} R_k^T as a rotation vector, once (not per query)
         self._rel = np.array([Rotation.from_matrix(self.rotations[k + 1] @ self.rotations[k].T).as_rotvec()
                               for k in range(len(self.times) - 1)]).reshape(-1, 3)
+        self.reach = float(np.linalg.norm(self.mesh.vertices, axis=1).max())  # m, the farthest point from the frame origin
 
     def _segments(self, t: np.ndarray):
         """Per time: the segment k it lies on, whether the body moves there, and the fraction s."""
@@ -69,6 +70,15 @@ class KinematicBody:
             v[moving] = (self.positions[km + 1] - self.positions[km]) / dt
             w[moving] = self._rel[km] / dt
         return v, w
+
+    def surface_speed(self, t0: float, t1: float) -> float:
+        """The fastest material point between t0 and t1, |v| + |w| r with r the mesh's reach from
+        the frame origin, at t0, t1 and the keyframes between (velocity is constant on a segment, so
+        these cover every segment the interval touches). A solver poses the body once per substep
+        and does not sweep it, so its substep must keep this move short."""
+        t = np.union1d([t0, t1], self.times[(self.times > t0) & (self.times < t1)])
+        v, w = self.velocities(t)
+        return float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * self.reach))
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(R, p) of the body frame at time t."""

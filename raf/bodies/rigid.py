@@ -171,7 +171,6 @@ class RigidBodies:
                 self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
                 self.index.append(k)
                 self.dynamic.append(True)
-        self._reach = [float(np.linalg.norm(b.mesh.vertices, axis=1).max()) for b in self.bodies]  # m, from the frame origin
         self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
         # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
@@ -209,7 +208,7 @@ class RigidBodies:
     def _closable_gap(self, cfl_scale: float) -> float:
         """Twice what two bodies can close in one substep. The substep lets every body, dynamic or
         kinematic, move at most cfl x dt_scale x the smallest dynamic half-size (``stable_dt`` with
-        ``max_speed`` and ``kinematic_speed``), so two close at most twice that. Twice again: in the
+        ``max_speed`` and the kinematic bodies' ``surface_speed``), so two close at most twice that. Twice again: in the
         hard case of a cube squeezed between the Panda's tool and the table (tests/test_robot.py,
         which gets 50 mm), gaps of 10-13.9 mm let it jump at 0.5-1.0 m/s and 25 mm let it sink 14.2 mm
         where 16, 28, 35, 40, 50 mm and Newton's 200 mm kept it at 0.18-0.29 m/s and 11-12 mm (measured)."""
@@ -219,20 +218,8 @@ class RigidBodies:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
         return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
 
-    def kinematic_speed(self, t0: float, t1: float) -> float:
-        """The fastest surface point of a kinematic body between t0 and t1: |v| + |w| r, at t0, t1 and
-        the keyframes between (Newton sets a kinematic body's pose each substep, it does not sweep it,
-        so the substep must keep its move as short as a dynamic body's)."""
-        speed = 0.0
-        for body, d, reach in zip(self.bodies, self.dynamic, self._reach):
-            if d:
-                continue
-            t = np.union1d([t0, t1], body.times[(body.times > t0) & (body.times < t1)])
-            v, w = body.velocities(t)
-            speed = max(speed, float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * reach)))
-        return speed
-
     def max_speed(self) -> float:
+        """The fastest surface point of a dynamic body now, |v| + |w| x its diagonal (m/s)."""
         qd = self.state0.body_qd.numpy()
         idx = [k for k, d in zip(self.index, self.dynamic) if d]
         if not idx:

@@ -529,17 +529,17 @@ class World:
             sph.reorder()
         if self.solvers or self.rigid is not None:
             dts = {}
+            body_speed = self._body_speed()
+            gravity_dv = float(np.linalg.norm(self.gravity)) * self.frame_dt  # what gravity can add within the step
             if self.rigid is not None:
-                vmax = max(self.rigid.max_speed(), self.rigid.kinematic_speed(self.time, self.time + self.frame_dt))
-                dts["rigid"] = self.rigid.stable_dt(acc.cfl, vmax + float(np.linalg.norm(self.gravity)) * self.frame_dt,
-                                                    acc.rigid_max_dt)
+                dts["rigid"] = self.rigid.stable_dt(acc.cfl, body_speed + gravity_dv, acc.rigid_max_dt)
             for name, solver in self.solvers.items():
                 v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
-                # bound the speed reached during this step by what gravity can add to it
-                vmax = max(vmax, getattr(solver, "inflow_speed", 0.0))  # particles a nozzle will emit
-                vmax += float(np.linalg.norm(self.gravity)) * self.frame_dt
+                vmax = max(vmax, getattr(solver, "inflow_speed", 0.0)) + gravity_dv  # and particles a nozzle will emit
                 dts[name] = solver.stable_dt(acc.cfl, vmax)
+                if body_speed > 0.0:  # a solver sees a body's pose once a substep: it must not jump past its contact
+                    dts[name] = min(dts[name], acc.cfl * solver.contact_reach / (body_speed + gravity_dv))
             limiting = min(dts, key=dts.get)
             # dt_scale > 1 oversteps the CFL rule on purpose (stability maps); 1 everywhere else
             n_sub = max(1, int(math.ceil(self.frame_dt / (acc.dt_scale * dts[limiting]))))
@@ -583,6 +583,15 @@ class World:
         self.step_index += 1
         self.time = self.step_index * self.frame_dt
         self._check_state()
+
+    def _body_speed(self) -> float:
+        """The fastest body surface point (m/s): kinematic bodies' over the coming frame, from their
+        keyframes, and dynamic ones' now, from Newton's state; 0 without bodies."""
+        if self.bodies is None:
+            return 0.0
+        t0, t1 = self.time, self.time + self.frame_dt
+        speed = max([b.surface_speed(t0, t1) for b in self.bodies.bodies if isinstance(b, KinematicBody)], default=0.0)
+        return max(speed, self.rigid.max_speed()) if self.rigid is not None else speed
 
     def _solver_stage(self, name: str, dt: float, t0: float) -> None:
         """One solver's part of a substep of size dt starting at t0, with its couplings."""

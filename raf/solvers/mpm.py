@@ -611,6 +611,11 @@ class MPMSolver:
         idx = np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), -1)
         return np.asarray(domain_lower, np.float64) + idx * dx
 
+    @property
+    def contact_reach(self) -> float:
+        """How far a moving body may pass in one substep, over cfl: a cell (bodies act on grid nodes)."""
+        return self.dx
+
     def stable_dt(self, cfl: float, vmax: float) -> float:
         return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)
 

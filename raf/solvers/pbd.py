@@ -342,6 +342,12 @@ class PBDCloth:
     def effects(self) -> list[str]:
         return ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else [])
 
+    @property
+    def contact_reach(self) -> float:
+        """How far a moving body may pass in one substep, over cfl: the collision radius, within
+        which a vertex is put back on the body's side it came from."""
+        return self.radius
+
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # small steps: a vertex moves at most cfl x its collision radius a substep (no tunnelling),
         # and at most max_dt (the stretch left by a fixed number of iterations grows with dt^2)

@@ -706,6 +706,11 @@ class SPHSolver:
                                 ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0),
                                 ("emitter", self.emission is not None)) if on]
 
+    @property
+    def contact_reach(self) -> float:
+        """How far a moving body may pass in one substep, over cfl: s/2, the band of the collider rule."""
+        return 0.5 * self.s
+
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
         dt = cfl * self.h / (vmax + 1e-3) if self.variant == "dfsph" else cfl * self.h / (self.c + vmax)

@@ -1,0 +1,98 @@
+"""Hard cases: a kinematic paddle much faster than anything else in the scene. Every solver sees a
+body's pose once a substep and does not sweep it between, so the substep rule counts the bodies'
+surface speed (World._body_speed): a body moves at most cfl x the solver's contact reach (MPM: a
+cell; cloth: the collision radius; SPH: s/2, its collider band) a substep. With the particles'
+speed alone the paddle jumps past what it should push."""
+
+from __future__ import annotations
+
+import numpy as np
+from omegaconf import OmegaConf, open_dict
+
+from raf.config import BodyConfig
+from raf.kernel.world import World
+
+U, HALF = 20.0, 0.003  # m/s, the paddle's speed; m, half its 6 mm thickness
+
+
+def quiet(*_):
+    pass
+
+
+def with_paddle(cfg, z0: float, travel_s: float):
+    """The scene plus a 0.2 x 0.2 m paddle, 6 mm thick, flat, rising from z0 at U for travel_s."""
+    with open_dict(cfg):
+        cfg.scene.bodies = {"paddle": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="kinematic", shape="box", size=[0.2, 0.2, 2 * HALF],
+            keyframes=[{"t": 0.0, "position": [0, 0, z0]}, {"t": travel_s, "position": [0, 0, z0 + U * travel_s]}]))}
+    return cfg
+
+
+def paddle_z(w) -> float:
+    return float(w.bodies.bodies[0].pose(w.time)[1][2])
+
+
+def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
+    """A flat 9 cm cloth at rest at z = 0.1, no gravity, draft (15 mm spacing, PBD substep cap
+    2 ms); the paddle comes up from z = 0.05 at 20 m/s. At the cap it would move 40 mm a substep
+    and pass the cloth between two substeps; counted in the substep rule it moves at most
+    cfl x the collision radius. After it reaches the cloth every vertex stays above its top face
+    (the cloth's collision radius is where the position correction puts a vertex; 1 mm margin for
+    the constraints' give) and, carried along, moves at the paddle's speed within 5 %."""
+    cfg = compose_cfg(["scene=cloth_on_statue", "~scene.static.statue", "~scene.static.floor", "accuracy=draft",
+                       "scene.gravity=[0.0,0.0,0.0]", "scene.dynamic.cloth.size=[0.09,0.09,0.0]",
+                       "scene.dynamic.cloth.transform.position=[0.0,0.0,0.1]",
+                       "scene.dynamic.cloth.transform.rotation_deg=[0.0,0.0,0.0]", "scene.fps=400",
+                       "scene.duration=0.01"])
+    w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
+    pbd = w.solvers["pbd"]
+    for _ in range(w.n_steps):
+        w.step()
+        top = paddle_z(w) + HALF
+        if top > 0.1:
+            assert pbd.x.numpy()[:, 2].min() > top + pbd.radius - 1e-3
+    assert abs(float(pbd.v.numpy()[:, 2].mean()) - U) < 0.05 * U
+
+
+def test_fast_paddle_pushes_the_mpm_block_instead_of_passing_through(compose_cfg):
+    """block_drop's 8 cm elastic block (E = 1e5 Pa; its bottom at z = 0.11) at rest, no gravity,
+    draft (dx 15 mm); the paddle comes up into it at 20 m/s. The block's wave speed, 11.6 m/s, alone
+    sets a 0.65 ms substep, in which the paddle moves 13 mm: it jumps past the 7.5 mm band of the
+    grid nodes' contact and the safety net after G2P puts the particles it overran on its far
+    face (measured: 26 mm below its top). Counted, it moves at most cfl dx, 7.5 mm, a substep;
+    every particle stays above its top face (1 mm margin) and the particles within dx/2 of that
+    face move with it, within 5 %."""
+    cfg = compose_cfg(["scene=block_drop", "~scene.static.slab", "accuracy=draft", "scene.gravity=[0.0,0.0,0.0]",
+                       "scene.fps=400", "scene.duration=0.01", "scene.domain_upper=[0.15,0.15,0.5]"])
+    w = World.build(with_paddle(cfg, 0.09, 0.01), log=quiet)
+    mpm = w.solvers["mpm"]
+    for _ in range(w.n_steps):
+        w.step()
+        top = paddle_z(w) + HALF
+        assert top > 0.11  # it has reached the block by the first frame
+        assert float(mpm.x.numpy()[:, 2].min()) > top - 1e-3
+    near = mpm.x.numpy()[:, 2] < top + 0.5 * mpm.dx
+    assert near.sum() > 100 and abs(float(mpm.v.numpy()[near, 2].mean()) - U) < 0.05 * U
+
+
+def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_cfg):
+    """A 6 x 6 x 4 cm block of water at rest (its bottom at z = 0.08), no gravity, DFSPH at draft
+    (spacing s = 7.5 mm): DFSPH has no sound speed in its CFL, so at rest one substep a frame, and
+    even the rule cfl h / v lets the paddle move 7 mm, more than the collider band s/2 plus its
+    half-thickness (measured: particles left 18 mm behind it in the first frame, and more after).
+    Counted against s/2, every particle stays above its top face (1 mm margin; measured 2.6 mm,
+    the rule puts a particle closer than s/4 back at s/2) and those within 1 cm of it move with
+    it, within 5 %."""
+    cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "accuracy.sph_variant=dfsph", "~scene.static.table",
+                       "~scene.static.bowl", "scene.dynamic.water.shape=box", "scene.dynamic.water.size=[0.06,0.06,0.04]",
+                       "scene.dynamic.water.transform.position=[0,0,0.1]", "scene.dynamic.water.velocity=[0,0,0]",
+                       "scene.gravity=[0.0,0.0,0.0]", "scene.fps=400", "scene.duration=0.01"])
+    w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
+    sph = w.solvers["sph"]
+    for _ in range(w.n_steps):
+        w.step()
+        top = paddle_z(w) + HALF
+        assert top > 0.08  # it has reached the water by the first frame
+        assert float(sph.x.numpy()[:, 2].min()) > top - 1e-3
+    near = sph.x.numpy()[:, 2] < top + 0.01
+    assert near.sum() > 100 and abs(float(sph.v.numpy()[near, 2].mean()) - U) < 0.05 * U
