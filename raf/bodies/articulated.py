@@ -20,6 +20,7 @@ import trimesh
 import warp as wp
 
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from raf.bodies.forward_only import forward_only_modules
 from raf.bodies.kinematic import KinematicBody
 from raf.errors import ConfigError
 
@@ -37,7 +38,8 @@ def resolve_urdf(path: str, key: str) -> Path:
     from raf.config import resolve_path
 
     if path.startswith("newton:"):
-        import newton.examples
+        with forward_only_modules():
+            import newton.examples
 
         p = Path(newton.examples.get_asset(path.split(":", 1)[1]))
     elif path.startswith("pybullet:"):
@@ -100,6 +102,7 @@ def link_hulls(b, body_indices) -> list:
 
 
 class KinematicArm:
+    @forward_only_modules()
     def __init__(self, name: str, key: str, cfg):
         import newton
 

@@ -25,6 +25,7 @@ import trimesh
 import warp as wp
 
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from raf.bodies.forward_only import forward_only_modules
 from raf.errors import ConfigError
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -99,6 +100,7 @@ class RigidBodies:
     """The scene's bodies in one Newton model. Body order is RAF's (``bodies``): kinematic and
     rigid bodies as the scene lists them, then the links of dynamic articulations."""
 
+    @forward_only_modules()  # its imports, model and collision pipeline
     def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
                  device: str, iterations: int = 10, articulations: list | None = None,
                  cfl_scale: float = 1.0):

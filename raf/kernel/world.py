@@ -12,7 +12,6 @@ step it checks the state for blow-up before anything of that step can be written
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import time
@@ -99,23 +98,6 @@ class StageTimer:
         return StageTimer._Ctx(self, stage)
 
 
-
-@contextlib.contextmanager
-def _forward_only_modules():
-    """Warp modules created inside get no adjoint code. They are Newton's, made while its model
-    and collision pipeline are built (the narrow phase is generated there, per device): RAF never
-    differentiates, and Newton asks for forward-only kernels but leaves its modules' default, so
-    the adjoints of every function (GJK, MPR, ...) were compiled too. robot_arm_cube at draft, cold
-    cache, this project's CPU: 78.1 s with them, 50.6 s without, the same trajectory bit for bit.
-    RAF's own modules say the same with ``wp.set_module_options``."""
-    before = wp.config.enable_backward
-    wp.config.enable_backward = False
-    try:
-        yield
-    finally:
-        wp.config.enable_backward = before
-
-
 class World:
     def __init__(self):
         self.particles = ParticleSet()
@@ -166,8 +148,7 @@ class World:
             w._split_captures(cfg, log)
             w._build_particles(cfg, log)
             w._build_static(cfg, log)
-            with _forward_only_modules():
-                w._build_bodies(cfg, log)
+            w._build_bodies(cfg, log)
         w._check_domain(cfg)
         with w.timer("abstraction"):
             w._build_solvers(cfg, log)
