@@ -1,4 +1,4 @@
-"""``raf-sim``: the Hydra entry point. compose -> validate -> build -> run -> score -> write."""
+"""``raf-sim``: the Hydra entry point. compose -> check -> open the sinks -> build -> run -> score -> write."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 
-from raf.config import register_configs, validate
+from raf.config import check_config, register_configs
 from raf.errors import RafError, SimulationBlowUp
 from raf.io.sinks import drop_sinks, open_sinks
 
@@ -24,9 +24,10 @@ def _main(cfg) -> None:
     log = logging.getLogger("raf").info  # Hydra sends it to the console and to the run's app.log
     log(f"scene={cfg.scene.name} ablation={cfg.ablation.name} accuracy={cfg.accuracy.name} device={cfg.device}")
     try:
-        validate(cfg)  # bad input: an error before any sink is opened
+        check_config(cfg)  # bad input: an error before any sink is opened
         # the sink processes import rerun-sdk / usd-core and open their files while this process
-        # imports the solvers (raf.runner: Warp, Newton, SciPy) and builds the world
+        # imports the solvers (raf.runner: Warp, Newton, SciPy), checks the device (Warp's CUDA
+        # start-up) and builds the world; an error there discards what the sinks began
         sink_seconds: dict[str, float] = {}
         sinks = open_sinks(cfg, run_dir, sink_seconds)
         try:

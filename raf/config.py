@@ -24,6 +24,8 @@ STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
 BODY_KINDS = ("kinematic", "rigid", "robot", "articulated")
 BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
+SELECT_KINDS = ("box", "ellipsoid", "labels", "component")  # how an object is split out of a capture
+SYNTHETIC_ASSETS = ("donut", "sphere", "tabletop", "basket", "statue", "garden")  # raf/assets/synthetic.py's
 SOLVERS = ("mpm", "sph", "pbd")
 SOLVER_ORDER = ("rigid", "mpm", "sph", "pbd")  # every solver name the kernel knows, in the paper's order
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS}
@@ -90,7 +92,7 @@ class DynamicAssetConfig:
 class SelectConfig:
     """Which Gaussians of a capture make up one object (raf/abstraction/segmentation.py)."""
 
-    kind: str = "box"  # box | ellipsoid | labels | component
+    kind: str = "box"  # one of SELECT_KINDS
     lower: List[float] = _v3()  # box, world m
     upper: List[float] = _v3()
     center: List[float] = _v3()  # ellipsoid, world m
@@ -276,17 +278,33 @@ def resolve_path(p: str) -> Path:
 
 
 def validate(cfg) -> None:
-    """Checks a type cannot express. Raises ConfigError naming the key."""
-    import warp as wp
+    """Checks a type cannot express (:func:`check_config`, then :func:`check_device`). Raises
+    ConfigError naming the key."""
+    check_config(cfg)
+    check_device(cfg)
 
+
+def check_device(cfg) -> None:
+    """That ``device`` names this machine's CPU or one of its CUDA devices (imports Warp for CUDA)."""
     dev = str(cfg.device)
     if not (dev == "cpu" or dev.startswith("cuda")):
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
     if dev.startswith("cuda"):
+        import warp as wp
+
         wp.init()
         if dev not in [str(d) for d in wp.get_cuda_devices()] and not (dev == "cuda" and wp.get_cuda_device_count()):
             raise ConfigError(f"device: '{dev}' is not available on this machine (CUDA devices: "
                               f"{[str(d) for d in wp.get_cuda_devices()] or 'none'})")
+
+
+def check_config(cfg) -> None:
+    """Every check but the device's, with nothing heavier than the standard library and OmegaConf:
+    raf-sim runs it before it opens the output sinks, which should start as early as they can
+    (raf/io/sinks.py); tests/test_sinks.py holds it to that for every shipped scene."""
+    dev = str(cfg.device)
+    if not (dev == "cpu" or dev.startswith("cuda")):
+        raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
     if cfg.accuracy.sph_variant not in ("wcsph", "dfsph"):
         raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected 'wcsph' or 'dfsph'")
     if cfg.output.usd_gaussians not in ("particle_field", "points"):
@@ -375,8 +393,6 @@ def validate(cfg) -> None:
             raise ConfigError(f"{key}: close_margin_cells must be >= 1 and footprint_radius >= 0 "
                               f"(got {s.close_margin_cells}, {s.footprint_radius})")
         for obj, sel in s.split.items():
-            from raf.abstraction.segmentation import SELECT_KINDS
-
             if sel.kind not in SELECT_KINDS:
                 raise ConfigError(f"{key}.split.{obj}.kind: unknown selection '{sel.kind}'; expected one of "
                                   f"{list(SELECT_KINDS)}")
@@ -405,8 +421,6 @@ def validate(cfg) -> None:
 
 
 def _check_source(key: str, src: str) -> None:
-    from raf.assets.synthetic import SYNTHETIC
-
     if "+" in src:  # a capture made of several
         for part in src.split("+"):
             _check_source(key, part)
@@ -414,8 +428,8 @@ def _check_source(key: str, src: str) -> None:
     if not src:
         raise ConfigError(f"{key}: empty; expected a file path or 'synthetic:<name>'")
     if src.startswith("synthetic:"):
-        if src.split(":", 1)[1] not in SYNTHETIC:
+        if src.split(":", 1)[1] not in SYNTHETIC_ASSETS:
             raise ConfigError(f"{key}: unknown synthetic asset '{src}'; expected one of "
-                              f"{['synthetic:' + k for k in SYNTHETIC]}")
+                              f"{['synthetic:' + k for k in SYNTHETIC_ASSETS]}")
     elif not resolve_path(src).is_file():
         raise ConfigError(f"{key}: file '{src}' not found (resolved to {resolve_path(src)})")

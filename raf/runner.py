@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from raf.assets.gaussians import write_gaussian_ply
-from raf.config import validate
+from raf.config import check_device, validate
 from raf.errors import SimulationBlowUp
 from raf.io.atomic import write_json
 from raf.io.background import BackgroundWriter
@@ -38,15 +38,18 @@ STATIC_DIR = "static"
 def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_seconds: dict | None = None) -> dict:
     """Run ``cfg`` into ``run_dir``; returns the metrics. ``sinks`` (with ``sink_seconds``, the
     time spent opening them) are what :func:`raf.io.sinks.open_sinks` returned for this run when
-    the caller opened them already (raf.app does, before importing this module); from here the
-    run owns them. Without, they are opened here once the config is validated."""
+    the caller opened them already, after :func:`raf.config.check_config` (raf.app does, before
+    importing this module); from here the run owns them. Without, they are opened here once the
+    config is checked."""
     t_start = time.perf_counter()
     run_dir = Path(run_dir)
     sink_seconds = {} if sink_seconds is None else sink_seconds  # this thread's time opening and closing the sinks
     try:
-        validate(cfg)
         if sinks is None:
+            validate(cfg)
             sinks = open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
+        else:
+            check_device(cfg)  # the rest was checked before the sinks were opened
         wp.config.quiet = True
         wp.init()
         world = World.build(cfg, log=log)

@@ -20,6 +20,35 @@ def test_the_app_and_the_sinks_module_import_no_solver_or_sink_library():
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
 
 
+def test_checking_any_shipped_scene_imports_no_solver_or_sink_library():
+    # raf-sim runs check_config before it opens the sinks: importing Warp and trimesh there (the
+    # device check, the synthetic assets' registry) held the sinks back 1.5 s on this CPU
+    scenes = sorted(p.stem for p in (ROOT / "conf" / "scene").glob("*.yaml"))
+    code = ("import sys, json\nfrom raf.config import check_config, compose\n"
+            f"for s in {scenes!r}:\n    check_config(compose(['scene=' + s, 'device=cuda:0']))\n"
+            f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert len(scenes) >= 10 and json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_the_synthetic_asset_names_the_check_knows_are_the_assets_there_are():
+    from raf.assets.synthetic import SYNTHETIC
+    from raf.config import SYNTHETIC_ASSETS
+
+    assert sorted(SYNTHETIC) == sorted(SYNTHETIC_ASSETS)
+
+
+def test_a_device_the_machine_lacks_through_the_app_leaves_no_output_file(tmp_path):
+    # the device is checked after the sinks are opened (it needs Warp); they are discarded
+    run = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "raf.app", f"hydra.run.dir={run}", "scene=block_drop", "accuracy=draft",
+                           "device=cuda:7"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 1
+    assert "device: 'cuda:7' is not available on this machine" in proc.stderr
+    assert sorted(p.name for p in run.iterdir()) == [".hydra", "app.log"]
+
+
 def test_a_bad_scene_through_the_app_leaves_no_output_file(tmp_path):
     # the app opens the sinks (child processes that create the recording's partial file) before
     # the world is built; a scene that would leave the grid is found while building, and the run

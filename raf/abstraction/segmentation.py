@@ -55,9 +55,8 @@ from scipy.spatial import cKDTree
 
 from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.assets.gaussians import GaussianData
+from raf.config import SELECT_KINDS
 from raf.errors import AssetError, ConfigError
-
-SELECT_KINDS = ("box", "ellipsoid", "labels", "component")
 
 
 def labels_path(capture_path: str | Path, labels: str = "") -> Path:
