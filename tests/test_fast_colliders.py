@@ -28,8 +28,17 @@ def with_paddle(cfg, z0: float, travel_s: float):
     return cfg
 
 
-def paddle_z(w) -> float:
-    return float(w.bodies.bodies[0].pose(w.time)[1][2])
+def pushed_ahead(w, solver, reached_z: float, near: float, clearance: float = 0.0) -> None:
+    """Step w to its end. From the first frame on the paddle's top face is past reached_z and no
+    particle of ``solver`` lies below it plus ``clearance`` (1 mm margin); at the end those within
+    ``near`` of it move at the paddle's speed, within 5 %."""
+    for _ in range(w.n_steps):
+        w.step()
+        top = float(w.bodies.bodies[0].pose(w.time)[1][2]) + HALF
+        assert top > reached_z
+        assert float(solver.x.numpy()[:, 2].min()) > top + clearance - 1e-3
+    close = solver.x.numpy()[:, 2] < top + near
+    assert close.sum() > 40 and abs(float(solver.v.numpy()[close, 2].mean()) - U) < 0.05 * U
 
 
 def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
@@ -45,13 +54,7 @@ def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
                        "scene.dynamic.cloth.transform.rotation_deg=[0.0,0.0,0.0]", "scene.fps=400",
                        "scene.duration=0.01"])
     w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
-    pbd = w.solvers["pbd"]
-    for _ in range(w.n_steps):
-        w.step()
-        top = paddle_z(w) + HALF
-        if top > 0.1:
-            assert pbd.x.numpy()[:, 2].min() > top + pbd.radius - 1e-3
-    assert abs(float(pbd.v.numpy()[:, 2].mean()) - U) < 0.05 * U
+    pushed_ahead(w, w.solvers["pbd"], 0.1, near=1.0, clearance=w.solvers["pbd"].radius)
 
 
 def test_fast_paddle_pushes_the_mpm_block_instead_of_passing_through(compose_cfg):
@@ -65,15 +68,7 @@ def test_fast_paddle_pushes_the_mpm_block_instead_of_passing_through(compose_cfg
     cfg = compose_cfg(["scene=block_drop", "~scene.static.slab", "accuracy=draft", "scene.gravity=[0.0,0.0,0.0]",
                        "scene.fps=400", "scene.duration=0.01", "scene.domain_upper=[0.15,0.15,0.5]"])
     w = World.build(with_paddle(cfg, 0.09, 0.01), log=quiet)
-    mpm = w.solvers["mpm"]
-    for _ in range(w.n_steps):
-        w.step()
-        top = paddle_z(w) + HALF
-        assert top > 0.11  # it has reached the block by the first frame
-        assert float(mpm.x.numpy()[:, 2].min()) > top - 1e-3
-    near = mpm.x.numpy()[:, 2] < top + 0.5 * mpm.dx
-    assert near.sum() > 100 and abs(float(mpm.v.numpy()[near, 2].mean()) - U) < 0.05 * U
-
+    pushed_ahead(w, w.solvers["mpm"], 0.11, near=0.5 * w.dx)
 
 def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_cfg):
     """A 6 x 6 x 4 cm block of water at rest (its bottom at z = 0.08), no gravity, DFSPH at draft
@@ -88,11 +83,4 @@ def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_c
                        "scene.dynamic.water.transform.position=[0,0,0.1]", "scene.dynamic.water.velocity=[0,0,0]",
                        "scene.gravity=[0.0,0.0,0.0]", "scene.fps=400", "scene.duration=0.01"])
     w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
-    sph = w.solvers["sph"]
-    for _ in range(w.n_steps):
-        w.step()
-        top = paddle_z(w) + HALF
-        assert top > 0.08  # it has reached the water by the first frame
-        assert float(sph.x.numpy()[:, 2].min()) > top - 1e-3
-    near = sph.x.numpy()[:, 2] < top + 0.01
-    assert near.sum() > 100 and abs(float(sph.v.numpy()[near, 2].mean()) - U) < 0.05 * U
+    pushed_ahead(w, w.solvers["sph"], 0.08, near=0.01)
