@@ -41,15 +41,17 @@ def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_sec
     the caller opened them already, after :func:`raf.config.check_config` (raf.app does, before
     importing this module); from here the run owns them. Without, they are opened here once the
     config is checked."""
-    t_start = time.perf_counter()
     run_dir = Path(run_dir)
     sink_seconds = {} if sink_seconds is None else sink_seconds  # this thread's time opening and closing the sinks
     try:
         if sinks is None:
             validate(cfg)
-            sinks = open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
         else:
             check_device(cfg)  # the rest was checked before the sinks were opened
+        # timing.wall_s counts from here: the checks (Warp's CUDA start-up among them) are not the run's
+        t_start = time.perf_counter()
+        if sinks is None:
+            sinks = open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
         wp.config.quiet = True
         wp.init()
         world = World.build(cfg, log=log)
