@@ -7,9 +7,13 @@ speed alone the paddle jumps past what it should push."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import trimesh
+import warp as wp
 from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
+from raf.coupling.body_contact import half_thickness
 from raf.kernel.world import World
 
 U, HALF = 20.0, 0.003  # m/s, the paddle's speed; m, half its 6 mm thickness
@@ -30,13 +34,15 @@ def with_paddle(cfg, z0: float, travel_s: float):
 
 def pushed_ahead(w, solver, reached_z: float, near: float, clearance: float = 0.0) -> None:
     """Step w to its end. From the first frame on the paddle's top face is past reached_z and no
-    particle of ``solver`` lies below it plus ``clearance`` (1 mm margin); at the end those within
-    ``near`` of it move at the paddle's speed, within 5 %."""
+    particle of ``solver`` over it lies below it plus ``clearance`` (1 mm margin); at the end those
+    within ``near`` of it move at the paddle's speed, within 5 %."""
     for _ in range(w.n_steps):
         w.step()
         top = float(w.bodies.bodies[0].pose(w.time)[1][2]) + HALF
         assert top > reached_z
-        assert float(solver.x.numpy()[:, 2].min()) > top + clearance - 1e-3
+        x = solver.x.numpy()
+        over = np.abs(x[:, :2]).max(1) < 0.09  # over the paddle (splash past its edge at 0.1 m is not tunnelling)
+        assert float(x[over, 2].min()) > top + clearance - 1e-3
     close = solver.x.numpy()[:, 2] < top + near
     assert close.sum() > 40 and abs(float(solver.v.numpy()[close, 2].mean()) - U) < 0.05 * U
 
@@ -45,7 +51,7 @@ def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
     """A flat 9 cm cloth at rest at z = 0.1, no gravity, draft (15 mm spacing, PBD substep cap
     2 ms); the paddle comes up from z = 0.05 at 20 m/s. At the cap it would move 40 mm a substep
     and pass the cloth between two substeps; counted in the substep rule it moves at most
-    cfl x the collision radius. After it reaches the cloth every vertex stays above its top face
+    cfl (r + 3 mm), 5.25 mm. After it reaches the cloth every vertex stays above its top face
     (the cloth's collision radius is where the position correction puts a vertex; 1 mm margin for
     the constraints' give) and, carried along, moves at the paddle's speed within 5 %."""
     cfg = compose_cfg(["scene=cloth_on_statue", "~scene.static.statue", "~scene.static.floor", "accuracy=draft",
@@ -75,12 +81,31 @@ def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_c
     (spacing s = 7.5 mm): DFSPH has no sound speed in its CFL, so at rest one substep a frame, and
     even the rule cfl h / v lets the paddle move 7 mm, more than the collider band s/2 plus its
     half-thickness (measured: particles left 18 mm behind it in the first frame, and more after).
-    Counted against s/2, every particle stays above its top face (1 mm margin; measured 2.6 mm,
-    the rule puts a particle closer than s/4 back at s/2) and those within 1 cm of it move with
-    it, within 5 %."""
+    Counted, it moves at most cfl (s/2 + 3 mm), 3.4 mm; every particle over it stays above its top
+    face (1 mm margin; the rule puts a particle closer than s/4 back at s/2) and those within 1 cm
+    of it move with it, within 5 %. (Water splashed past its edge and left behind is not counted.)"""
     cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "accuracy.sph_variant=dfsph", "~scene.static.table",
                        "~scene.static.bowl", "scene.dynamic.water.shape=box", "scene.dynamic.water.size=[0.06,0.06,0.04]",
                        "scene.dynamic.water.transform.position=[0,0,0.1]", "scene.dynamic.water.velocity=[0,0,0]",
                        "scene.gravity=[0.0,0.0,0.0]", "scene.fps=400", "scene.duration=0.01"])
     w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
     pushed_ahead(w, w.solvers["sph"], 0.08, near=0.01)
+
+
+def _wp_mesh(m: trimesh.Trimesh) -> wp.Mesh:
+    return wp.Mesh(points=wp.array(np.asarray(m.vertices, np.float32), dtype=wp.vec3, device="cpu"),
+                   indices=wp.array(np.asarray(m.faces, np.int32).ravel(), dtype=int, device="cpu"))
+
+
+def test_half_thickness_is_half_the_thinnest_wall():
+    """The rule's body term: a box gives half its smallest edge; a hollow tank (15 mm walls and
+    floor in a 10 x 10 x 8 cm box) half its wall, 7.5 mm, where half its smallest extent would say
+    40 mm; a sphere its radius, within 2 % (an icosphere's face normals miss its centre slightly)."""
+    box = trimesh.creation.box(extents=[0.03, 0.012, 0.1])
+    assert half_thickness(box, _wp_mesh(box), "cpu") == pytest.approx(0.006, rel=1e-4)
+    cavity = trimesh.creation.box(extents=[0.07, 0.07, 0.08])
+    cavity.apply_translation([0, 0, 0.015])
+    tank = trimesh.creation.box(extents=[0.1, 0.1, 0.08]).difference(cavity, engine="manifold")
+    assert half_thickness(tank, _wp_mesh(tank), "cpu") == pytest.approx(0.0075, rel=1e-4)
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
+    assert half_thickness(ball, _wp_mesh(ball), "cpu") == pytest.approx(0.02, rel=0.02)

@@ -174,6 +174,7 @@ class RigidBodies:
                 self.index.append(k)
                 self.dynamic.append(True)
         self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
+        self._diagonal = [float(np.linalg.norm(b.mesh.extents)) for b in self.bodies]
         # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
         b.shape_gap = [0.5 * self.gap] * len(b.shape_gap)
@@ -210,7 +211,7 @@ class RigidBodies:
     def _closable_gap(self, cfl_scale: float) -> float:
         """Twice what two bodies can close in one substep. The substep lets every body, dynamic or
         kinematic, move at most cfl x dt_scale x the smallest dynamic half-size (``stable_dt`` with
-        ``max_speed`` and the kinematic bodies' ``surface_speed``), so two close at most twice that. Twice again: in the
+        ``surface_speeds`` and the kinematic bodies' ``surface_speed``), so two close at most twice that. Twice again: in the
         hard case of a cube squeezed between the Panda's tool and the table (tests/test_robot.py,
         which gets 50 mm), gaps of 10-13.9 mm let it jump at 0.5-1.0 m/s and 25 mm let it sink 14.2 mm
         where 16, 28, 35, 40, 50 mm and Newton's 200 mm kept it at 0.18-0.29 m/s and 11-12 mm (measured)."""
@@ -220,15 +221,15 @@ class RigidBodies:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
         return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
 
-    def max_speed(self) -> float:
-        """The fastest surface point of a dynamic body now, |v| + |w| x its diagonal (m/s)."""
+    def surface_speeds(self) -> np.ndarray:
+        """Per body (RAF's order): a dynamic one's fastest surface point now, |v| + |w| x its
+        diagonal (m/s); 0 for a kinematic one (its keyframes say, ``KinematicBody.surface_speed``)."""
         qd = self.state0.body_qd.numpy()
-        idx = [k for k, d in zip(self.index, self.dynamic) if d]
-        if not idx:
-            return 0.0
-        w = np.linalg.norm(qd[idx, 3:], axis=1) * np.array([np.linalg.norm(self.bodies[i].mesh.extents) for i, d in
-                                                              enumerate(self.dynamic) if d])
-        return float(np.max(np.linalg.norm(qd[idx, :3], axis=1) + w))
+        out = np.zeros(len(self.bodies))
+        for i, (k, d) in enumerate(zip(self.index, self.dynamic)):
+            if d:
+                out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._diagonal[i]
+        return out
 
     def step(self, dt: float, t: float, kinematic_pose) -> None:
         """One substep from t: kinematic bodies to their pose at t with their velocity, the wrench

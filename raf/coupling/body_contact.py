@@ -113,6 +113,35 @@ def _next_substep(k: wp.array(dtype=int)):
     k[0] = k[0] + 1
 
 
+@wp.kernel
+def _inward_depth(mesh: wp.uint64, start: wp.array(dtype=wp.vec3), inward: wp.array(dtype=wp.vec3), max_t: float,
+                  depth: wp.array(dtype=float)):
+    i = wp.tid()
+    q = wp.mesh_query_ray(mesh, start[i], inward[i], max_t)
+    depth[i] = max_t
+    if q.result:
+        depth[i] = q.t
+
+
+def half_thickness(mesh, wp_mesh: wp.Mesh, device: str, n_max: int = 4096) -> float:
+    """Half the thinnest wall of a closed mesh (m): a ray from each face's centre along its inward
+    normal to the next surface it meets (faces drawn by area, n_max of them, on larger meshes).
+    A box gives half its smallest edge; a hollow tank half its wall, where its extents would
+    not. A particle that a body's move puts less deep inside it than this is still nearest the
+    face it came through."""
+    area = mesh.area_faces
+    faces = np.flatnonzero(area > 0.0)
+    if len(faces) > n_max:
+        faces = np.random.default_rng(0).choice(faces, n_max, replace=False, p=area[faces] / area[faces].sum())
+    inward = -mesh.face_normals[faces]
+    start = mesh.triangles_center[faces] + 1e-6 * mesh.scale * inward  # off its own face
+    depth = wp.empty(len(faces), dtype=float, device=device)
+    wp.launch(_inward_depth, dim=len(faces), inputs=[wp_mesh.id, wp.array(start.astype(np.float32), dtype=wp.vec3, device=device),
+                                                     wp.array(inward.astype(np.float32), dtype=wp.vec3, device=device),
+                                                     float(2.0 * mesh.scale), depth], device=device)
+    return 0.5 * float(depth.numpy().min())
+
+
 class BodyColliders:
     """The bodies of a scene as the particle solvers see them: meshes, poses and velocities on the
     device, updated by the kernel each substep, and the impulses the particles took from each."""
@@ -126,6 +155,8 @@ class BodyColliders:
                                indices=wp.array(np.asarray(b.mesh.faces, np.int32).ravel(), dtype=int, device=dev))
                        for b in self.bodies]
         self.mesh_ids = wp.array(np.array([m.id for m in self.meshes], np.uint64), dtype=wp.uint64, device=dev)
+        # m, per body: how deep a move may put a particle inside before its far side is nearer
+        self.half_thickness = np.array([half_thickness(b.mesh, m, dev) for b, m in zip(self.bodies, self.meshes)])
         ctr = np.array([b.mesh.bounding_sphere.primitive.center for b in self.bodies], np.float32)
         rad = np.array([b.mesh.bounding_sphere.primitive.radius for b in self.bodies], np.float32)
         self.centre = wp.array(ctr, dtype=wp.vec3, device=dev)

@@ -510,17 +510,18 @@ class World:
             sph.reorder()
         if self.solvers or self.rigid is not None:
             dts = {}
-            body_speed = self._body_speed()
             gravity_dv = float(np.linalg.norm(self.gravity)) * self.frame_dt  # what gravity can add within the step
+            body_speed = self._body_speeds() + gravity_dv
             if self.rigid is not None:
-                dts["rigid"] = self.rigid.stable_dt(acc.cfl, body_speed + gravity_dv, acc.rigid_max_dt)
+                dts["rigid"] = self.rigid.stable_dt(acc.cfl, float(body_speed.max()), acc.rigid_max_dt)
             for name, solver in self.solvers.items():
                 v = solver.v.numpy()
                 vmax = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).max())) if len(v) else 0.0
                 vmax = max(vmax, getattr(solver, "inflow_speed", 0.0)) + gravity_dv  # and particles a nozzle will emit
                 dts[name] = solver.stable_dt(acc.cfl, vmax)
-                if body_speed > 0.0:  # a solver sees a body's pose once a substep: it must not jump past its contact
-                    dts[name] = min(dts[name], acc.cfl * solver.contact_reach / (body_speed + gravity_dv))
+                if self.bodies is not None:  # a solver sees a body's pose once a substep: no jump past its contact
+                    reach = solver.body_reach(self.bodies.half_thickness)
+                    dts[name] = min(dts[name], float(np.min(acc.cfl * reach / np.maximum(body_speed, 1e-9))))
             limiting = min(dts, key=dts.get)
             # dt_scale > 1 oversteps the CFL rule on purpose (stability maps); 1 everywhere else
             n_sub = max(1, int(math.ceil(self.frame_dt / (acc.dt_scale * dts[limiting]))))
@@ -565,14 +566,17 @@ class World:
         self.time = self.step_index * self.frame_dt
         self._check_state()
 
-    def _body_speed(self) -> float:
-        """The fastest body surface point (m/s): kinematic bodies' over the coming frame, from their
-        keyframes, and dynamic ones' now, from Newton's state; 0 without bodies."""
+    def _body_speeds(self) -> np.ndarray:
+        """Per body, its fastest surface point (m/s): a kinematic one's over the coming frame, from
+        its keyframes, a dynamic one's now, from Newton's state; empty without bodies."""
         if self.bodies is None:
-            return 0.0
+            return np.zeros(0)
         t0, t1 = self.time, self.time + self.frame_dt
-        speed = max([b.surface_speed(t0, t1) for b in self.bodies.bodies if isinstance(b, KinematicBody)], default=0.0)
-        return max(speed, self.rigid.max_speed()) if self.rigid is not None else speed
+        speeds = self.rigid.surface_speeds() if self.rigid is not None else np.zeros(self.bodies.n)
+        for i, b in enumerate(self.bodies.bodies):
+            if isinstance(b, KinematicBody):
+                speeds[i] = b.surface_speed(t0, t1)
+        return speeds
 
     def _solver_stage(self, name: str, dt: float, t0: float) -> None:
         """One solver's part of a substep of size dt starting at t0, with its couplings."""

@@ -611,10 +611,11 @@ class MPMSolver:
         idx = np.stack(np.meshgrid(*[np.arange(s) for s in shape], indexing="ij"), -1)
         return np.asarray(domain_lower, np.float64) + idx * dx
 
-    @property
-    def contact_reach(self) -> float:
-        """How far a moving body may pass in one substep, over cfl: a cell (bodies act on grid nodes)."""
-        return self.dx
+    def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
+        """How far each moving body may go in one substep, over cfl: a cell, whatever its thickness
+        (bodies act on grid nodes, which see them no finer; measured: a 6 mm paddle moving 8.3 mm a
+        substep left a layer of particles behind it, 7.5 mm did not, tests/test_fast_colliders.py)."""
+        return np.full_like(half_thickness, self.dx)
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)

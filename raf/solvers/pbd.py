@@ -342,11 +342,10 @@ class PBDCloth:
     def effects(self) -> list[str]:
         return ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else [])
 
-    @property
-    def contact_reach(self) -> float:
-        """How far a moving body may pass in one substep, over cfl: the collision radius, within
-        which a vertex is put back on the body's side it came from."""
-        return self.radius
+    def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
+        """How far each moving body may go in one substep, over cfl: the collision radius plus half
+        its thinnest wall (a vertex it overruns by less is still nearest the face it came through)."""
+        return self.radius + half_thickness
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # small steps: a vertex moves at most cfl x its collision radius a substep (no tunnelling),

@@ -706,10 +706,11 @@ class SPHSolver:
                                 ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0),
                                 ("emitter", self.emission is not None)) if on]
 
-    @property
-    def contact_reach(self) -> float:
-        """How far a moving body may pass in one substep, over cfl: s/2, the band of the collider rule."""
-        return 0.5 * self.s
+    def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
+        """How far each moving body may go in one substep, over cfl: s/2, the collider band, plus
+        half its thinnest wall (a particle it overruns by less is still nearest the face it came
+        through)."""
+        return 0.5 * self.s + half_thickness
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
