@@ -285,10 +285,9 @@ def validate(cfg) -> None:
 
 
 def check_device(cfg) -> None:
-    """That ``device`` names this machine's CPU or one of its CUDA devices (imports Warp for CUDA)."""
+    """After :func:`check_config` (which checks the name's form): that a CUDA ``device`` is one of
+    this machine's (imports Warp and starts CUDA)."""
     dev = str(cfg.device)
-    if not (dev == "cpu" or dev.startswith("cuda")):
-        raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
     if dev.startswith("cuda"):
         import warp as wp
 
@@ -299,9 +298,10 @@ def check_device(cfg) -> None:
 
 
 def check_config(cfg) -> None:
-    """Every check but the device's, with nothing heavier than the standard library and OmegaConf:
-    raf-sim runs it before it opens the output sinks, which should start as early as they can
-    (raf/io/sinks.py); tests/test_sinks.py holds it to that for every shipped scene."""
+    """Every check but whether a CUDA device is there, with nothing heavier than the standard
+    library and OmegaConf: raf-sim runs it before it opens the output sinks, which should start as
+    early as they can (raf/io/sinks.py); tests/test_sinks.py holds it to that for every shipped
+    scene."""
     dev = str(cfg.device)
     if not (dev == "cpu" or dev.startswith("cuda")):
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
