@@ -23,13 +23,26 @@ def test_the_app_and_the_sinks_module_import_no_solver_or_sink_library():
 def test_checking_any_shipped_scene_imports_no_solver_or_sink_library():
     # raf-sim runs check_config before it opens the sinks: importing Warp and trimesh there (the
     # device check, the synthetic assets' registry) held the sinks back 1.5 s on this CPU
+    # (a scene that reads the real donut from ../shared stops at that file where it is absent)
     scenes = sorted(p.stem for p in (ROOT / "conf" / "scene").glob("*.yaml"))
-    code = ("import sys, json\nfrom raf.config import check_config, compose\n"
-            f"for s in {scenes!r}:\n    check_config(compose(['scene=' + s, 'device=cuda:0']))\n"
-            f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))")
+    code = f"""
+import sys, json
+from raf.config import check_config, compose
+from raf.errors import ConfigError
+checked = []
+for s in {scenes!r}:
+    try:
+        check_config(compose(["scene=" + s, "device=cuda:0"]))
+        checked.append(s)
+    except ConfigError as exc:
+        if "../shared" not in str(exc):
+            raise
+print(json.dumps({{"checked": checked, "heavy": [m for m in {HEAVY!r} if m in sys.modules]}}))
+"""
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert len(scenes) >= 10 and json.loads(out.stdout.strip().splitlines()[-1]) == []
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(res["checked"]) >= 8 and res["heavy"] == []
 
 
 def test_the_synthetic_asset_names_the_check_knows_are_the_assets_there_are():
