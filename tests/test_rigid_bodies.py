@@ -184,8 +184,11 @@ def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compos
     poses a kinematic body at the start of each substep, it does not sweep it, so the substep must
     keep the paddle's move as short as a dynamic body's: the CFL rule counts its speed. (With the
     ball's speed alone the substep was 2 ms, the paddle jumped 4 cm into the ball and pushed it out
-    backwards.) The ball stays in front of the paddle where Newton had it (at most 3 mm inside, the
-    bound of tests/test_robot.py) and, restitution 0, leaves at the paddle's speed (within 5 %)."""
+    backwards.) In every output frame (the poses the recording and the USD stage get) the ball
+    lies in front of the paddle, at most 0.1 mm inside (measured 0.00001 mm; 7.7 mm while Newton was
+    given the paddle's pose at the start of each substep, as it resolves contacts against that
+    pose and the frames show the end's), and, restitution 0, it leaves at the paddle's speed
+    (within 5 %)."""
     u, half = 20.0, 0.003
     cfg = compose_cfg(["scene=block_drop", "~scene.dynamic.block", "~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]",
                        "scene.fps=200", "scene.duration=0.03", "scene.domain_lower=[-0.2,-0.2,-0.2]",
@@ -200,8 +203,9 @@ def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compos
     pi, bi = names.index("paddle"), names.index("ball")
     for _ in range(w.n_steps):
         w.step()
-        _, pos, vel, _ = w.rigid.frames()
-        assert pos[bi][0] > pos[pi][0] + half + 0.02 - 3e-3
+        pos = w.bodies.poses()[1]
+        assert pos[bi][0] > pos[pi][0] + half + 0.02 - 1e-4
+    vel = w.rigid.frames()[2]
     assert pos[bi][0] > 0.2 and abs(vel[bi][0] - u) < 0.05 * u
 
 

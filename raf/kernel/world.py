@@ -317,8 +317,8 @@ class World:
         return rot, pos, vel, ang
 
     @staticmethod
-    def _kinematic_state(body, t: float):
-        r, p = body.pose(t)
+    def _kinematic_state(body, t: float, t_next: float):
+        r, p = body.pose(t_next)
         v, w = body.velocity(t)
         return r, p, v, w
 
