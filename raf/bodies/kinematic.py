@@ -80,6 +80,13 @@ class KinematicBody:
         v, w = self.velocities(t)
         return float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * self.reach))
 
+    def substep_state(self, t: float, t_next: float):
+        """(R, p, v, w) for a substep from t to t_next, as every solver sets the body: its pose at
+        the substep's end and the velocity of the segment from t (what it moves with over it)."""
+        r, p = self.pose(t_next)
+        v, w = self.velocity(t)
+        return r, p, v, w
+
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(R, p) of the body frame at time t."""
         r, p = self.poses([t])

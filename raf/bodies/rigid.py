@@ -231,10 +231,10 @@ class RigidBodies:
                 out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._diagonal[i]
         return out
 
-    def step(self, dt: float, t: float, kinematic_pose) -> None:
+    def step(self, dt: float, t: float) -> None:
         """One substep from t: kinematic bodies to their pose at t + dt with the velocity of their
-        segment from t (``kinematic_pose(body, t, t + dt)``; Newton holds them there through its
-        solve, so it resolves contacts against the pose the frames show), the wrench of the last
+        segment from t (``KinematicBody.substep_state``; Newton holds them there through its solve,
+        so it resolves contacts against the pose the frames show), the wrench of the last
         substep's particle contacts on the dynamic ones, Newton's contacts and step."""
         if not all(self.dynamic):
             q = self.state0.body_q.numpy()
@@ -242,7 +242,7 @@ class RigidBodies:
             for body, k, d in zip(self.bodies, self.index, self.dynamic):
                 if d:
                     continue
-                rot, pos, v, w = kinematic_pose(body, t, t + dt)
+                rot, pos, v, w = body.substep_state(t, t + dt)
                 tr = _wp_transform(rot, pos)
                 q[k] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
                 qd[k, :3] = v + np.cross(w, rot @ self.com[k])  # Newton's linear velocity is the centre of mass's

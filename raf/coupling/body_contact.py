@@ -15,6 +15,8 @@ dynamic body can take -J_b, -L_b (Newton's third law) and the ledger stays close
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import warp as wp
 
@@ -155,8 +157,6 @@ class BodyColliders:
                                indices=wp.array(np.asarray(b.mesh.faces, np.int32).ravel(), dtype=int, device=dev))
                        for b in self.bodies]
         self.mesh_ids = wp.array(np.array([m.id for m in self.meshes], np.uint64), dtype=wp.uint64, device=dev)
-        # m, per body: how deep a move may put a particle inside before its far side is nearer
-        self.half_thickness = np.array([half_thickness(b.mesh, m, dev) for b, m in zip(self.bodies, self.meshes)])
         ctr = np.array([b.mesh.bounding_sphere.primitive.center for b in self.bodies], np.float32)
         rad = np.array([b.mesh.bounding_sphere.primitive.radius for b in self.bodies], np.float32)
         self.centre = wp.array(ctr, dtype=wp.vec3, device=dev)
@@ -171,18 +171,19 @@ class BodyColliders:
         self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
         self._schedule = None  # a step's frames (schedule_step), allocated on first use
         self._substep = None  # which of them next_frame() sets
-        if all(hasattr(b, "pose") for b in self.bodies):
+        if all(hasattr(b, "substep_state") for b in self.bodies):  # kinematic only
             self.set_time(0.0, 0.0)
 
+    @functools.cached_property
+    def half_thickness(self) -> np.ndarray:
+        """m, per body: how deep a move may put a particle inside before its far side is nearer
+        (measured on first use: only scenes with a particle solver ask)."""
+        return np.array([half_thickness(b.mesh, m, self.device) for b, m in zip(self.bodies, self.meshes)])
+
     def set_time(self, t: float, t_next: float) -> None:
-        """Kinematic bodies only: poses at t_next (the end of the substep) and the velocities of
-        the segment from t."""
-        rs, ps, vs, ws = [], [], [], []
-        for b in self.bodies:
-            r, p = b.pose(t_next)
-            v, w = b.velocity(t)
-            rs.append(r), ps.append(p), vs.append(v), ws.append(w)
-        self.set_frames(rs, ps, vs, ws)
+        """Kinematic bodies only: their ``substep_state`` (the pose at t_next, the end of the
+        substep, and the velocity of the segment from t)."""
+        self.set_frames(*zip(*(b.substep_state(t, t_next) for b in self.bodies)))
 
     def schedule_step(self, t: float, dt: float, n_sub: int, capacity: int) -> None:
         """Kinematic bodies only: the frames of all ``n_sub`` substeps of the step from t, as

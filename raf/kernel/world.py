@@ -312,15 +312,8 @@ class World:
         rot, pos, vel, ang = self.rigid.frames()
         for i, b in enumerate(self.bodies.bodies):
             if isinstance(b, KinematicBody):
-                rot[i], pos[i] = b.pose(t_next)
-                vel[i], ang[i] = b.velocity(t)
+                rot[i], pos[i], vel[i], ang[i] = b.substep_state(t, t_next)
         return rot, pos, vel, ang
-
-    @staticmethod
-    def _kinematic_state(body, t: float, t_next: float):
-        r, p = body.pose(t_next)
-        v, w = body.velocity(t)
-        return r, p, v, w
 
     def _check_domain(self, cfg):
         """A scene whose particles would start outside the simulation grid fails here, early."""
@@ -582,7 +575,7 @@ class World:
         """One solver's part of a substep of size dt starting at t0, with its couplings."""
         bodies, contact = self.bodies, self._contact
         if name == "rigid":
-            self.rigid.step(dt, t0, self._kinematic_state)
+            self.rigid.step(dt, t0)
             bodies.set_frames(*self._body_frames(t0, t0 + dt))
         elif name == "mpm":
             self.solvers["mpm"].substep(dt, after_grid=self._mpm_after_grid, after_g2p=self._mpm_after_g2p)
