@@ -299,3 +299,25 @@ def test_solver_order_must_list_rigid_when_the_scene_has_rigid_bodies(compose_cf
         cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(kind="rigid", shape="sphere"))}
     with pytest.raises(ConfigError, match=r"scene.solver_order: \['mpm'\] leaves out \['rigid'\]"):
         validate(cfg)
+
+
+def test_dynamic_surface_speed_bounds_the_fastest_vertex_about_the_centre_of_mass(compose_cfg, tmp_path):
+    """The substep rules take a dynamic body's surface speed as |v| + |w| r, v its centre of mass's
+    velocity (Newton's) and r its farthest vertex from the centre of mass. For a box whose centre of
+    mass lies 0.1 m off its frame origin, spinning about z at 10 rad/s, the fastest vertex moves at
+    |w| x its xy distance from the centre of mass (exact, v = w x r); the bound must not be below it,
+    and is above it only by the box's half-height in r (sqrt(0.05^2 + 0.05^2 + 0.02^2) /
+    sqrt(0.05^2 + 0.05^2) = 1.039). (|w| x the bounding-box diagonal, the rule before, gave 2.08.)"""
+    import trimesh
+
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.04])
+    box.apply_translation([0.1, 0.0, 0.0])
+    path = tmp_path / "offset_box.stl"
+    box.export(path)
+    w = world_with(compose_cfg, dict(spinner=dict(kind="rigid", shape="mesh", path=str(path), angular_velocity=[0, 0, 10.0],
+                                                  transform={"position": [0, 0, 0.2]})), ["scene.gravity=[0.0,0.0,0.0]"])
+    r = box.vertices - box.center_mass
+    exact = np.max(np.linalg.norm(np.cross([0, 0, 10.0], r), axis=1))
+    bound = w.rigid.surface_speeds()[[b.name for b in w.bodies.bodies].index("spinner")]
+    assert exact == pytest.approx(10 * np.hypot(0.05, 0.05), rel=1e-9)
+    assert exact <= bound <= 1.04 * exact

@@ -174,7 +174,6 @@ class RigidBodies:
                 self.index.append(k)
                 self.dynamic.append(True)
         self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
-        self._diagonal = [float(np.linalg.norm(b.mesh.extents)) for b in self.bodies]
         # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
         b.shape_gap = [0.5 * self.gap] * len(b.shape_gap)
@@ -202,6 +201,11 @@ class RigidBodies:
                                      dtype=int, device=device)
         self.pending = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)  # impulses, N s
         self.com = self.model.body_com.numpy().astype(np.float64)
+        # a dynamic body's lever arm for its surface speed: its farthest vertex from the centre of
+        # mass, which Newton's linear velocity is of (a URDF link's inertial origin may lie outside
+        # its collision hull, where the hull's extents would not bound it)
+        self._reach = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1)))
+                       for body, k in zip(self.bodies, self.index)]
         self.mass = self.model.body_mass.numpy().astype(np.float64)
         self.gravity = np.asarray(gravity, np.float64)
         self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
@@ -222,13 +226,14 @@ class RigidBodies:
         return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
 
     def surface_speeds(self) -> np.ndarray:
-        """Per body (RAF's order): a dynamic one's fastest surface point now, |v| + |w| x its
-        diagonal (m/s); 0 for a kinematic one (its keyframes say, ``KinematicBody.surface_speed``)."""
+        """Per body (RAF's order): a bound on a dynamic one's fastest surface point now, |v| + |w| r
+        with v its centre of mass's velocity and r its farthest vertex from it (m/s); 0 for a
+        kinematic one (its keyframes say, ``KinematicBody.surface_speed``)."""
         qd = self.state0.body_qd.numpy()
         out = np.zeros(len(self.bodies))
         for i, (k, d) in enumerate(zip(self.index, self.dynamic)):
             if d:
-                out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._diagonal[i]
+                out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._reach[i]
         return out
 
     def step(self, dt: float, t: float) -> None:
