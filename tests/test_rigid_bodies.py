@@ -181,7 +181,7 @@ def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
 
 def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compose_cfg):
     """Hard case: a 6 mm kinematic paddle at 20 m/s hits a 4 cm ball at rest, no gravity. Newton
-    poses a kinematic body at the start of each substep, it does not sweep it, so the substep must
+    poses a kinematic body once a substep and does not sweep it, so the substep must
     keep the paddle's move as short as a dynamic body's: the CFL rule counts its speed. (With the
     ball's speed alone the substep was 2 ms, the paddle jumped 4 cm into the ball and pushed it out
     backwards.) In every output frame (the poses the recording and the USD stage get) the ball

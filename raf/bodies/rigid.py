@@ -203,9 +203,10 @@ class RigidBodies:
         self.com = self.model.body_com.numpy().astype(np.float64)
         # a dynamic body's lever arm for its surface speed: its farthest vertex from the centre of
         # mass, which Newton's linear velocity is of (a URDF link's inertial origin may lie outside
-        # its collision hull, where the hull's extents would not bound it)
-        self._reach = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1)))
-                       for body, k in zip(self.bodies, self.index)]
+        # its collision hull, where the hull's extents would not bound it); a kinematic body's
+        # speed comes from its keyframes and its own reach
+        self._reach = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1))) if d else 0.0
+                       for body, k, d in zip(self.bodies, self.index, self.dynamic)]
         self.mass = self.model.body_mass.numpy().astype(np.float64)
         self.gravity = np.asarray(gravity, np.float64)
         self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
