@@ -32,7 +32,7 @@ class KinematicBody:
         # each segment's rotation R_{k+1} R_k^T as a rotation vector, once (not per query)
         self._rel = np.array([Rotation.from_matrix(self.rotations[k + 1] @ self.rotations[k].T).as_rotvec()
                               for k in range(len(self.times) - 1)]).reshape(-1, 3)
-        self.reach = float(np.linalg.norm(self.mesh.vertices, axis=1).max())  # m, the farthest point from the frame origin
+        self.lever_arm = float(np.linalg.norm(self.mesh.vertices, axis=1).max())  # m, the farthest point from the frame origin
 
     def _segments(self, t: np.ndarray):
         """Per time: the segment k it lies on, whether the body moves there, and the fraction s."""
@@ -78,7 +78,7 @@ class KinematicBody:
         and does not sweep it, so its substep must keep this move short."""
         t = np.union1d([t0, t1], self.times[(self.times > t0) & (self.times < t1)])
         v, w = self.velocities(t)
-        return float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * self.reach))
+        return float(np.max(np.linalg.norm(v, axis=1) + np.linalg.norm(w, axis=1) * self.lever_arm))
 
     def substep_state(self, t: float, t_next: float):
         """(R, p, v, w) for a substep from t to t_next, as every solver sets the body: its pose at

@@ -204,8 +204,8 @@ class RigidBodies:
         # a dynamic body's lever arm for its surface speed: its farthest vertex from the centre of
         # mass, which Newton's linear velocity is of (a URDF link's inertial origin may lie outside
         # its collision hull, where the hull's extents would not bound it); a kinematic body's
-        # speed comes from its keyframes and its own reach
-        self._reach = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1))) if d else 0.0
+        # speed comes from its keyframes and its own lever arm (KinematicBody.lever_arm)
+        self._lever_arm = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1))) if d else 0.0
                        for body, k, d in zip(self.bodies, self.index, self.dynamic)]
         self.mass = self.model.body_mass.numpy().astype(np.float64)
         self.gravity = np.asarray(gravity, np.float64)
@@ -234,7 +234,7 @@ class RigidBodies:
         out = np.zeros(len(self.bodies))
         for i, (k, d) in enumerate(zip(self.index, self.dynamic)):
             if d:
-                out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._reach[i]
+                out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._lever_arm[i]
         return out
 
     def step(self, dt: float, t: float) -> None:
