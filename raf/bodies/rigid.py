@@ -206,7 +206,7 @@ class RigidBodies:
         # its collision hull, where the hull's extents would not bound it); a kinematic body's
         # speed comes from its keyframes and its own lever arm (KinematicBody.lever_arm)
         self._lever_arm = [float(np.max(np.linalg.norm(np.asarray(body.mesh.vertices) - self.com[k], axis=1))) if d else 0.0
-                       for body, k, d in zip(self.bodies, self.index, self.dynamic)]
+                           for body, k, d in zip(self.bodies, self.index, self.dynamic)]
         self.mass = self.model.body_mass.numpy().astype(np.float64)
         self.gravity = np.asarray(gravity, np.float64)
         self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
