@@ -10,12 +10,16 @@ defaults:
 device: cpu
 seed: 0
 
+# run directories (raf/io/run_dir.py): UTC time to the millisecond plus a random suffix, so launches
+# in the same second never share one; the accuracy part lists every accuracy.* override; resume=DIR
+# continues in DIR. RAF claims the directory before writing .hydra/ itself (output_subdir: null).
 hydra:
   run:
-    dir: outputs/${scene.name}/${now:%Y-%m-%d_%H-%M-%S}_${ablation.name}_${accuracy.name}
+    dir: ${raf_run_dir:${resume},outputs/${scene.name}/${raf_stamp:run}_${ablation.name}_${raf_accuracy_tag:${accuracy.name},${hydra.overrides.task}}}
   sweep:
-    dir: multirun/${scene.name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${ablation.name}_${accuracy.name}
+    dir: multirun/${scene.name}/${raf_stamp:sweep}
+    subdir: ${hydra.job.num}_${ablation.name}_${raf_accuracy_tag:${accuracy.name},${hydra.overrides.task}}
+  output_subdir: null
   job:
     chdir: false
   callbacks:

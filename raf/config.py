@@ -192,6 +192,11 @@ class SceneConfig:
     # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
     # scene does not have are skipped, and every solver it has must be listed
     solver_order: List[str] = field(default_factory=lambda: list(SOLVER_ORDER))
+    # an asset's particles or visible Gaussian centres deeper than this inside M_static or another
+    # asset at t = 0 stop the build (ConfigError with the offset that clears it), m
+    overlap_tolerance: float = 0.002
+    # move each overlapping asset out along -gravity by the offset that clears it (logged) instead
+    resolve_overlap: bool = False
 
 
 @dataclass
@@ -233,6 +238,7 @@ class OutputConfig:
     eval_gaussians: int = 4096  # Gaussians per asset kept in the trajectory for covariance scoring
     particle_splat_scale: float = 0.5  # no_recoupling: splat radius as a fraction of the particle spacing
     background_writes: bool = True  # each output sink in its own process, fed frames while the next step runs
+    checkpoint_every: int = 0  # frames between checkpoints (checkpoint/ in the run directory); 0: none
 
 
 @dataclass
@@ -243,11 +249,17 @@ class RafConfig:
     output: OutputConfig = field(default_factory=OutputConfig)
     device: str = "cpu"  # "cpu" or "cuda:0"
     seed: int = 0
+    overwrite: bool = False  # run into a directory that holds a finished or failed run (its outputs are removed first)
+    resume: str = ""  # a run directory with a checkpoint: continue that run (its own config) from its last checkpoint
+    debug: bool = False  # show the traceback of an error, not only its one-line message
 
 
 def register_configs() -> None:
     from hydra.core.config_store import ConfigStore
 
+    from raf.io.run_dir import register_resolvers
+
+    register_resolvers()  # the run directory's name (conf/config.yaml)
     cs = ConfigStore.instance()
     cs.store(name="raf_schema", node=RafConfig)
 
@@ -307,6 +319,10 @@ def check_config(cfg) -> None:
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
     if cfg.accuracy.sph_variant not in ("wcsph", "dfsph"):
         raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected 'wcsph' or 'dfsph'")
+    if cfg.output.checkpoint_every < 0:
+        raise ConfigError(f"output.checkpoint_every: {cfg.output.checkpoint_every}; need >= 0 (frames, 0 = none)")
+    if cfg.scene.overlap_tolerance < 0:
+        raise ConfigError(f"scene.overlap_tolerance: {cfg.scene.overlap_tolerance} m; need >= 0")
     if cfg.output.usd_gaussians not in ("particle_field", "points"):
         raise ConfigError(f"output.usd_gaussians: '{cfg.output.usd_gaussians}'; expected 'particle_field' or 'points'")
     sc = cfg.scene

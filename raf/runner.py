@@ -6,7 +6,10 @@ Files of a run directory (all written atomically; a failed run keeps what finish
   frames/<asset>_<NNNNN>.ply   3DGS frames (INRIA layout) per 3DGS asset per output frame
   static/<capture>.ply   the Gaussians of each static capture with render: true (after splitting)
   trajectory.npz, static_mesh.ply   what raf-score reads
-  metrics.json           the scorer's output plus timings
+  metrics.json           the scorer's output plus timings and provenance
+  provenance.json        what made the run (raf/provenance.py), written when it starts
+  interrupted.json       only if a signal stopped it: the signal, the last frame, simulated and wall time
+  checkpoint/            with output.checkpoint_every: the state to resume from (raf/io/checkpoint.py)
 """
 
 from __future__ import annotations
@@ -19,13 +22,16 @@ import warp as wp
 from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
+from raf import provenance
 from raf.assets.gaussians import write_gaussian_ply
 from raf.config import check_device, validate
-from raf.errors import SimulationBlowUp
+from raf.errors import OutputError, RunInterrupted, SimulationBlowUp
+from raf.interrupts import StopRequest
+from raf.io import checkpoint
 from raf.io.atomic import write_json
 from raf.io.background import BackgroundWriter
 from raf.io.frame_files import save_mesh
-from raf.io.sink_process import SinkProcess, mesh_arrays
+from raf.io.sink_process import SinkError, SinkProcess, mesh_arrays
 from raf.io.sinks import drop_sinks, open_sinks
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 from raf.kernel.world import World
@@ -35,14 +41,20 @@ from raf.recoupling.gaussians import particle_splats
 STATIC_DIR = "static"
 
 
-def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_seconds: dict | None = None) -> dict:
+def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_seconds: dict | None = None,
+              stop: StopRequest | None = None, resume: bool = False, prov: dict | None = None) -> dict:
     """Run ``cfg`` into ``run_dir``; returns the metrics. ``sinks`` (with ``sink_seconds``, the
     time spent opening them) are what :func:`raf.io.sinks.open_sinks` returned for this run when
     the caller opened them already, after :func:`raf.config.check_config` (raf.app does, before
     importing this module); from here the run owns them. Without, they are opened here once the
-    config is checked."""
+    config is checked. ``stop`` (a :class:`StopRequest`) ends the run at the next frame boundary
+    once a signal arrived (RunInterrupted, after every output of the frames so far is written);
+    ``resume`` continues from ``run_dir/checkpoint``; ``prov`` is the run's provenance, collected
+    when it was launched (:func:`raf.provenance.collect`)."""
     run_dir = Path(run_dir)
     sink_seconds = {} if sink_seconds is None else sink_seconds  # this thread's time opening and closing the sinks
+    stop = StopRequest() if stop is None else stop
+    prov = provenance.collect(cfg) if prov is None else prov
     try:
         if sinks is None:
             validate(cfg)
@@ -50,22 +62,51 @@ def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_sec
             check_device(cfg)  # the rest was checked before the sinks were opened
         # timing.wall_s counts from here: the checks (Warp's CUDA start-up among them) are not the run's
         t_start = time.perf_counter()
-        if sinks is None:
-            sinks = open_sinks(cfg, run_dir, sink_seconds)  # _run takes out each sink it closes
+        if sinks is None:  # _run takes out each sink it closes
+            sinks = open_sinks(cfg, run_dir, sink_seconds, resume_from=run_dir / checkpoint.DIR if resume else None)
         wp.config.quiet = True
         wp.init()
+        prov["gpu"] = provenance.device_info(cfg.device)
         world = World.build(cfg, log=log)
+        baseline = checkpoint.Baseline(world) if (cfg.output.checkpoint_every or resume) else None
+        restored = None
+        if resume:
+            arrays, scalars, restored = checkpoint.load(run_dir)
+            checkpoint.restore(world, arrays, scalars)
+            world.eager_until = world.step_index  # the first resumed step loads every kernel
+            log(f"resumed from the checkpoint after frame {world.step_index} (t = {world.time:.4f} s)")
+        write_json(run_dir / "provenance.json", prov)
     except BaseException:  # bad input found while building: the run leaves nothing behind
         if sinks is not None:
             drop_sinks(sinks, discard=True)
         raise
     try:
-        return _run(cfg, run_dir, log, t_start, world, sinks, sink_seconds)
+        return _run(cfg, run_dir, log, t_start, world, sinks, sink_seconds, stop, prov, baseline, restored)
+    except SinkError as exc:
+        raise output_error(exc, run_dir) from exc
+    except OSError as exc:  # this process's own writes: the trajectory, metrics, meshes
+        raise output_error(exc, run_dir) from exc
     finally:
         drop_sinks(sinks, discard=False)
 
 
-def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict) -> dict:
+def output_error(exc: BaseException, run_dir: Path) -> OutputError:
+    """An OutputError for a failed write (here or in a sink process), naming the path and the free space."""
+    import shutil
+
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+    try:
+        free = shutil.disk_usage(run_dir).free
+        space = f"; {free / 2**20:.1f} MiB free on the file system of {run_dir}"
+    except OSError:
+        space = ""
+    what = "an output process failed" if isinstance(exc, SinkError) else "writing an output failed"
+    head = str(exc).splitlines()[0] if isinstance(exc, SinkError) else ""
+    return OutputError(f"{what}: {text}{space}" + (f" ({head})" if head and head != text else ""))
+
+
+def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict,
+         stop: StopRequest, prov: dict, baseline, restored: dict | None) -> dict:
     files, rec, usd = sinks["export"], sinks["logging"], sinks["usd"]
     close_wait = 0.0  # this thread's wait for the sink processes to finish (read by stage_totals)
     timer = world.timer
@@ -97,9 +138,12 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
                     "model": a.material.model} for a in ps.assets],
         "gaussians": {a.name: len(a.cache.gaussians) for a in ps.assets if a.cache is not None},
         "config": OmegaConf.to_container(cfg, resolve=True),
+        "provenance": prov,
     }
     traj = Trajectory(meta, ps.x.astype(np.float32), ps.mass, ps.asset_id, np.array([a.spacing for a in ps.assets]),
                       eval_asset=eval_asset, eval_rest_centre=eval_centre, eval_rest_cov=eval_cov)
+    if restored is not None:  # the frames before the checkpoint, as the interrupted run recorded them
+        traj.resume_from(Trajectory.load(run_dir / checkpoint.DIR))
 
     if world.static_mesh is not None:
         save_mesh(world.static_mesh, run_dir / MESH_FILE)
@@ -132,6 +176,10 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
+    if restored is not None:
+        p0, traj_j0 = np.array(restored["p0"]), [np.array(restored["j0"])]
+    if rec is not None:
+        writer.submit("logging", lambda: rec.properties("provenance", _flat(prov)))
 
     def stage_totals() -> dict:
         """Seconds per stage, the writers' export, usd and logging included (their threads' time,
@@ -247,23 +295,53 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         if rec is not None:
             writer.submit("logging", log)
 
+    def save_checkpoint():
+        """The state after this frame, once every output of it is on disk (so a resumed run's
+        frames before it are all there)."""
+        writer.close()  # the writer threads have handed every frame to the sinks
+        for sink in (files, rec, usd):
+            if isinstance(sink, SinkProcess):
+                sink.sync()
+
+        def extras(folder):
+            traj.save(folder)
+            for sink in (rec, usd):
+                if sink is not None:
+                    sink.snapshot(folder)
+            for sink in (rec, usd):
+                if isinstance(sink, SinkProcess):
+                    sink.sync()
+
+        with timer("checkpoint"):
+            checkpoint.save(run_dir, world, baseline, {"step": world.step_index, "p0": p0.tolist(),
+                                                        "j0": np.asarray(traj_j0[0]).tolist()}, extras)
+
     failure = None
+    first = world.step_index  # 0, or the frame a resumed run's checkpoint was written after
+    every_ckpt = int(out.checkpoint_every)
     try:
-        emit(0)
-        log(f"[kernel] {world.n_steps} steps of {world.frame_dt:.4g} s ...")
+        if restored is None:
+            emit(0)
+        log(f"[kernel] {world.n_steps} steps of {world.frame_dt:.4g} s ..." if not first
+            else f"[kernel] steps {first + 1}-{world.n_steps} of {world.frame_dt:.4g} s ...")
         every = max(1, world.n_steps // 10)
         t_loop = time.perf_counter()
-        for s in range(1, world.n_steps + 1):
+        for s in range(first + 1, world.n_steps + 1):
+            if stop:  # a signal arrived: the frames so far are complete, stop here
+                break
             world.step()
             emit(s)
+            if every_ckpt and s % every_ckpt == 0 and s < world.n_steps:
+                save_checkpoint()
             if s % every == 0 or s == world.n_steps:  # progress: a tenth of the run at a time
                 el = time.perf_counter() - t_loop
                 log(f"[kernel] step {s}/{world.n_steps}, t = {world.time:.3f} s, {el:.1f} s elapsed, "
-                    f"ETA {el / s * (world.n_steps - s):.1f} s")
+                    f"ETA {el / (s - first) * (world.n_steps - s):.1f} s")
     except SimulationBlowUp as exc:
         failure = exc
     finally:
         writer.close()  # every frame submitted so far is written (or its error raised) before anything else
+    interrupted = stop.signal_name if stop and world.step_index < world.n_steps and failure is None else None
     # the recording and the USD stage are finished before the wall time is read: closing them
     # writes what they buffered (scene.usdc is written whole here), and that is part of a run.
     # A sink process has done that work on its own time (its busy seconds); here it is waited for.
@@ -294,7 +372,13 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
                       "wall_s_per_sim_s": wall / max(world.time, 1e-12),
                       "background_writes": bool(out.background_writes),
                       "stages_s": {k: round(v, 4) for k, v in stage_totals().items()}}
+    prov["end_utc"] = provenance.utc_now()
+    if interrupted:
+        meta["complete"] = False
+        meta["interrupted"] = {"signal": interrupted, "step": world.step_index, "sim_time_s": world.time,
+                               "wall_s": wall, "frames_written": world.step_index + 1}
     traj.save(run_dir)
+    write_json(run_dir / "provenance.json", prov)
     if failure is not None:
         write_json(run_dir / "failure.json", {"solver": failure.solver, "step": failure.step, "time_s": failure.time_s,
                                               "detail": failure.detail, "frames_written": world.step_index})
@@ -304,4 +388,18 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     # not in metrics.json, which raf-score must reproduce from the trajectory alone
     log(f"scored in {time.perf_counter() - t_score:.1f} s (after the wall time)")
     write_json(run_dir / "metrics.json", metrics)
+    if interrupted:
+        write_json(run_dir / "interrupted.json", meta["interrupted"])
+        raise RunInterrupted(interrupted, world.step_index, world.time)
     return metrics
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    """A nested dict as one level of dotted keys (recording properties are flat)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out

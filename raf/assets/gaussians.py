@@ -62,7 +62,9 @@ class GaussianData:
         self.sh_dc = np.ascontiguousarray(self.sh_dc, np.float32).reshape(n, 3)
         if self.sh_rest.size == 0:
             self.sh_rest = np.zeros((n, 0, 3), np.float32)
-        self.sh_rest = np.ascontiguousarray(self.sh_rest, np.float32).reshape(n, -1, 3)
+        # with no Gaussians the coefficient count cannot be inferred from the size: keep the given one
+        k = self.sh_rest.shape[1] if self.sh_rest.ndim == 3 else (-1 if n else 0)
+        self.sh_rest = np.ascontiguousarray(self.sh_rest, np.float32).reshape(n, k, 3)
         if self.sh_rest.shape[1] not in _K_TO_DEGREE:
             raise ValueError(f"sh_rest must hold 0, 3, 8 or 15 coefficients per channel, got {self.sh_rest.shape[1]}")
         if self.normals is not None:
@@ -298,7 +300,7 @@ def write_gaussian_ply(path: str | os.PathLike, g: GaussianData) -> None:
         cols.append(g.normals)
     cols += [g.sh_dc, g.sh_rest.transpose(0, 2, 1).reshape(n, 3 * k), g.opacity_logit[:, None],
              g.log_scales, g.quats_wxyz]
-    flat = np.concatenate([np.asarray(c, "<f4").reshape(n, -1) for c in cols], axis=1)
+    flat = np.concatenate([np.asarray(c, "<f4").reshape(n, int(np.prod(np.shape(c)[1:]))) for c in cols], axis=1)
     # every property is a float32, so the rows of ``flat`` already are the records: view, not copy
     rec = flat.view(np.dtype([(nm, "<f4") for nm in names])).reshape(n)
     with atomic_path(path) as tmp:

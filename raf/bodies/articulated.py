@@ -22,7 +22,7 @@ import warp as wp
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from raf.bodies.forward_only import forward_only_modules
 from raf.bodies.kinematic import KinematicBody
-from raf.errors import ConfigError
+from raf.errors import ConfigError, MissingExtraError
 
 # forward-kinematics results kept per robot: the pose and velocity times of a step's substeps (2 per
 # substep), so that the links after the first find them; beyond 4096 substeps a step the links
@@ -46,7 +46,8 @@ def resolve_urdf(path: str, key: str) -> Path:
         try:
             import pybullet_data
         except ImportError as exc:
-            raise ConfigError(f"{key}: '{path}' needs pybullet (pip install -e '.[robots]')") from exc
+            raise MissingExtraError(f"{key}: '{path}' needs pybullet_data, which the 'robots' extra installs "
+                                    "(pip install -e '.[robots]')") from exc
         p = Path(pybullet_data.getDataPath()) / path.split(":", 1)[1]
     else:
         p = resolve_path(path)

@@ -46,6 +46,9 @@ class FrameFiles:
             for name, (verts, faces) in meshes.items():
                 save_mesh(trimesh.Trimesh(verts, faces, process=False), self.dir / f"{name}_{tag}.ply")
 
+    def snapshot(self, folder: Path) -> None:
+        """A checkpoint needs nothing of this sink: its frames are on disk once ``frame`` returns."""
+
     def close(self) -> None:
         """Every file is complete when its ``frame`` returns: nothing is left to write."""
 

@@ -17,8 +17,9 @@ calls them in order on the one object it built and reports on a private copy of 
 stdout (its fd 1 then points at stderr, so whatever a library prints cannot corrupt the
 replies): its busy seconds after each call, the first failure's traceback, and ``closed`` once
 ``close`` has run. After a failure the child runs nothing more. If the parent dies, the child
-sees end of file on stdin and exits without finishing its sink (a partial file stays aside, as
-a failed run's files do).
+sees end of file on stdin and exits without finishing its sink: a partial file stays aside, as
+a failed run's files do, made readable first where the sink can (``salvage``: the recording is
+flushed and closed, so ``.recording.rrd.partial`` holds every frame the child received).
 
 :class:`SinkProcess` forwards every method call it does not define to the child without waiting
 for it, so the runner uses it as it would use the sink itself.
@@ -78,6 +79,9 @@ class SinkProcess:
         self._error: str | None = None
         self._closed = threading.Event()
         self._finishing = False
+        self._sent = 0  # calls sent, and calls the child has answered (busy or error): sync() waits for both to meet
+        self._answered = 0
+        self._answers = threading.Condition()
         pkg_root = str(Path(__file__).resolve().parents[2])  # so the child imports this same raf
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([pkg_root, *filter(None, [os.environ.get("PYTHONPATH")])]))
         self._proc = subprocess.Popen([sys.executable, "-m", "raf.io.sink_process"], stdin=subprocess.PIPE,
@@ -101,9 +105,25 @@ class SinkProcess:
             elif kind == "closed":
                 self.busy = value
                 self._closed.set()
+            with self._answers:
+                self._answered += 1
+                self._answers.notify_all()
         if not self._closed.is_set() and self._error is None:
             self._error = f"the process exited with code {self._proc.wait()} before the sink was closed"
         self._closed.set()  # nothing more will come: wake a waiting close
+        with self._answers:
+            self._answers.notify_all()
+
+    def sync(self, timeout: float = 600.0) -> None:
+        """Wait until the child has run every call sent so far (a checkpoint's frames are on disk);
+        raise its failure if any."""
+        with self._answers:
+            self._answers.wait_for(lambda: self._answered >= self._sent or self._closed.is_set()
+                                  or self._error is not None, timeout)
+        self._raise()
+        if self._answered < self._sent:
+            raise SinkError(f"output sink {self._name}: {self._sent - self._answered} calls still not done after "
+                            f"{timeout:.0f} s")
 
     def _raise(self) -> None:
         if self._error is not None:
@@ -117,6 +137,7 @@ class SinkProcess:
                 self._proc.stdin.write(len(data).to_bytes(8, "little"))
                 self._proc.stdin.write(data)
                 self._proc.stdin.flush()
+                self._sent += 1
             except (BrokenPipeError, OSError):
                 self._proc.wait()
                 self._closed.wait(5.0)
@@ -247,9 +268,11 @@ def _serve(cap: int = 1 << 30) -> None:
     """The child: build the sink named by the first message, then run each call in order."""
     import signal
 
-    # Ctrl-C reaches the whole process group: the parent handles it (it abandons its sinks and this
-    # child then ends at end of file), so the child does not die mid-write with a traceback of its own
+    # Ctrl-C (and a SIGTERM sent to the process group) reaches this child too: the parent handles
+    # it (it stops at a frame boundary and closes its sinks, or abandons them and this child ends at
+    # end of file), so the child does not die mid-write with a traceback of its own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if hasattr(os, "nice"):
         # where cores are scarce the simulation goes first and the outputs take what is left (on
         # 2 cores: 0.10-1.0 s less wall time a gs_drop run in 6 of 6 pairs); with cores to spare
@@ -267,7 +290,9 @@ def _serve(cap: int = 1 << 30) -> None:
     sink, failed, busy = None, False, 0.0
     while True:
         data = inbox.get()
-        if data is None:  # the parent is gone or gave up: leave the sink unfinished
+        if data is None:  # the parent is gone or gave up: leave the sink unfinished, but readable
+            if sink is not None and not failed and hasattr(sink, "salvage"):
+                sink.salvage()
             return
         method, args, kwargs = pickle.loads(data)
         if method == "__discard__":

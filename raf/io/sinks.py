@@ -26,9 +26,10 @@ CHILD_UNIMPORTABLE = {"logging": ("pandas",)}
 METRIC_NAMES = ["kinetic_energy_J", "momentum_error", "max_penetration_m", "substeps"]
 
 
-def open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
+def open_sinks(cfg, run_dir: Path, seconds: dict, resume_from: Path | None = None) -> dict:
     """The output sinks by stage name (None where switched off), opened now; ``seconds`` gets
-    this thread's time spent opening each. With background writes each lives in a child process
+    this thread's time spent opening each. ``resume_from`` (a checkpoint folder) gives the
+    recording and the USD stage the frames written before it. With background writes each lives in a child process
     of its own (raf/io/sink_process.py), which imports and opens it while this one goes on;
     without, here and now. The caller owns them: :func:`drop_sinks` if the run does not go on."""
     out = cfg.output
@@ -36,11 +37,17 @@ def open_sinks(cfg, run_dir: Path, seconds: dict) -> dict:
     # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
     run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
     frame_files = out.export_ply or out.export_splat or out.export_particles
+
+    def earlier(name):  # a resumed run's recording or stage up to its checkpoint
+        p = Path(resume_from) / name if resume_from is not None else None
+        return p if p is not None and p.is_file() else None
+
     wanted = {"export": (frame_files, "raf.io.frame_files:FrameFiles",
                          (run_dir / "frames", out.export_ply, out.export_splat, out.export_particles)),
-              "logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES)),
+              "logging": (out.rerun, "raf.logging.recording:Recorder", (run_dir / "recording.rrd", run_name, METRIC_NAMES,
+                                                                       earlier("recording.rrd"))),
               "usd": (out.usd, "raf.io.usd_export:UsdSceneWriter",
-                      (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians))}
+                      (run_dir / "scene.usdc", float(cfg.scene.fps), out.usd_gaussians, earlier("scene.usdc")))}
     run_dir.mkdir(parents=True, exist_ok=True)
     sinks = {}
     try:

@@ -53,6 +53,11 @@ class Trajectory:
             self.body_rot.append(np.asarray(body_poses[0], np.float64))
             self.body_pos.append(np.asarray(body_poses[1], np.float64))
 
+    def resume_from(self, earlier: "Trajectory") -> None:
+        """Take the frames ``earlier`` (a checkpoint's trajectory of the same run) recorded."""
+        for name in ("times", "x", "v", "impulses", "eval_cov", "body_rot", "body_pos"):
+            setattr(self, name, list(getattr(earlier, name)))
+
     def save(self, run_dir: Path) -> None:
         with atomic_path(Path(run_dir) / FILE) as tmp:
             with open(tmp, "wb") as fh:
@@ -74,8 +79,11 @@ class Trajectory:
 
             raise RafError(f"{path}: no trajectory file (is {run_dir} a raf-sim run directory?)")
         d = np.load(path, allow_pickle=False)
+        def frames(key):  # per-frame arrays; none where the run had nothing of the kind (no bodies)
+            return list(d[key]) if key in d and d[key].ndim > 1 and d[key].shape[1] else []
+
         t = cls(json.loads(str(d["meta"])), d["x_rest"], d["mass"], d["asset_id"], d["spacing"],
                 list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
-                d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], list(d["eval_cov"]),
-                list(d["body_rot"]) if "body_rot" in d else [], list(d["body_pos"]) if "body_pos" in d else [])
+                d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], frames("eval_cov"),
+                frames("body_rot"), frames("body_pos"))
         return t

@@ -28,12 +28,18 @@ from raf.io.atomic import atomic_path
 
 
 class UsdSceneWriter:
-    def __init__(self, path: Path, fps: float, gaussians_as: str = "particle_field"):
+    def __init__(self, path: Path, fps: float, gaussians_as: str = "particle_field", resume_from: Path | None = None):
         from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
         self.Gf, self.Sdf, self.Usd, self.UsdGeom, self.Vt = Gf, Sdf, Usd, UsdGeom, Vt
         self.path = Path(path)
         self.gaussians_as = gaussians_as
+        self._prims: dict = {}
+        self.last_frame = 0
+        if resume_from is not None:  # a resumed run goes on with the checkpoint's stage
+            self.stage = Usd.Stage.Open(Sdf.Layer.OpenAsAnonymous(str(resume_from)))
+            self.last_frame = int(self.stage.GetEndTimeCode())
+            return
         self.stage = Usd.Stage.CreateInMemory()
         st = self.stage
         UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.z)
@@ -45,8 +51,6 @@ class UsdSceneWriter:
         st.SetDefaultPrim(world.GetPrim())
         UsdGeom.Scope.Define(st, "/World/Assets")
         UsdGeom.Scope.Define(st, "/World/Particles")
-        self._prims: dict = {}
-        self.last_frame = 0
 
     def _extent(self, pts: np.ndarray, pad=None):
         if len(pts) == 0:  # nothing poured yet
@@ -160,7 +164,7 @@ class UsdSceneWriter:
         ops = self._prims.get(key)
         if ops is None:
             xf = self.UsdGeom.Xform.Define(self.stage, f"/World/Bodies/{name}")
-            ops = (xf.AddTranslateOp(), xf.AddOrientOp())
+            ops = tuple(xf.GetOrderedXformOps()) or (xf.AddTranslateOp(), xf.AddOrientOp())  # a resumed stage has them
             self._prims[key] = ops
             if mesh is not None:
                 self.static_mesh(mesh, f"/World/Bodies/{name}/mesh")
@@ -173,6 +177,16 @@ class UsdSceneWriter:
     def discard(self) -> None:
         """Drop the stage: it lives in memory until :meth:`close`, so nothing is on disk to remove."""
         self.stage = None
+
+    def snapshot(self, folder: Path) -> None:
+        """The stage so far as ``folder/scene.usdc`` (a checkpoint's): what a resumed run starts from."""
+        self.stage.SetEndTimeCode(self.last_frame)
+        self.stage.GetRootLayer().Export(str(Path(folder) / self.path.name))
+
+    def salvage(self) -> None:
+        """The run's process died: the stage so far goes aside as ``.scene.usdc.partial.usdc``."""
+        self.stage.SetEndTimeCode(self.last_frame)
+        self.stage.GetRootLayer().Export(str(self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")))
 
     def close(self) -> None:
         self.stage.SetEndTimeCode(self.last_frame)

@@ -22,6 +22,7 @@ import warp as wp
 
 from raf.abstraction.emitters import make_nozzle, schedule
 from raf.abstraction.meshes import bind_skin, particles_in_mesh
+from raf.abstraction.overlap import check_initial_overlap
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
 from raf.abstraction.segmentation import split_capture
@@ -113,6 +114,8 @@ class World:
         self.step_index = 0
         self.time = 0.0
         self.substeps = 0
+        self.last_substeps = 0  # of the last step
+        self.eager_until = 0  # steps before this one run eagerly (graphs are captured after it)
         self.gravity_impulse = np.zeros(3)
         self.nozzles: dict = {}
         self.cloth_faces: dict = {}  # cloth asset -> (F,3) faces over its own vertices
@@ -149,6 +152,8 @@ class World:
             w._build_particles(cfg, log)
             w._build_static(cfg, log)
             w._build_bodies(cfg, log)
+            w._pick_collider(cfg)
+            check_initial_overlap(w, cfg, log)
         w._check_domain(cfg)
         with w.timer("abstraction"):
             w._build_solvers(cfg, log)
@@ -602,9 +607,10 @@ class World:
         between substeps (each new particle count gets its graph: fluid_in_bowl emits every ~70
         substeps), but Newton's rigid bodies (their frames go through the host) and DFSPH (its
         solves read their error on the host) are launched one by one. Graphs are kept per substep
-        count, which fixes dt, and per number of active particles; the first step always runs
-        eagerly, so every kernel is loaded before any capture."""
-        if not self.substep_graphs or self.step_index == 0 or self.rigid is not None:
+        count, which fixes dt, and per number of active particles; the first step (of a run, or
+        after a resume: ``eager_until``) always runs eagerly, so every kernel is loaded before any
+        capture."""
+        if not self.substep_graphs or self.step_index <= self.eager_until or self.rigid is not None:
             return None
         sph = self.solvers.get("sph")
         if sph is not None and sph.variant == "dfsph":

@@ -42,10 +42,38 @@ def _blueprint(metric_names: list[str]):
     )
 
 
+def merge_recordings(parts: list[Path], out: Path) -> None:
+    """``rerun rrd merge`` of ``parts`` (one recording id) into ``out``, atomically."""
+    import shutil
+    import subprocess
+    import sys
+
+    from raf.io.atomic import atomic_path
+
+    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    with atomic_path(out) as tmp:
+        tmp_rrd = tmp.with_name(tmp.name + ".rrd")  # rerun picks the format from the extension
+        try:
+            r = subprocess.run([exe, "rrd", "merge", "--continue-on-error", "-o", str(tmp_rrd), *map(str, parts)],
+                               capture_output=True, text=True, timeout=600)
+            if r.returncode or not tmp_rrd.is_file():
+                raise RuntimeError(f"rerun rrd merge of {[str(p) for p in parts]} failed: {r.stderr.strip()[-2000:]}")
+            tmp_rrd.replace(tmp)
+        finally:
+            tmp_rrd.unlink(missing_ok=True)
+
+
 class Recorder:
-    def __init__(self, path: Path, run_name: str, metric_names: list[str]):
+    def __init__(self, path: Path, run_name: str, metric_names: list[str], resume_from: Path | None = None):
         self.path = Path(path)
         import rerun as rr
+        import shutil
+
+        # a resumed run's earlier frames: copied out of the checkpoint, which a later one replaces
+        self.earlier = None
+        if resume_from is not None:
+            self.earlier = self.path.with_name(f".{self.path.name}.earlier")
+            shutil.copyfile(resume_from, self.earlier)
 
         self.rr = rr
         self.tmp = self.path.with_name(f".{self.path.name}.partial")
@@ -118,13 +146,41 @@ class Recorder:
         for k, v in stages.items():
             self.rec.log(f"timing/{k}", self.rr.Scalars(float(v)))
 
+    def properties(self, name: str, values: dict) -> None:
+        """Recording properties (the run's provenance), shown in the viewer's recording panel."""
+        self.rec.send_property(name, self.rr.AnyValues(**{k: str(v) for k, v in values.items()}))
+
+    def snapshot(self, folder: Path) -> None:
+        """A copy of the recording so far in ``folder`` (a checkpoint's): what a resumed run starts from."""
+        import shutil
+
+        self.rec.flush()
+        if self.earlier is not None:
+            merge_recordings([self.earlier, self.tmp], Path(folder) / self.path.name)
+        else:
+            shutil.copyfile(self.tmp, Path(folder) / self.path.name)
+
     def close(self) -> None:
-        """Flush and move the recording into place (a failed run keeps its partial file aside)."""
+        """Flush and move the recording into place (a failed run keeps its partial file aside). A
+        resumed run's recording is the checkpoint's copy followed by what this one logged, merged
+        into one file."""
         self.rec.flush()
         self.rec.disconnect()
-        self.tmp.replace(self.path)
+        if self.earlier is not None:
+            merge_recordings([self.earlier, self.tmp], self.path)
+            self.tmp.unlink(missing_ok=True)
+            self.earlier.unlink(missing_ok=True)
+        else:
+            self.tmp.replace(self.path)
+
+    def salvage(self) -> None:
+        """The run's process died: close the stream so the partial file is a readable recording."""
+        self.rec.flush()
+        self.rec.disconnect()
 
     def discard(self) -> None:
         """Drop the recording of a run that never started (its build failed): no file is left."""
         self.rec.disconnect()
         self.tmp.unlink(missing_ok=True)
+        if self.earlier is not None:
+            self.earlier.unlink(missing_ok=True)

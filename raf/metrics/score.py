@@ -175,6 +175,10 @@ def score(run_dir: Path) -> dict:
         "momentum": momentum(traj),
         "covariance": covariance(traj),
         "timing": meta["timing"],
+        # an interrupted run's metrics cover the frames it wrote (meta "interrupted" says how many)
+        "complete": bool(meta.get("complete", True)),
+        "interrupted": meta.get("interrupted"),
+        "provenance": meta.get("provenance"),
     }
 
 
@@ -196,8 +200,10 @@ def main(argv=None) -> int:
         else:
             write_json(rd / "metrics.json", m)
             p, mo, c = m["penetration"], m["momentum"], m["covariance"]
+            part = "" if m["complete"] else (f" [interrupted by {m['interrupted']['signal']} after frame "
+                                             f"{m['interrupted']['step']}: the metrics cover the frames written]")
             print(f"{rd}: penetration max {p['max_m']:.2e} m ({p['max_spacing']:.2f} spacing), "
-                  f"momentum error {mo['relative_error']:.2e}, covariance error mean {c['relative_error_mean']:.3f}")
+                  f"momentum error {mo['relative_error']:.2e}, covariance error mean {c['relative_error_mean']:.3f}{part}")
     return 0
 
 
