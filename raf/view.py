@@ -10,6 +10,9 @@ rerun-sdk wheel, no internet needed) on ``--viewer-port``, and a small file serv
 side. Every RAF recording carries the same default blueprint (application id "raf"), so the
 runs are laid out identically. Both servers bind to 127.0.0.1 unless ``--bind`` says
 otherwise; from another machine, forward both ports over ssh (the command prints the line).
+The viewer itself is Rerun's CLI on a private loopback port behind a small proxy that adds a
+Content-Security-Policy: the page loads nothing from outside hosts (no fonts, version check or
+telemetry), and the CLI's own analytics are off.
 """
 
 from __future__ import annotations
@@ -141,15 +144,102 @@ def _port_free(bind: str, port: int) -> bool:
             return False
 
 
-def serve_web(recs: list[Path], bind: str, port: int, viewer_port: int, stop_after: float | None = None) -> None:
-    import rerun as rr
+def _free_loopback_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
+
+def start_web_viewer(internal_port: int, first_recording_url: str) -> subprocess.Popen:
+    """Rerun's web viewer, served by the ``rerun`` CLI on 127.0.0.1:``internal_port``, which only
+    :func:`viewer_proxy_handler` reaches. (The SDK's ``serve_web_viewer`` listens on every
+    interface and has no bind address.) Given a recording URL the viewer can load itself, the
+    CLI starts no gRPC server. Its usage analytics are off: the CLI reads them from a config of
+    its own, so it runs with a private XDG_CONFIG_HOME."""
+    import json
+    import tempfile
+
+    conf = Path(tempfile.mkdtemp(prefix="raf-view-"))
+    (conf / "rerun").mkdir()
+    (conf / "rerun" / "analytics.json").write_text(json.dumps({"analytics_enabled": False}))
+    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    env = dict(os.environ, XDG_CONFIG_HOME=str(conf))
+    return subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(internal_port),
+                             first_recording_url], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def content_policy(host: str, port: int) -> str:
+    """The viewer page's Content-Security-Policy: it may load its own files and the recordings
+    from raf-view's file server, and nothing else. The web viewer otherwise fetches fonts, a
+    version check and usage telemetry from outside hosts; the browser now refuses those requests."""
+    rec = f"http://{host}:{port}"
+    return ("default-src 'self'; "
+            "script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'; "
+            "img-src 'self' data: blob:; font-src 'self' data:; worker-src 'self' blob:; "
+            f"connect-src 'self' {rec}; frame-src 'self'; frame-ancestors {rec} 'self'")
+
+
+def strip_outside_links(page: str) -> str:
+    """The viewer page without its ``<link>`` elements to outside hosts (web fonts, preconnects):
+    the policy would refuse them anyway, but the browser would still start the request."""
+    import re
+
+    return re.sub(r"<link\b[^>]*\bhref=\"https?://[^\"]*\"[^>]*>", "", page, flags=re.S)
+
+
+def viewer_proxy_handler(internal_port: int, port: int):
+    """Forwards GETs to the viewer's internal server, adding :func:`content_policy`."""
+    import urllib.error
+    import urllib.request
+
+    class Proxy(BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 (http.server's naming)
+            host = (self.headers.get("Host") or "localhost").rsplit(":", 1)[0].strip("[]")
+            try:
+                up = urllib.request.urlopen(f"http://127.0.0.1:{internal_port}{self.path}", timeout=30)
+            except urllib.error.HTTPError as exc:
+                up = exc
+            except OSError:
+                self.send_error(502, "the Rerun web viewer is not answering")
+                return
+            with up:
+                html_page = "text/html" in (up.headers.get("Content-Type") or "")
+                body = strip_outside_links(up.read().decode()).encode() if html_page else None
+                self.send_response(up.status if hasattr(up, "status") else up.code)
+                for k, v in up.headers.items():
+                    if k.lower() not in ("connection", "transfer-encoding", "content-security-policy") and not (
+                            html_page and k.lower() == "content-length"):
+                        self.send_header(k, v)
+                if body is not None:
+                    self.send_header("Content-Length", str(len(body)))
+                self.send_header("Content-Security-Policy", content_policy(host, port))
+                self.end_headers()
+                if body is not None:
+                    self.wfile.write(body)
+                else:
+                    shutil.copyfileobj(up, self.wfile)
+
+        def log_message(self, fmt, *args):
+            if os.environ.get("RAF_VIEW_DEBUG"):
+                sys.stderr.write("raf-view (viewer): " + fmt % args + "\n")
+
+    return Proxy
+
+
+def serve_web(recs: list[Path], bind: str, port: int, viewer_port: int, stop_after: float | None = None) -> None:
     for p in (port, viewer_port):
         if not _port_free(bind, p):
             raise SystemExit(f"raf-view: port {p} on {bind} is in use; pick others with --port / --viewer-port")
+    import signal
+
     httpd = ThreadingHTTPServer((bind, port), make_handler(recs, index_page(recs, viewer_port, port)))
     Thread(target=httpd.serve_forever, daemon=True).start()
-    rr.serve_web_viewer(web_port=viewer_port, open_browser=False)
+    internal = _free_loopback_port()
+    viewer = start_web_viewer(internal, f"http://127.0.0.1:{port}/rrd/0.rrd")
+    proxy = ThreadingHTTPServer((bind, viewer_port), viewer_proxy_handler(internal, port))
+    Thread(target=proxy.serve_forever, daemon=True).start()
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))  # stop as on Ctrl-C
     host = socket.gethostname()
     user = os.environ.get("USER", "you")
     print(f"raf-view: serving {len(recs)} recording(s):")
@@ -161,11 +251,17 @@ def serve_web(recs: list[Path], bind: str, port: int, viewer_port: int, stop_aft
     print("        then open the same URLs on your machine. Ctrl-C stops.", flush=True)
     t0 = time.time()
     try:
-        while stop_after is None or time.time() - t0 < stop_after:
+        while (stop_after is None or time.time() - t0 < stop_after) and viewer.poll() is None:
             time.sleep(0.5)
     except KeyboardInterrupt:
         pass
-    httpd.shutdown()
+    finally:
+        viewer.terminate()
+        viewer.wait(10)
+        proxy.shutdown()
+        httpd.shutdown()
+    if viewer.returncode not in (0, -15, None):
+        raise SystemExit(f"raf-view: the Rerun web viewer exited with code {viewer.returncode}")
 
 
 def open_native(recs: list[Path]) -> int:

@@ -38,11 +38,63 @@ def wait_http(url: str, timeout: float = 30.0) -> bytes:
             time.sleep(0.3)
 
 
+def listeners(root_pid: int) -> list[tuple[str, int]]:
+    """(address, port) of every listening TCP socket of ``root_pid`` and its descendants (/proc)."""
+    import ipaddress
+
+    procs = {root_pid}
+    for _ in range(3):  # children, grandchildren
+        for stat in Path("/proc").glob("[0-9]*/stat"):
+            try:
+                fields = stat.read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) in procs:
+                procs.add(int(stat.parent.name))
+    inodes = set()
+    for pid in procs:
+        for fd in Path(f"/proc/{pid}/fd").glob("*"):
+            try:
+                link = os.readlink(fd)
+            except OSError:
+                continue
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+    out = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] != "0A" or f[9] not in inodes:  # 0A: LISTEN
+                continue
+            addr_hex, port_hex = f[1].split(":")
+            raw = bytes.fromhex(addr_hex)
+            # /proc prints the address as 32-bit words in host (little-endian) order
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            out.append((str(ipaddress.ip_address(raw)), int(port_hex, 16)))
+    return out
+
+
+def requested_hosts(driver) -> set[str]:
+    """Hosts of every request the page made (Chromium's performance log)."""
+    import json
+    from urllib.parse import urlparse
+
+    hosts = set()
+    for entry in driver.get_log("performance"):
+        msg = json.loads(entry["message"])["message"]
+        if msg.get("method") == "Network.requestWillBeSent":
+            url = msg["params"]["request"]["url"]
+            if url.startswith(("http:", "https:", "ws:", "wss:")):
+                hosts.add(urlparse(url).hostname)
+    return hosts
+
+
 def browser():
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
     o = webdriver.ChromeOptions()
+    o.set_capability("goog:loggingPrefs", {"performance": "ALL"})  # every request, for requested_hosts
     o.binary_location = CHROMIUM
     for a in ["--headless=new", "--no-sandbox", "--window-size=1280,800",
               "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",  # software WebGL
@@ -80,6 +132,10 @@ def test_raf_view_web_shows_the_recording(tmp_path):
         assert page.count("<iframe") == 1 and "side by side" in page
         assert len(wait_http(f"http://127.0.0.1:{port}/rrd/0.rrd")) == (run / "recording.rrd").stat().st_size
         wait_http(f"http://127.0.0.1:{vport}/")
+        # every server raf-view starts listens on the loopback address only, none on 0.0.0.0 or ::
+        socks = listeners(server.pid)
+        assert {p for _, p in socks} >= {port, vport}, socks
+        assert all(a == "127.0.0.1" for a, _ in socks), socks
         from raf.view import single_run_url
 
         d = browser()
@@ -102,6 +158,9 @@ def test_raf_view_web_shows_the_recording(tmp_path):
         # screen (measured here: std ~28 empty vs ~65 with the scene) and a different image
         assert loaded.std() > 1.5 * empty.std(), (loaded.std(), empty.std())
         assert np.abs(loaded - empty).mean() > 20
+        # the served viewer made no request to any host but the local servers
+        hosts = requested_hosts(d)
+        assert hosts and hosts <= {"localhost", "127.0.0.1"}, hosts
     finally:
         if d is not None:
             d.quit()

@@ -53,6 +53,9 @@ static:
     close_removed: true        # the lawn under the bear was never seen: close it
     keep_footprint: false
     render: true
+# the closed lawn's iso-surface lies up to a cell above its Gaussians, so the bear starts up to
+# 18 mm inside it; it is lifted onto the surface instead (23 mm at draft; logged)
+resolve_overlap: true
 contact:
   restitution: 0.0
   friction: 0.1                # below tan(12 deg) = 0.21: the bear slides

@@ -46,10 +46,17 @@ static:
       donut:
         kind: component
         seed: [0.07, 0.0, 0.04]     # inside the ring's tube
-        threshold: 0.3
+        # bounded above the slab's top (z = 0) instead of eroded off it: an erosion of one cell
+        # also cut 1606 Gaussians of the icing off the ring, which stayed static as a shell the
+        # donut started inside; at the capture's own threshold the whole donut is one component
+        threshold: 0.15
         dx: 0.005
-        erode_cells: 1
+        erode_cells: 0
+        within: [[-0.15, -0.15, 0.0005], [0.15, 0.15, 0.15]]
     render: true
+# the closed support's iso-surface lies up to a cell above the slab's Gaussians: the donut
+# starts that far inside it, and is lifted onto it (11 mm at draft; logged)
+resolve_overlap: true
 contact:
   restitution: 0.0
   friction: 0.5

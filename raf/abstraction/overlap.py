@@ -85,7 +85,7 @@ def check_initial_overlap(world, cfg, log) -> None:
                     *[clearing_offset(p, collider, [], None, up, tol) or 0.0 for k, p in sets.items() if k != "particles"])
             depth, frac, what = max(worst)
             where = f"{collider_name(world)}" + (" or another asset" if placed else "")
-            offset = (t * up).round(5).tolist()
+            offset = (t * up + 0.0).round(5).tolist()  # + 0.0: no "-0.0"
             if not sc.resolve_overlap:
                 raise ConfigError(
                     f"scene.dynamic.{a.name}: starts inside {where}: {what} up to {depth * 1e3:.2f} mm deep "
