@@ -71,8 +71,8 @@ def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_sec
         baseline = checkpoint.Baseline(world) if (cfg.output.checkpoint_every or resume) else None
         restored = None
         if resume:
-            arrays, scalars, restored = checkpoint.load(run_dir)
-            checkpoint.restore(world, arrays, scalars)
+            arrays, scalars, created, restored = checkpoint.load(run_dir)
+            checkpoint.restore(world, arrays, scalars, created)
             world.eager_until = world.step_index  # the first resumed step loads every kernel
             log(f"resumed from the checkpoint after frame {world.step_index} (t = {world.time:.4f} s)")
         write_json(run_dir / "provenance.json", prov)

@@ -30,6 +30,7 @@ from pathlib import Path
 from threading import Thread
 
 RECORDING = "recording.rrd"
+PARTIAL = ".recording.rrd.partial"  # a killed run's recording, readable up to its last frame
 
 
 def find_recordings(paths: list[Path]) -> list[Path]:
@@ -42,6 +43,9 @@ def find_recordings(paths: list[Path]) -> list[Path]:
             out.append(p)
         elif (p / RECORDING).is_file():
             out.append(p / RECORDING)
+        elif (p / PARTIAL).is_file():
+            print(f"raf-view: {p}: the run did not finish; showing its partial recording", file=sys.stderr)
+            out.append(p / PARTIAL)
         elif p.is_dir():
             found = sorted(p.glob(f"*/{RECORDING}"), key=lambda q: _job_key(q.parent.name))
             if not found:
@@ -58,7 +62,17 @@ def _job_key(name: str):
 
 
 def _label(rec: Path) -> str:
-    return rec.parent.name if rec.name == RECORDING else rec.name
+    if rec.name not in (RECORDING, PARTIAL):
+        return rec.name
+    run = rec.parent
+    if rec.name == PARTIAL:
+        return f"{run.name} (did not finish)"
+    if (run / "interrupted.json").is_file():
+        import json
+
+        i = json.loads((run / "interrupted.json").read_text())
+        return f"{run.name} (interrupted by {i.get('signal')} after frame {i.get('step')})"
+    return run.name
 
 
 def index_page(recs: list[Path], viewer_port: int, port: int) -> str:

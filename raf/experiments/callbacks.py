@@ -13,13 +13,16 @@ from pathlib import Path
 
 from hydra.experimental.callback import Callback
 
-COLUMNS = ["job", "scene", "ablation", "accuracy", "device", "wall_s", "wall_s_per_sim_s", "substeps",
+COLUMNS = ["job", "status", "commit", "scene", "ablation", "accuracy", "device", "wall_s", "wall_s_per_sim_s", "substeps",
            "penetration_max_m", "penetration_fraction", "momentum_error", "covariance_error_mean", "particles", "dir"]
 
 
 def row(run_dir: Path, m: dict) -> dict:
     t = m.get("timing", {})
-    return {"job": run_dir.name, "scene": m.get("scene"), "ablation": m.get("ablation"), "accuracy": m.get("accuracy"),
+    from raf.experiments.report import commit_of
+
+    status = "complete" if m.get("complete", True) else f"interrupted ({(m.get('interrupted') or {}).get('signal')})"
+    return {"job": run_dir.name, "status": status, "commit": commit_of(m), "scene": m.get("scene"), "ablation": m.get("ablation"), "accuracy": m.get("accuracy"),
             "device": m.get("device"), "wall_s": t.get("wall_s"), "wall_s_per_sim_s": t.get("wall_s_per_sim_s"),
             "substeps": t.get("substeps"), "penetration_max_m": m["penetration"]["max_m"],
             "penetration_fraction": m["penetration"]["fraction"], "momentum_error": m["momentum"]["relative_error"],

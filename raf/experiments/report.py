@@ -4,11 +4,14 @@
 
 Writes ``report.md`` (a table: preset, dx, substeps, device, wall seconds per simulated second and
 per stage, penetration, momentum and covariance errors and the trajectory error against the
-reference run),
+reference run, and the RAF commit that made each row),
 ``report.csv``, and plots: ``pareto.png`` (trajectory error against wall time per simulated
 second), ``convergence_dx.png`` and ``convergence_substeps.png``. The reference is ``--reference``,
 else the run with accuracy=reference, else the finest dx (the report says which). Runs that
-stopped early (a ``failure.json``, no metrics) are listed with their solver, step and cause.
+stopped early (a ``failure.json``, no metrics) are listed with their solver, step and cause;
+runs interrupted by a signal (``interrupted.json``, metrics of the frames they wrote) are listed
+apart and kept out of the table, whose errors compare whole runs. The report warns when its rows
+come from more than one commit or device.
 """
 
 from __future__ import annotations
@@ -29,6 +32,23 @@ def _runs(paths) -> list[Path]:
         else:
             runs += sorted(q.parent for q in p.glob("*/metrics.json"))
     return runs
+
+
+def _complete(run: Path) -> bool:
+    return bool(json.loads((run / "metrics.json").read_text()).get("complete", True))
+
+
+def commit_of(m: dict) -> str:
+    """A run's RAF commit (short), ``+dirty`` when its checkout had changes; ``?`` if unknown."""
+    raf = (m.get("provenance") or {}).get("raf") or {}
+    c = raf.get("commit")
+    return "?" if not c else c[:10] + ("+dirty" if raf.get("dirty") else "")
+
+
+def device_of(m: dict) -> str:
+    """The device a run used, with the GPU's name where it had one."""
+    gpu = (m.get("provenance") or {}).get("gpu")
+    return f"{m['device']} ({gpu['name']})" if gpu else str(m["device"])
 
 
 def _stopped(paths) -> list[tuple[Path, dict]]:
@@ -66,7 +86,7 @@ def build_table(runs: list[Path], reference: Path | None):
         err = {"chamfer_mean_m": 0.0, "com_max_m": 0.0} if r.resolve() == Path(reference).resolve() \
             else trajectory_error(r, reference)
         rows.append({"run": r.name, "scene": m["scene"], "ablation": m["ablation"], "accuracy": m["accuracy"],
-                     "dx_m": dx[r], "substeps": m["timing"]["substeps"], "device": m["device"],
+                     "dx_m": dx[r], "substeps": m["timing"]["substeps"], "device": device_of(m), "commit": commit_of(m),
                      "wall_s": round(m["timing"]["wall_s"], 2), "wall_s_per_sim_s": round(m["timing"]["wall_s_per_sim_s"], 2),
                      "penetration_max_m": m["penetration"]["max_m"], "momentum_error": m["momentum"]["relative_error"],
                      "covariance_error_mean": m["covariance"]["relative_error_mean"],
@@ -105,7 +125,7 @@ def _plot(table, x, y, path: Path, title: str, logx=True) -> None:
     plt.close(fig)
 
 
-def write_report(table, reference: Path, out: Path, name: str, stopped=()) -> None:
+def write_report(table, reference: Path, out: Path, name: str, stopped=(), interrupted=()) -> None:
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "report.csv", index=False)
     scene = ", ".join(sorted(set(table["scene"])))
@@ -118,6 +138,7 @@ def write_report(table, reference: Path, out: Path, name: str, stopped=()) -> No
             f"Device: {devices}. Trajectory errors (raf/metrics/reference.py): `chamfer_mean_m` is the mean over "
             "frames of the symmetric Chamfer distance of each asset's Gaussian centres (or particles) to the "
             "reference's, the worst asset; `com_max_m` the largest centre-of-mass (or body origin) distance.", "",
+            *mixed_provenance_warning(table),
             table.to_markdown(index=False), "", "![error against time](pareto.png)", "",
             "![error against dx](convergence_dx.png) ![error against substeps](convergence_substeps.png)", ""]
     if stopped:  # a preset that blew up is a result too: say so instead of leaving it out
@@ -127,7 +148,27 @@ def write_report(table, reference: Path, out: Path, name: str, stopped=()) -> No
             acc = _accuracy_of(run)
             text.append(f"| {run.name} | {acc} | {f['solver']} | {f['step']} | {f['time_s']:.4g} | {f['detail']} |")
         text.append("")
+    if interrupted:  # incomplete runs: their metrics cover only the frames they wrote
+        text += ["## Runs interrupted before the end (not in the table)", "",
+                 "| run | accuracy | signal | after frame | simulated s | commit |", "|---|---|---|---|---|---|"]
+        for run in interrupted:
+            m = json.loads((run / "metrics.json").read_text())
+            i = m.get("interrupted") or {}
+            text.append(f"| {run.name} | {m['accuracy']} | {i.get('signal', '?')} | {i.get('step', '?')} | "
+                        f"{i.get('sim_time_s', float('nan')):.4g} | {commit_of(m)} |")
+        text.append("")
     (out / "report.md").write_text("\n".join(text))
+
+
+def mixed_provenance_warning(table) -> list[str]:
+    """Report lines that warn when the rows of the table come from several commits or devices."""
+    lines = []
+    for col, what in (("commit", "RAF commits"), ("device", "devices")):
+        vals = sorted(set(table[col]))
+        if len(vals) > 1:
+            lines.append(f"**Warning: the rows come from {len(vals)} {what} ({', '.join(vals)}); "
+                         "they are not one measurement.**")
+    return lines + [""] if lines else []
 
 
 def main(argv=None) -> int:
@@ -153,9 +194,12 @@ def main(argv=None) -> int:
         t = stability_map(runs, *args.stability, args.out, args.name)
         print(f"raf-report: {len(t)} runs, {dict(t['outcome'].value_counts())} -> {args.out}/stability.md")
         return 0
-    runs = _runs(args.runs)
+    found = _runs(args.runs)
+    runs = [r for r in found if _complete(r)]
+    interrupted = [r for r in found if not _complete(r)]
     if not runs:
-        print(f"raf-report: error: no run directory with a metrics.json under {args.runs}", file=sys.stderr)
+        print(f"raf-report: error: no finished run (a metrics.json, not interrupted) under {args.runs}"
+              + (f"; {len(interrupted)} interrupted" if interrupted else ""), file=sys.stderr)
         return 1
     try:
         table, ref = build_table(runs, args.reference)
@@ -163,8 +207,11 @@ def main(argv=None) -> int:
         print(f"raf-report: error: {exc}", file=sys.stderr)
         return 1
     stopped = _stopped(args.runs)
-    write_report(table, ref, args.out, args.name, stopped)
+    write_report(table, ref, args.out, args.name, stopped, interrupted)
+    for line in mixed_provenance_warning(table)[:-1]:
+        print(f"raf-report: {line.strip('*')}", file=sys.stderr)
     print(f"raf-report: {len(table)} runs" + (f" ({len(stopped)} more stopped early)" if stopped else "")
+          + (f" ({len(interrupted)} interrupted, listed apart)" if interrupted else "")
           + f", reference {ref.name} -> {args.out}/report.md")
     return 0
 

@@ -20,6 +20,7 @@ leaves either the old or the new checkpoint whole.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import shutil
@@ -68,7 +69,7 @@ def _walk(obj, path: str, out: dict, seen: set) -> None:
         if not (mod.startswith("raf.") or mod.startswith("newton")) or not hasattr(obj, "__dict__"):
             return
         for k, v in vars(obj).items():
-            if k in SKIP or (callable(v) and not isinstance(v, wp.array)):
+            if k in SKIP or inspect.isroutine(v) or isinstance(v, type):  # not a callable object (a coupling)
                 continue
             _walk(v, f"{path}.{k}", out, seen)
 
@@ -107,23 +108,33 @@ class Baseline:
         self.values = {k: _value(v) for k, v in leaves(world).items()}
 
 
-def changed_state(world, baseline: Baseline) -> tuple[dict, dict]:
-    """(arrays, scalars) of ``world`` that differ from ``baseline``, by path. A path that was not
-    there at the build (a structure that grew) is an error: it could not be put back."""
-    arrays, scalars = {}, {}
+def changed_state(world, baseline: Baseline) -> tuple[dict, dict, dict]:
+    """(arrays, scalars, created) of ``world`` that differ from ``baseline``, by path. ``created``
+    names the Warp dtype of each array that did not exist at the build (a solver allocates some
+    on its first step), so that :func:`restore` can make it."""
+    arrays, scalars, created = {}, {}, {}
     for k, v in leaves(world).items():
         val = _value(v)
-        if k not in baseline.values:
-            raise CheckpointError(f"checkpoint: {k} appeared after the build; RAF cannot restore it")
-        if _same(val, baseline.values[k]):
+        if k in baseline.values and _same(val, baseline.values[k]):
             continue
         if isinstance(val, np.ndarray):
             arrays[k] = val
+            if k not in baseline.values and isinstance(v, wp.array):
+                created[k] = v.dtype.__name__
         elif isinstance(v, np.random.Generator):
             scalars[k] = {"rng": val}
+        elif val is None and isinstance(v, wp.array):
+            continue  # an array without storage: nothing to keep
         else:
             scalars[k] = val
-    return arrays, scalars
+    return arrays, scalars, created
+
+
+def _warp_dtype(name: str):
+    dtype = getattr(wp, name, None) or getattr(wp.types, name, None)
+    if dtype is None:
+        raise CheckpointError(f"checkpoint: Warp dtype {name} unknown to this Warp")
+    return dtype
 
 
 def _parent(world, path: str):
@@ -142,10 +153,16 @@ def _parent(world, path: str):
     raise CheckpointError(f"checkpoint: bad path {path}")
 
 
-def restore(world, arrays: dict, scalars: dict) -> None:
+def restore(world, arrays: dict, scalars: dict, created: dict | None = None) -> None:
     """Put a checkpoint's values back into a freshly built ``world`` (the same config)."""
     live = leaves(world)
+    created = created or {}
     for k, val in arrays.items():
+        if k not in live and k in created:  # allocated after the build: made again here
+            obj, key, is_attr = _parent(world, k)
+            arr = wp.array(val, dtype=_warp_dtype(created[k]), device=world.device)
+            setattr(obj, key, arr) if is_attr else obj.__setitem__(key, arr)
+            continue
         if k not in live:
             raise CheckpointError(f"checkpoint: {k} is not in the rebuilt world (was the config changed?)")
         dst = live[k]
@@ -159,9 +176,9 @@ def restore(world, arrays: dict, scalars: dict) -> None:
             obj, key, is_attr = _parent(world, k)
             setattr(obj, key, val) if is_attr else obj.__setitem__(key, val)
     for k, val in scalars.items():
-        if k not in live:
-            raise CheckpointError(f"checkpoint: {k} is not in the rebuilt world (was the config changed?)")
         if isinstance(val, dict) and "rng" in val:
+            if k not in live:
+                raise CheckpointError(f"checkpoint: {k} is not in the rebuilt world (was the config changed?)")
             live[k].bit_generator.state = json.loads(val["rng"])
             continue
         if isinstance(val, dict) and "np" in val:
@@ -180,11 +197,12 @@ def save(run_dir: Path, world, baseline: Baseline, runner_state: dict, write_tra
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        arrays, scalars = changed_state(world, baseline)
+        arrays, scalars, created = changed_state(world, baseline)
         with open(tmp / STATE, "wb") as fh:
             np.savez(fh, **{f"a{i}": a for i, a in enumerate(arrays.values())})
         write_trajectory(tmp)
-        doc = {"format": FORMAT, "runner": runner_state, "array_paths": list(arrays), "scalars": scalars}
+        doc = {"format": FORMAT, "runner": runner_state, "array_paths": list(arrays), "scalars": scalars,
+               "created": created}
         (tmp / RUNNER).write_text(json.dumps(doc, indent=1, default=_json_default))
         for f in tmp.iterdir():  # on disk before the swap, so a crash cannot leave a torn checkpoint
             with open(f, "rb") as fh:
@@ -209,8 +227,8 @@ def _json_default(o):
     raise TypeError(f"checkpoint: cannot store {type(o).__name__}")
 
 
-def load(run_dir: Path) -> tuple[dict, dict, dict]:
-    """(arrays, scalars, runner_state) of ``run_dir/checkpoint``; CheckpointError if absent or damaged."""
+def load(run_dir: Path) -> tuple[dict, dict, dict, dict]:
+    """(arrays, scalars, created, runner_state) of ``run_dir/checkpoint``; CheckpointError if absent or damaged."""
     folder = Path(run_dir) / DIR
     if not (folder / RUNNER).is_file() or not (folder / STATE).is_file():
         raise CheckpointError(f"{folder}: no checkpoint (run with output.checkpoint_every=N to write one)")
@@ -222,4 +240,4 @@ def load(run_dir: Path) -> tuple[dict, dict, dict]:
         raise CheckpointError(f"{folder}: damaged checkpoint ({type(exc).__name__}: {exc})") from exc
     if doc.get("format") != FORMAT:
         raise CheckpointError(f"{folder}: checkpoint format {doc.get('format')}, this RAF reads {FORMAT}")
-    return arrays, doc["scalars"], doc["runner"]
+    return arrays, doc["scalars"], doc.get("created", {}), doc["runner"]
