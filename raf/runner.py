@@ -92,17 +92,20 @@ def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_sec
 
 def output_error(exc: BaseException, run_dir: Path) -> OutputError:
     """An OutputError for a failed write (here or in a sink process), naming the path and the free space."""
+    import re
     import shutil
 
-    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+    lines = [x for x in str(exc).strip().splitlines() if x.strip()]
+    cause = lines[-1].strip() if lines else type(exc).__name__
+    if not isinstance(exc, SinkError):
+        cause = f"{type(exc).__name__}: {exc}"
     try:
-        free = shutil.disk_usage(run_dir).free
-        space = f"; {free / 2**20:.1f} MiB free on the file system of {run_dir}"
+        space = f"; {shutil.disk_usage(run_dir).free / 2**20:.1f} MiB free on the file system of {run_dir}"
     except OSError:
         space = ""
-    what = "an output process failed" if isinstance(exc, SinkError) else "writing an output failed"
-    head = str(exc).splitlines()[0] if isinstance(exc, SinkError) else ""
-    return OutputError(f"{what}: {text}{space}" + (f" ({head})" if head and head != text else ""))
+    sink = re.search(r"output sink (\w+)", str(exc)) if isinstance(exc, SinkError) else None
+    what = f"the output process for {sink.group(1)} failed" if sink else "writing an output failed"
+    return OutputError(f"{what}: {cause}{space}")
 
 
 def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sink_seconds: dict,

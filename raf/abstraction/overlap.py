@@ -81,16 +81,20 @@ def check_initial_overlap(world, cfg, log) -> None:
                 worst.append((float(d.max()), float(bad.mean()), what))
         if worst:
             # Gaussian centres only meet the collider; particles meet the collider and earlier assets
-            t = max(clearing_offset(sets["particles"], collider, placed, r, up, tol) or 0.0,
-                    *[clearing_offset(p, collider, [], None, up, tol) or 0.0 for k, p in sets.items() if k != "particles"])
+            ts = [clearing_offset(sets["particles"], collider, placed, r, up, tol)]
+            ts += [clearing_offset(p, collider, [], None, up, tol) for k, p in sets.items() if k != "particles"]
             depth, frac, what = max(worst)
             where = f"{collider_name(world)}" + (" or another asset" if placed else "")
+            head = (f"scene.dynamic.{a.name}: starts inside {where}: {what} up to {depth * 1e3:.2f} mm deep "
+                    f"({100 * frac:.2f} % of them beyond scene.overlap_tolerance = {tol * 1e3:.2f} mm)")
+            if any(t is None for t in ts):
+                raise ConfigError(f"{head}; no move along {up.round(3).tolist()} (against gravity) clears it: "
+                                  "move the asset")
+            t = max(ts)
             offset = (t * up + 0.0).round(5).tolist()  # + 0.0: no "-0.0"
             if not sc.resolve_overlap:
-                raise ConfigError(
-                    f"scene.dynamic.{a.name}: starts inside {where}: {what} up to {depth * 1e3:.2f} mm deep "
-                    f"({100 * frac:.2f} % of them beyond scene.overlap_tolerance = {tol * 1e3:.2f} mm); moving it by "
-                    f"{offset} m clears it (set scene.resolve_overlap=true to do that, or move the asset)")
+                raise ConfigError(f"{head}; moving it by {offset} m clears it (set scene.resolve_overlap=true to do "
+                                  "that, or move the asset)")
             _move(world, a, t * up)
             log(f"[abstraction] {a.name}: started inside {where} ({what} up to {depth * 1e3:.2f} mm deep); "
                 f"moved by {offset} m (scene.resolve_overlap)")

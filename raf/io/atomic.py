@@ -17,6 +17,11 @@ def atomic_path(path: str | os.PathLike):
     try:
         yield tmp
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk or a read-only folder: say which file it was
+        tmp.unlink(missing_ok=True)
+        if exc.filename is None and str(path) not in str(exc):
+            raise OSError(exc.errno, f"{exc.strerror} (writing {path})") from exc
+        raise
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -292,7 +292,10 @@ def _serve(cap: int = 1 << 30) -> None:
         data = inbox.get()
         if data is None:  # the parent is gone or gave up: leave the sink unfinished, but readable
             if sink is not None and not failed and hasattr(sink, "salvage"):
-                sink.salvage()
+                try:
+                    sink.salvage()
+                except BaseException:  # best effort (a full disk): the partial file stays as it is
+                    pass
             return
         method, args, kwargs = pickle.loads(data)
         if method == "__discard__":
