@@ -1,4 +1,4 @@
-"""Splitting a scene capture into dynamic objects and the static world (paper Sec. 3.1; issue 8).
+"""Splitting a scene capture into dynamic objects and the static world (paper Sec. 3.1).
 
 A static source of kind ``gaussians`` may list ``split`` selections. Each selection takes a
 set of the capture's Gaussians out as one object; a dynamic asset with
@@ -37,8 +37,9 @@ dilated by ``close_margin_cells``) is closed on the opacity grid before the iso-
 The objects' own cells are not emptied: a captured support's iso-surface lies up to a cell above
 its Gaussians, so emptying them would leave the object in a mould of itself, a cell deep (the
 garden's bear then slid 2.5 cm instead of 18 cm down the lawn). The object starts up to a cell
-inside the support instead, and the first substeps' contact moves it out (measured: 1.8 cm at
-frame 0, under 4 mm from frame 1 on, at draft accuracy).
+inside the support instead; the initial-overlap check then stops the build, or with
+``scene.resolve_overlap`` (the shipped captured scenes) lifts the object onto the surface
+(raf/abstraction/overlap.py).
 Footprint Gaussians (the static Gaussians within ``footprint_radius`` of the object's, e.g. the
 contact shadow baked into the ground) can be kept in or dropped from the static scene's
 rendering (``keep_footprint``); the collision mesh never depends on that choice.

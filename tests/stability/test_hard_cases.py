@@ -63,9 +63,10 @@ CASES = {
     "mpm_fast_into_thin_wall": (BLOCK + ["scene.dynamic.block.velocity=[8.0,0.0,0.0]", "scene.gravity=[0.0,0.0,0.0]",
                                          "scene.dynamic.block.transform.position=[-0.02,0.0,0.15]", "scene.duration=0.1"],
                                 _wall),
-    # particles starting inside the static mesh: the block overlaps the slab by 2 cm
-    "mpm_starts_inside_static": (BLOCK + ["scene.dynamic.block.transform.position=[0.0,0.0,0.05]", "scene.duration=0.3"],
-                                 None),
+    # particles starting inside the static mesh: the block overlaps the slab by 2 cm (the build's
+    # initial-overlap check would stop it: its tolerance is widened so the solver's push-out is tested)
+    "mpm_starts_inside_static": (BLOCK + ["scene.dynamic.block.transform.position=[0.0,0.0,0.05]", "scene.duration=0.3",
+                                          "scene.overlap_tolerance=0.05"], None),
     # inverted elements: a 20 Pa jelly dropped hard; det(F) <= 0 must be caught and named
     "mpm_inversion": (BLOCK + ["scene.dynamic.block.material.youngs_modulus=20.0", "scene.dynamic.block.velocity=[0,0,-6]",
                                "scene.duration=0.4"], None),
