@@ -23,6 +23,8 @@ from raf.config import check_config, register_configs
 from raf.errors import ConfigError, MissingExtraError, RafError, RunInterrupted, SimulationBlowUp
 from raf.interrupts import EXIT_CODES, StopRequest
 from raf.io.run_dir import HYDRA_DIR, claim, write_hydra_files
+
+CHECKPOINT_DIR = "checkpoint"  # raf.io.checkpoint.DIR (that module imports Warp, which raf.app must not yet)
 from raf.io.sinks import drop_sinks, open_sinks
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")
@@ -84,6 +86,9 @@ def _main(cfg) -> None:
     try:
         if resume:
             cfg = _resumed_config(cfg, run_dir)
+            from raf.io.checkpoint import recover
+
+            recover(run_dir)
             for stale in ("metrics.json", "interrupted.json", "failure.json"):
                 (run_dir / stale).unlink(missing_ok=True)
         else:
@@ -97,8 +102,6 @@ def _main(cfg) -> None:
         # imports the solvers (raf.runner: Warp, Newton, SciPy), checks the device (Warp's CUDA
         # start-up) and builds the world; an error there discards what the sinks began
         sink_seconds: dict[str, float] = {}
-        from raf.io.checkpoint import DIR as CHECKPOINT_DIR
-
         sinks = open_sinks(cfg, run_dir, sink_seconds, resume_from=run_dir / CHECKPOINT_DIR if resume else None)
         try:
             from raf.runner import run_scene
@@ -108,7 +111,10 @@ def _main(cfg) -> None:
         m = run_scene(cfg, run_dir, log=log, sinks=sinks, sink_seconds=sink_seconds, stop=_stop, resume=resume, prov=prov)
     except RunInterrupted as exc:
         logging.getLogger("raf").warning(f"RunInterrupted: {exc}")
-        print(f"raf-sim: {exc}; resume with output.checkpoint_every runs: raf-sim resume={run_dir}", file=sys.stderr)
+        has_ckpt = (run_dir / CHECKPOINT_DIR / "runner.json").is_file()
+        print(f"raf-sim: {exc}; " + (f"continue it with: raf-sim resume={run_dir}" if has_ckpt else
+                                      "it wrote no checkpoint (output.checkpoint_every=N makes runs resumable)"),
+              file=sys.stderr)
         sys.exit(EXIT_CODES.get(exc.signal_name, 1))
     except Exception as exc:
         _fail(exc, run_dir, bool(cfg.debug))

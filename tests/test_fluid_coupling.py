@@ -93,12 +93,16 @@ def test_sauce_on_donut_ablation(tmp_path):
 @pytest.mark.slow
 def test_sauce_on_the_real_donut(tmp_path, real_donut):
     bindir = Path(sys.executable).parent
+    # the real donut's bottom dips 9 mm below its origin, where the synthetic one it replaces has
+    # its lowest point: it would start inside the plate, so it is lifted out (scene.resolve_overlap)
     r = subprocess.run([str(bindir / "raf-sim"), "scene=sauce_on_donut", f"scene.dynamic.donut.source={real_donut}",
+                        "scene.resolve_overlap=true",
                         "accuracy=draft", "scene.duration=0.2", "output.rerun=false", f"hydra.run.dir={tmp_path}/run"],
                        cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["gaussians"]["donut"] == 45624 and m["couplings"] == ["mpm_sph_grid_exchange"]
+    assert "donut: started inside M_static" in (tmp_path / "run" / "app.log").read_text()
 
 
 @pytest.mark.slow

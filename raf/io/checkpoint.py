@@ -13,9 +13,10 @@ This also keeps device pointers out of a checkpoint: a Warp mesh id, or an array
 at build and never changes, so it is never saved, and the rebuilt World keeps its own.
 
 A checkpoint is a folder ``checkpoint/`` of the run directory with ``state.npz`` (the changed
-values), ``runner.json`` (the frame counter and what the frame loop carries) and the trajectory
-so far; it is written beside the old one and swapped in by renames, so a kill at any moment
-leaves either the old or the new checkpoint whole.
+values), ``runner.json`` (the frame counter and what the frame loop carries), the trajectory so
+far and the recording's and USD stage's copies up to it; it is written beside the old one and
+swapped in by renames, so a kill at any moment leaves either the old or the new checkpoint whole
+(:func:`recover` puts the old one back if the kill fell between the two renames).
 """
 
 from __future__ import annotations
@@ -227,8 +228,18 @@ def _json_default(o):
     raise TypeError(f"checkpoint: cannot store {type(o).__name__}")
 
 
+def recover(run_dir: Path) -> None:
+    """A checkpoint swap killed between its two renames left only the old folder aside: put it back."""
+    run_dir = Path(run_dir)
+    if not (run_dir / DIR).exists():
+        old = sorted(run_dir.glob(f".{DIR}.old-*"), key=lambda p: p.stat().st_mtime)
+        if old:
+            os.replace(old[-1], run_dir / DIR)
+
+
 def load(run_dir: Path) -> tuple[dict, dict, dict, dict]:
     """(arrays, scalars, created, runner_state) of ``run_dir/checkpoint``; CheckpointError if absent or damaged."""
+    recover(run_dir)
     folder = Path(run_dir) / DIR
     if not (folder / RUNNER).is_file() or not (folder / STATE).is_file():
         raise CheckpointError(f"{folder}: no checkpoint (run with output.checkpoint_every=N to write one)")

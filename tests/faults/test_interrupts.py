@@ -72,6 +72,35 @@ def test_a_signal_mid_run_stops_at_a_frame_boundary(tmp_path, sig, code):
     from raf.view import _label, find_recordings
 
     assert "interrupted" in _label(find_recordings([run])[0])
+    rep = subprocess.run([sys.executable, "-m", "raf.experiments.report", str(run), "--out", str(tmp_path / "rep")],
+                         capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 1 and "1 interrupted" in rep.stderr  # said, not silently dropped
+
+
+@pytest.mark.slow
+def test_raf_sim_resume_continues_a_stopped_run(tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "raf.app", f"hydra.run.dir={run}", "scene=gs_drop", "accuracy=draft",
+                             "scene.duration=0.5", "output.checkpoint_every=2"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(run / "frames" / "particles_00003.ply", proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143 and f"continue it with: raf-sim resume={run}" in err
+    again = subprocess.run([sys.executable, "-m", "raf.app", "accuracy=draft"] + [f"resume={run}"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1 and "keeps the config it was started with" in again.stderr  # no other overrides
+    r = subprocess.run([sys.executable, "-m", "raf.app", f"resume={run}"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["complete"] and not (run / "interrupted.json").exists()
+    assert len(Trajectory.load(run).times) == 16 and len(list((run / "frames").glob("donut_*.ply"))) == 16
+    verify_rrd(run / "recording.rrd")  # the checkpoint's recording and the resumed one, merged
+    assert "resuming" in (run / "app.log").read_text()
+    done = subprocess.run([sys.executable, "-m", "raf.app", f"resume={run}"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 1 and "nothing to resume" in done.stderr
 
 
 @pytest.mark.slow
