@@ -22,9 +22,7 @@ from omegaconf import OmegaConf
 from raf.config import check_config, register_configs
 from raf.errors import ConfigError, MissingExtraError, RafError, RunInterrupted, SimulationBlowUp
 from raf.interrupts import EXIT_CODES, StopRequest
-from raf.io.run_dir import HYDRA_DIR, claim, write_hydra_files
-
-CHECKPOINT_DIR = "checkpoint"  # raf.io.checkpoint.DIR (that module imports Warp, which raf.app must not yet)
+from raf.io.run_dir import CHECKPOINT_DIR, HYDRA_DIR, claim, write_hydra_files
 from raf.io.sinks import drop_sinks, open_sinks
 
 CONF_DIR = str(Path(__file__).resolve().parent.parent / "conf")

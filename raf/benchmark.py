@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import platform
 import time
-from pathlib import Path
 
 import warp as wp
+
+from raf.provenance import cpu_model
 
 
 def ms_per_call(step, device: str, seconds: float, warmup: int = 3) -> float:
@@ -24,17 +24,6 @@ def ms_per_call(step, device: str, seconds: float, warmup: int = 3) -> float:
                 break
     wp.synchronize_device(device)
     return (time.perf_counter() - t0) / reps * 1e3
-
-
-def cpu_model() -> str:
-    """The host CPU's model name (Linux's /proc/cpuinfo; elsewhere what ``platform`` knows)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown CPU"
 
 
 def device_label(device: str) -> str:

@@ -50,14 +50,15 @@ def git_state(root: Path = CHECKOUT) -> dict:
         return {"commit": None, "dirty": None}
 
 
-def _cpu() -> str:
+def cpu_model() -> str:
+    """The host CPU's model name (Linux's /proc/cpuinfo; elsewhere what ``platform`` knows)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return platform.processor() or platform.machine() or "unknown CPU"
 
 
 def collect(cfg) -> dict:
@@ -66,7 +67,7 @@ def collect(cfg) -> dict:
         "raf": {"version": _version("raf"), **git_state()},
         "versions": {k: _version(d) for k, d in PACKAGES.items() if k != "raf"},
         "os": f"{platform.system()} {platform.release()}", "platform": platform.platform(),
-        "host": socket.gethostname(), "cpu": _cpu(), "cpu_count": os.cpu_count(),
+        "host": socket.gethostname(), "cpu": cpu_model(), "cpu_count": os.cpu_count(),
         "command": [Path(sys.argv[0]).name, *sys.argv[1:]], "cwd": os.getcwd(),
         "seed": int(cfg.seed), "device": str(cfg.device), "gpu": None,
         "start_utc": utc_now(), "end_utc": None,

@@ -182,7 +182,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     if restored is not None:
         p0, traj_j0 = np.array(restored["p0"]), [np.array(restored["j0"])]
     if rec is not None:
-        writer.submit("logging", lambda: rec.properties("provenance", _flat(prov)))
+        writer.submit("logging", lambda: rec.properties("provenance", prov))
 
     def stage_totals() -> dict:
         """Seconds per stage, the writers' export, usd and logging included (their threads' time,
@@ -396,13 +396,3 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         raise RunInterrupted(interrupted, world.step_index, world.time)
     return metrics
 
-
-def _flat(d: dict, prefix: str = "") -> dict:
-    """A nested dict as one level of dotted keys (recording properties are flat)."""
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out

@@ -29,6 +29,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from threading import Thread
 
+from raf.logging.recording import rerun_cli
+
 RECORDING = "recording.rrd"
 PARTIAL = ".recording.rrd.partial"  # a killed run's recording, readable up to its last frame
 
@@ -176,7 +178,7 @@ def start_web_viewer(internal_port: int, first_recording_url: str) -> subprocess
     conf = Path(tempfile.mkdtemp(prefix="raf-view-"))
     (conf / "rerun").mkdir()
     (conf / "rerun" / "analytics.json").write_text(json.dumps({"analytics_enabled": False}))
-    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    exe = rerun_cli()
     env = dict(os.environ, XDG_CONFIG_HOME=str(conf))
     return subprocess.Popen([exe, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(internal_port),
                              first_recording_url], env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -283,7 +285,7 @@ def open_native(recs: list[Path]) -> int:
         print("raf-view: no display here; use --web to serve the recordings to a browser "
               "(and ssh port forwarding for a remote machine)", file=sys.stderr)
         return 2
-    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    exe = rerun_cli()
     return subprocess.call([exe, *map(str, recs)])
 
 

@@ -31,8 +31,7 @@ import numpy as np
 import warp as wp
 
 from raf.errors import RafError
-
-DIR = "checkpoint"
+from raf.io.run_dir import CHECKPOINT_DIR as DIR
 STATE = "state.npz"
 RUNNER = "runner.json"
 FORMAT = 1

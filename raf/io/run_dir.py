@@ -27,9 +27,10 @@ from raf.errors import RunDirError
 
 LOCK = ".raf-lock"
 HYDRA_DIR = ".hydra"
+CHECKPOINT_DIR = "checkpoint"  # raf/io/checkpoint.py writes it; named here, where nothing imports Warp
 # what a run leaves in its directory; any of these means the directory holds a run
 OUTPUTS = ("metrics.json", "failure.json", "interrupted.json", "trajectory.npz", "provenance.json", "recording.rrd",
-           ".recording.rrd.partial", "scene.usdc", "static_mesh.ply", "frames", "bodies", "static", "checkpoint")
+           ".recording.rrd.partial", "scene.usdc", "static_mesh.ply", "frames", "bodies", "static", CHECKPOINT_DIR)
 
 _STAMP: dict = {}
 

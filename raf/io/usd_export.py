@@ -184,7 +184,7 @@ class UsdSceneWriter:
         self.stage.GetRootLayer().Export(str(Path(folder) / self.path.name))
 
     def salvage(self) -> None:
-        """The run's process died: the stage so far goes aside as ``.scene.usdc.partial.usdc``."""
+        """The run's process died: the stage so far goes aside as ``.scene.partial.usdc``."""
         self.stage.SetEndTimeCode(self.last_frame)
         self.stage.GetRootLayer().Export(str(self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")))
 

@@ -42,15 +42,21 @@ def _blueprint(metric_names: list[str]):
     )
 
 
+def rerun_cli() -> str:
+    """The ``rerun`` command that rerun-sdk installs (on PATH, or beside this Python)."""
+    import shutil
+    import sys
+
+    return shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+
+
 def merge_recordings(parts: list[Path], out: Path) -> None:
     """``rerun rrd merge`` of ``parts`` (one recording id) into ``out``, atomically."""
-    import shutil
     import subprocess
-    import sys
 
     from raf.io.atomic import atomic_path
 
-    exe = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    exe = rerun_cli()
     with atomic_path(out) as tmp:
         tmp_rrd = tmp.with_name(tmp.name + ".rrd")  # rerun picks the format from the extension
         try:
@@ -147,8 +153,17 @@ class Recorder:
             self.rec.log(f"timing/{k}", self.rr.Scalars(float(v)))
 
     def properties(self, name: str, values: dict) -> None:
-        """Recording properties (the run's provenance), shown in the viewer's recording panel."""
-        self.rec.send_property(name, self.rr.AnyValues(**{k: str(v) for k, v in values.items()}))
+        """Recording properties (the run's provenance), shown in the viewer's recording panel; a
+        nested dict becomes dotted keys (``raf.commit``), as properties are one level deep."""
+        flat, todo = {}, [("", values)]
+        while todo:
+            prefix, d = todo.pop()
+            for k, v in d.items():
+                if isinstance(v, dict):
+                    todo.append((f"{prefix}{k}.", v))
+                else:
+                    flat[f"{prefix}{k}"] = str(v)
+        self.rec.send_property(name, self.rr.AnyValues(**flat))
 
     def snapshot(self, folder: Path) -> None:
         """A copy of the recording so far in ``folder`` (a checkpoint's): what a resumed run starts from."""
