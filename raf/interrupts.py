@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 
 HANDLED = (signal.SIGINT, signal.SIGTERM)
@@ -36,8 +37,9 @@ class StopRequest:
             signal.raise_signal(signum)
             return
         self.signal_name = name
-        logging.getLogger("raf").warning(f"{name} received: stopping after the current frame "
-                                         "(send it again to stop at once)")
+        # on the console only: app.log gets one line, when the run has stopped (raf.app)
+        print(f"raf-sim: {name} received: stopping after the current frame (send it again to stop at once)",
+              file=sys.stderr, flush=True)
 
     def __enter__(self) -> "StopRequest":
         if threading.current_thread() is threading.main_thread():

@@ -66,8 +66,9 @@ def test_two_assets_that_overlap_are_an_error(compose_cfg):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", ["gs_drop", "block_drop", "sauce_on_donut", "fluid_in_bowl", "cloth_on_statue",
-                                   "bear_in_garden", "donut_split"])
+# every shipped scene with particle assets (fruits_in_basket and robot_arm_cube have none)
+@pytest.mark.parametrize("scene", ["gs_drop", "block_drop", "sauce_on_donut", "fluid_in_bowl", "stir_in_bowl",
+                                   "cloth_on_statue", "bear_in_garden", "donut_split"])
 def test_shipped_scenes_start_with_no_overlap(compose_cfg, scene):
     from tests.conftest import SHARED_DONUT
 

@@ -8,8 +8,9 @@ each asset is checked, in scene order:
 - against the collider the solvers use (M_static, or the ablation's ground plane): the depth
   ``-d(x)`` of its particle centres and of its visible Gaussian centres (opacity above the
   asset's ``opacity_threshold``);
-- against every asset before it: particles closer than the sum of their radii (half their
-  spacings), depth ``r_a + r_b - |x_a - x_b|``.
+- against every asset before it: its particles and visible Gaussian centres closer to that
+  asset's particles than the sum of their radii (half the spacings; a centre has none), depth
+  ``r_a + r_b - |x_a - x_b|``.
 
 Depths up to ``scene.overlap_tolerance`` (m) pass. A deeper overlap is a ConfigError naming the
 asset, the depth, the fraction of points involved and the offset along ``-gravity`` (+z without
@@ -30,13 +31,14 @@ MARGIN = 1e-4  # m added to each pass's offset, so a flat contact ends strictly 
 
 
 def _depths(points: np.ndarray, collider, others: list[tuple[cKDTree, float]], r_self: float) -> np.ndarray:
+    # others: (tree of an earlier asset's particles, their radius); r_self: these points' radius
     """Per point, its deepest overlap (m, <= 0 where clear) with the collider and earlier assets."""
     depth = np.full(len(points), -np.inf)
     if collider is not None and len(points):
         sdf, _, _ = collider.query(points, max_dist=1.0)
         depth = np.maximum(depth, -np.asarray(sdf, np.float64))
     for tree, r_other in others:
-        if r_self is None or not len(points):
+        if not len(points):
             continue
         d, _ = tree.query(points, k=1, distance_upper_bound=r_self + r_other)
         depth = np.maximum(depth, np.where(np.isfinite(d), r_self + r_other - d, -np.inf))
@@ -74,15 +76,14 @@ def check_initial_overlap(world, cfg, log) -> None:
             visible = gs.opacities > sc.dynamic[a.name].opacity_threshold
             sets["visible Gaussian centres"] = np.asarray(gs.means[visible], np.float64)
         worst = []
-        for what, pts in sets.items():
-            d = _depths(pts, collider, placed, r if what == "particles" else None)
+        for what, pts in sets.items():  # a Gaussian centre is a point: radius 0 against other assets
+            d = _depths(pts, collider, placed, r if what == "particles" else 0.0)
             bad = d > tol
             if bad.any():
                 worst.append((float(d.max()), float(bad.mean()), what))
         if worst:
-            # Gaussian centres only meet the collider; particles meet the collider and earlier assets
             ts = [clearing_offset(sets["particles"], collider, placed, r, up, tol)]
-            ts += [clearing_offset(p, collider, [], None, up, tol) for k, p in sets.items() if k != "particles"]
+            ts += [clearing_offset(p, collider, placed, 0.0, up, tol) for k, p in sets.items() if k != "particles"]
             depth, frac, what = max(worst)
             where = f"{collider_name(world)}" + (" or another asset" if placed else "")
             head = (f"scene.dynamic.{a.name}: starts inside {where}: {what} up to {depth * 1e3:.2f} mm deep "

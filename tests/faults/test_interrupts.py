@@ -53,19 +53,22 @@ def check_interrupted(run: Path, proc, sig_name: str, code: int):
     verify_rrd(run / "recording.rrd")  # closed properly: a complete recording with its footer
     assert (run / "scene.usdc").is_file() and not list(run.glob(".*partial*"))
     log = (run / "app.log").read_text()
-    assert log.count(f"{sig_name} received") == 1 and "RunInterrupted" in log
+    assert log.count("RunInterrupted") == 1 and f"interrupted by {sig_name} after frame {info['step']}" in log
+    assert f"{sig_name} received" in err  # the console says at once that it will stop
     return info
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_mid_run_stops_at_a_frame_boundary(tmp_path, sig, code):
+@pytest.mark.parametrize("sig,code,after", [(signal.SIGINT, 130, 3), (signal.SIGTERM, 143, 3), (signal.SIGINT, 130, 0)])
+def test_a_signal_mid_run_stops_at_a_frame_boundary(tmp_path, sig, code, after):
+    """``after``: the frame whose file is on disk when the signal is sent (0: during the first
+    step's substeps; 3: mid-run, while the output processes write the frames before it)."""
     run = tmp_path / "run"
     proc = start(run)
-    wait_for(run / "frames" / "particles_00003.ply", proc)
+    wait_for(run / "frames" / f"particles_{after:05d}.ply", proc)
     proc.send_signal(sig)
     info = check_interrupted(run, proc, sig.name, code)
-    assert 3 <= info["step"] < 60
+    assert after <= info["step"] < 60
     # raf-score and raf-report take the interrupted run and say so
     r = subprocess.run([sys.executable, "-m", "raf.metrics.score", str(run)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and f"interrupted by {sig.name} after frame {info['step']}" in r.stdout
@@ -118,13 +121,17 @@ def test_a_second_signal_stops_at_once(tmp_path):
     run = tmp_path / "run"
     proc = start(run)
     wait_for(run / "frames" / "particles_00002.ply", proc)
+    import threading
+
+    err = []
+    threading.Thread(target=lambda: err.extend(iter(proc.stderr.readline, "")), daemon=True).start()
     proc.send_signal(signal.SIGINT)
     t0 = time.time()  # two signals close together are one to Python: send the second once the first was handled
-    while "SIGINT received" not in (run / "app.log").read_text():
+    while not any("SIGINT received" in line for line in err):
         assert time.time() - t0 < 60
-        time.sleep(0.01)
+        time.sleep(0.005)
     proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=120)
+    proc.wait(timeout=120)
     assert proc.returncode == -signal.SIGINT  # the default action: ended by the signal
     assert not (run / "metrics.json").exists()  # no scoring: it stopped in the frame
 
@@ -148,3 +155,9 @@ def test_sigkill_leaves_only_whole_files(tmp_path):
     arrays, scalars, _, runner = checkpoint.load(run)
     assert runner["step"] % 2 == 0 and runner["step"] >= 2 and arrays
     assert np.isfinite(np.concatenate([a.ravel() for a in arrays.values() if a.dtype.kind == "f"])).all()
+    # the killed run is resumed: its lock is stale, its checkpoint whole
+    r = subprocess.run([sys.executable, "-m", "raf.app", f"resume={run}"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((run / "metrics.json").read_text())["complete"] and len(Trajectory.load(run).times) == 61
+    verify_rrd(run / "recording.rrd")
