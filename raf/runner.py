@@ -23,7 +23,7 @@ from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from raf import provenance
-from raf.assets.gaussians import write_gaussian_ply
+from raf.assets.gaussians import covariance_from_scale_rotation, write_gaussian_ply
 from raf.config import check_device, validate
 from raf.errors import OutputError, RunInterrupted, SimulationBlowUp
 from raf.interrupts import StopRequest
@@ -118,7 +118,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     out = cfg.output
 
     # covariance-scoring subset and the no_recoupling display colours, per 3DGS asset
-    eval_sel, splat_rgb = {}, {}
+    eval_sel, splat_rgb, eval_splat = {}, {}, {}
     for ai, a in enumerate(ps.assets):
         if a.cache is None:
             continue
@@ -126,9 +126,15 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         eval_sel[a.name] = np.sort(rng.choice(n, size=min(n, out.eval_gaussians), replace=False))
         _, gi = cKDTree(a.cache.gaussians.means).query(ps.x[a.real], k=1)
         splat_rgb[a.name] = a.cache.gaussians.colors[gi]
+        # no_recoupling: the particle splat that stands where each evaluated Gaussian was
+        eval_splat[a.name] = cKDTree(ps.x[a.real]).query(a.cache.gaussians.means[eval_sel[a.name]], k=1)[1]
     eval_asset = np.concatenate([np.full(len(eval_sel[a.name]), ai, np.int32) for ai, a in enumerate(ps.assets) if a.name in eval_sel] or [np.zeros(0, np.int32)])
     eval_centre = np.concatenate([ps.assets[ai].cache.gaussians.means[eval_sel[ps.assets[ai].name]] for ai in np.unique(eval_asset)] or [np.zeros((0, 3))])
     eval_cov = np.concatenate([ps.assets[ai].cache.cov_rest[eval_sel[ps.assets[ai].name]] for ai in np.unique(eval_asset)] or [np.zeros((0, 3, 3))])
+    # the evaluated Gaussians a viewer draws (opacity above the asset's threshold): their centres' penetration counts
+    eval_visible = np.concatenate([ps.assets[ai].cache.gaussians.opacities[eval_sel[ps.assets[ai].name]]
+                                   > cfg.scene.dynamic[ps.assets[ai].name].opacity_threshold
+                                   for ai in np.unique(eval_asset)] or [np.zeros(0, bool)])
 
     sources = list(world.ledger().keys())
     meta = {
@@ -144,7 +150,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         "provenance": prov,
     }
     traj = Trajectory(meta, ps.x.astype(np.float32), ps.mass, ps.asset_id, np.array([a.spacing for a in ps.assets]),
-                      eval_asset=eval_asset, eval_rest_centre=eval_centre, eval_rest_cov=eval_cov)
+                      eval_asset=eval_asset, eval_rest_centre=eval_centre, eval_rest_cov=eval_cov,
+                      eval_visible=eval_visible)
     if restored is not None:  # the frames before the checkpoint, as the interrupted run recorded them
         traj.resume_from(Trajectory.load(run_dir / checkpoint.DIR))
 
@@ -207,7 +214,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         nonlocal p0
         x, v = world.particle_state()
         act = world.shown()  # not shown or exported: what a nozzle has not emitted yet, and ghost particles
-        shown_cov = []
+        shown_cov, shown_x = [], []  # of the evaluated Gaussians, as displayed
         displays = {}  # per 3DGS asset: its recoupled Gaussians, or the particle splats
         with timer("recoupling"):
             for a in ps.assets:
@@ -217,14 +224,19 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
                     d = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
-                    displays[a.name] = rc.gaussians(d)
-                    shown_cov.append(d.cov[sel])
+                    g = displays[a.name] = rc.gaussians(d)
+                    # what a viewer gets is the exported float32 scales and rotation: the covariance
+                    # they make, in float64 (a float32 Sigma' of a needle is not SPD to round-off)
+                    shown_cov.append(covariance_from_scale_rotation(np.exp(g.log_scales[sel].astype(np.float64)),
+                                                                    g.quats_wxyz[sel]))
+                    shown_x.append(g.means[sel])
                 else:
                     r = out.particle_splat_scale * a.spacing
                     displays[a.name] = particle_splats(x[a.real], r, splat_rgb[a.name])
                     # what is displayed where each evaluated Gaussian should be is the splat
                     # nearest to it; all splats share the isotropic covariance r^2 I
                     shown_cov.append(np.tile(np.eye(3) * r * r, (len(sel), 1, 1)))
+                    shown_x.append(x[a.real][eval_splat[a.name]])
         meshes = {}  # deforming meshes: a cloth's vertices are its particles; a soft body's are skinned
         with timer("recoupling"):
             for a in ps.assets:
@@ -235,7 +247,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
                     meshes[a.name] = (sk.skin(x[a.slice]).astype(np.float32), sk.faces)
         poses = world.bodies.poses() if world.bodies is not None else None
         imp = world.ledger()
-        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None, poses)
+        traj.record(world.time, x, v, imp, np.concatenate(shown_cov) if shown_cov else None, poses,
+                    np.concatenate(shown_x) if shown_x else None)
         m = ps.mass.astype(np.float64)
         pm = (m[:, None] * v).sum(0)
         p0 = pm if p0 is None else p0

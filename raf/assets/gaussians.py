@@ -42,7 +42,8 @@ class GaussianData:
 
     means (N,3) m; log_scales (N,3); quats_wxyz (N,4) as stored (not normalised);
     opacity_logit (N,); sh_dc (N,3); sh_rest (N,K,3) with K = (degree+1)^2 - 1;
-    normals (N,3) or None.
+    normals (N,3) or None; extra: any other per-Gaussian float32 property of the file, by name
+    (a label, a feature), carried unchanged to every frame so a frame has its input's schema.
     """
 
     means: np.ndarray
@@ -52,6 +53,7 @@ class GaussianData:
     sh_dc: np.ndarray
     sh_rest: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.float32))
     normals: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
         n = len(self.means)
@@ -69,6 +71,7 @@ class GaussianData:
             raise ValueError(f"sh_rest must hold 0, 3, 8 or 15 coefficients per channel, got {self.sh_rest.shape[1]}")
         if self.normals is not None:
             self.normals = np.ascontiguousarray(self.normals, np.float32).reshape(n, 3)
+        self.extra = {k: np.ascontiguousarray(v, np.float32).reshape(n) for k, v in (self.extra or {}).items()}
 
     # ---- construction from activated values -------------------------------------------
     @classmethod
@@ -130,14 +133,17 @@ class GaussianData:
             return np.concatenate([r, np.zeros((len(p), k - r.shape[1], 3), np.float32)], axis=1)
 
         normals = None if any(p.normals is None for p in parts) else np.concatenate([p.normals for p in parts])
+        shared = set.intersection(*(set(p.extra) for p in parts)) if parts else set()  # kept where all have it
         return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                      ("means", "log_scales", "quats_wxyz", "opacity_logit", "sh_dc")),
-                   np.concatenate([rest(p) for p in parts]), normals)
+                   np.concatenate([rest(p) for p in parts]), normals,
+                   {k: np.concatenate([p.extra[k] for p in parts]) for k in sorted(shared)})
 
     def subset(self, idx) -> "GaussianData":
         return GaussianData(
             self.means[idx], self.log_scales[idx], self.quats_wxyz[idx], self.opacity_logit[idx],
             self.sh_dc[idx], self.sh_rest[idx], None if self.normals is None else self.normals[idx],
+            {k: v[idx] for k, v in self.extra.items()},
         )
 
 
@@ -256,6 +262,9 @@ def read_gaussian_ply(path: str | os.PathLike) -> GaussianData:
     k = len(rest_names) // 3
     sh_rest = col(*rest_names).reshape(n, 3, k).transpose(0, 2, 1) if k else np.zeros((n, 0, 3), np.float32)
     normals = col("nx", "ny", "nz") if all(c in names for c in ("nx", "ny", "nz")) else None
+    known = set(_REQUIRED) | set(rest_names) | {"nx", "ny", "nz"}
+    extra = {p.name: np.asarray(data[p.name], np.float32) for p in vert.properties
+             if p.name not in known and p.val_dtype in ("f4", "float32", "float")}
     g = GaussianData(
         means=col("x", "y", "z"),
         log_scales=col("scale_0", "scale_1", "scale_2"),
@@ -264,6 +273,7 @@ def read_gaussian_ply(path: str | os.PathLike) -> GaussianData:
         sh_dc=col("f_dc_0", "f_dc_1", "f_dc_2"),
         sh_rest=sh_rest,
         normals=normals,
+        extra=extra,
     )
     validate_gaussians(g, str(path))
     return g
@@ -294,12 +304,12 @@ def write_gaussian_ply(path: str | os.PathLike, g: GaussianData) -> None:
     if g.normals is not None:
         names += ["nx", "ny", "nz"]
     names += ["f_dc_0", "f_dc_1", "f_dc_2"] + [f"f_rest_{i}" for i in range(3 * k)]
-    names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    names += ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3", *g.extra]
     cols = [g.means]
     if g.normals is not None:
         cols.append(g.normals)
     cols += [g.sh_dc, g.sh_rest.transpose(0, 2, 1).reshape(n, 3 * k), g.opacity_logit[:, None],
-             g.log_scales, g.quats_wxyz]
+             g.log_scales, g.quats_wxyz, *(v[:, None] for v in g.extra.values())]
     flat = np.concatenate([np.asarray(c, "<f4").reshape(n, int(np.prod(np.shape(c)[1:]))) for c in cols], axis=1)
     # every property is a float32, so the rows of ``flat`` already are the records: view, not copy
     rec = flat.view(np.dtype([(nm, "<f4") for nm in names])).reshape(n)
@@ -330,4 +340,4 @@ def transform_gaussians(g: GaussianData, rotation: np.ndarray, translation, scal
     sh_rest = rotate_sh(g.sh_rest, np.broadcast_to(rotation, (n, 3, 3))) if g.sh_rest.shape[1] else g.sh_rest
     normals = None if g.normals is None else g.normals.astype(np.float64) @ rotation.T
     return GaussianData(means, g.log_scales + np.float32(np.log(scale)), matrix_to_quat_wxyz(rots),
-                        g.opacity_logit, g.sh_dc, sh_rest, normals)
+                        g.opacity_logit, g.sh_dc, sh_rest, normals, g.extra)

@@ -4,7 +4,9 @@ It holds everything the metrics need and nothing they could not be recomputed fr
 rest particle positions, masses, asset ids and spacings; per output frame the particles'
 positions and velocities, the cumulative external impulses by source; and, for up to
 ``output.eval_gaussians`` Gaussians per 3DGS asset (a fixed random subset), their rest
-centre and covariance and the covariance actually displayed at their place in each frame;
+centre and covariance, whether a viewer draws them (opacity above the asset's threshold), and
+per frame the centre and covariance actually displayed at their place (the covariance made in
+float64 from the exported scales and rotation);
 and every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``).
 """
 
@@ -37,25 +39,29 @@ class Trajectory:
     eval_asset: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
     eval_rest_centre: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     eval_rest_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
-    eval_cov: list = field(default_factory=list)  # per frame (E,3,3)
+    eval_cov: list = field(default_factory=list)  # per frame (E,3,3), float64: made from the displayed scales and rotation
+    eval_visible: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (E,): opacity above the asset's threshold
+    eval_x: list = field(default_factory=list)  # per frame (E,3): the displayed centres
     body_rot: list = field(default_factory=list)  # per frame (B,3,3), order = meta["bodies"]
     body_pos: list = field(default_factory=list)  # per frame (B,3)
 
-    def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None) -> None:
+    def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None, eval_x=None) -> None:
         src = self.meta["impulse_sources"]
         self.times.append(float(t))
         self.x.append(np.asarray(x, np.float32))
         self.v.append(np.asarray(v, np.float32))
         self.impulses.append(np.array([impulses[s] for s in src], np.float64).reshape(len(src), 3))
         if eval_cov is not None:
-            self.eval_cov.append(np.asarray(eval_cov, np.float32))
+            self.eval_cov.append(np.asarray(eval_cov, np.float64))
+        if eval_x is not None:
+            self.eval_x.append(np.asarray(eval_x, np.float32))
         if body_poses is not None:
             self.body_rot.append(np.asarray(body_poses[0], np.float64))
             self.body_pos.append(np.asarray(body_poses[1], np.float64))
 
     def resume_from(self, earlier: "Trajectory") -> None:
         """Take the frames ``earlier`` (a checkpoint's trajectory of the same run) recorded."""
-        for name in ("times", "x", "v", "impulses", "eval_cov", "body_rot", "body_pos"):
+        for name in ("times", "x", "v", "impulses", "eval_cov", "eval_x", "body_rot", "body_pos"):
             setattr(self, name, list(getattr(earlier, name)))
 
     def save(self, run_dir: Path) -> None:
@@ -67,7 +73,9 @@ class Trajectory:
                     x=np.array(self.x), v=np.array(self.v), impulses=np.array(self.impulses),
                     eval_asset=self.eval_asset, eval_rest_centre=self.eval_rest_centre,
                     eval_rest_cov=self.eval_rest_cov,
-                    eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3), np.float32),
+                    eval_cov=np.array(self.eval_cov) if self.eval_cov else np.zeros((len(self.times), 0, 3, 3)),
+                    eval_visible=self.eval_visible,
+                    eval_x=np.array(self.eval_x) if self.eval_x else np.zeros((len(self.times), 0, 3), np.float32),
                     body_rot=np.array(self.body_rot) if self.body_rot else np.zeros((len(self.times), 0, 3, 3)),
                     body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)))
 
@@ -85,5 +93,6 @@ class Trajectory:
         t = cls(json.loads(str(d["meta"])), d["x_rest"], d["mass"], d["asset_id"], d["spacing"],
                 list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
                 d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], frames("eval_cov"),
+                d["eval_visible"] if "eval_visible" in d else np.zeros(0, bool), frames("eval_x"),
                 frames("body_rot"), frames("body_pos"))
         return t

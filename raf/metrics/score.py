@@ -3,21 +3,29 @@
 ``raf-sim`` writes ``metrics.json`` by calling :func:`score` on the trajectory it just saved,
 and ``raf-score RUN_DIR`` calls the same function, so both give the same file.
 
-Definitions (../shared/DESIGN.md):
+Definitions (docs/metrics.md has them in full):
 - penetration: depth = max(0, -d) of every physical particle against the scene's real
-  M_static (also when an ablation simulated without it); max, mean over penetrating
-  particles, fraction penetrating, over all frames; max also in units of the particle
-  spacing (V_p^(1/3)) of the particle's asset.
+  M_static (also when an ablation simulated without it). The start is reported apart:
+  ``initial_max_m`` and ``initial_fraction`` at frame 0; ``max_m``, ``mean_m`` (over points
+  that penetrate) and ``fraction`` over the later frames count what the run added to each
+  particle's depth, max(0, depth(t) - depth(0)), so they say what the simulation did, not
+  where a scene put its assets; ``max_spacing`` is that max in units of the particle spacing
+  (V_p^(1/3)) of the particle's asset; ``per_frame_max_m`` is the raw depth per frame.
+  ``visible_gaussians``: the same for the displayed centres of the evaluated Gaussians a
+  viewer draws (opacity above the asset's threshold), what a viewer sees inside the world.
 - into bodies: per kinematic body, the largest depth of any particle inside its mesh at its
   recorded pose, over all frames.
 - inter-body penetration: fraction of one asset's particles closer to another asset's particles
-  than the sum of their radii, max over frames, per ordered pair.
+  than the sum of their radii, max over frames, per ordered pair; ``inter_body_gaussians``: the
+  fraction of a 3DGS asset's visible evaluated Gaussian centres closer to another asset's
+  particles than that asset's radius.
 - momentum: e(t) = |P(t) - P(0) - J_ext(t)| / (M |g| t), with J_ext the ledger of gravity,
   collider, wall, body and emitter impulses (without gravity: / (M x 1 m/s); a scene without
   particles scores 0); ``relative_error`` is the max over frames with t > 0.
   ``coupling_net``: max per-step |sum of coupling impulses| (0 when no coupling exists).
 - covariance: per evaluated Gaussian, relative Frobenius error between the displayed
-  covariance and F_emp Sigma_rest F_emp^T, with F_emp the weighted least-squares deformation
+  covariance (R S^2 R^T from the exported float32 scales S and rotation R, formed and checked
+  in float64) and F_emp Sigma_rest F_emp^T, with F_emp the weighted least-squares deformation
   gradient of the K = 16 particles of its asset nearest its rest centre (weights
   exp(-r^2 / (2 h^2)), h = particle spacing); mean and 95th percentile over Gaussians and
   frames after the first; SPD fraction of displayed covariances; and the mean of
@@ -40,24 +48,48 @@ from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
 K_EMP = 16
 
 
+def _depths_in(world, frames: list) -> list:
+    """Per frame, each point's depth inside ``world`` (m, 0 outside)."""
+    out = []
+    for x in frames:
+        sdf, _, _ = world.query(x, max_dist=10.0) if len(x) else (np.zeros(0),) * 3
+        out.append(np.maximum(0.0, -np.asarray(sdf, np.float64)))
+    return out
+
+
+def _split_start(depths: list, spacing=None) -> dict:
+    """What the run added to each point's depth after the first frame (the start is reported apart)."""
+    start = depths[0]
+    added = [np.maximum(0.0, d - start) for d in depths[1:]]
+    a = np.concatenate(added) if added else np.zeros(0)
+    pen = a > 0
+    out = {"max_m": float(a.max()) if len(a) else 0.0, "mean_m": float(a[pen].mean()) if pen.any() else 0.0,
+           "fraction": float(pen.mean()) if len(a) else 0.0,
+           "initial_max_m": float(start.max()) if len(start) else 0.0,
+           "initial_fraction": float((start > 0).mean()) if len(start) else 0.0,
+           "per_frame_max_m": [float(d.max()) if len(d) else 0.0 for d in depths]}
+    if spacing is not None:
+        out["max_spacing"] = max([float((d / spacing).max()) for d in added if len(d)] or [0.0])
+    return out
+
+
 def penetration(traj: Trajectory, mesh, device: str = "cpu") -> dict:
+    """Particles, and the visible evaluated Gaussians' centres, against M_static."""
+    empty = {"max_m": 0.0, "mean_m": 0.0, "fraction": 0.0, "initial_max_m": 0.0, "initial_fraction": 0.0,
+             "per_frame_max_m": []}
     if mesh is None or len(traj.x_rest) == 0:
-        return {"max_m": 0.0, "mean_m": 0.0, "fraction": 0.0, "max_spacing": 0.0, "per_frame_max_m": []}
+        return {**empty, "max_spacing": 0.0, "visible_gaussians": {**empty, "evaluated": 0}}
     from raf.abstraction.static_world import StaticWorld
 
     world = StaticWorld(mesh, device)
-    spacing = traj.spacing[traj.asset_id]
-    per_frame, depths_all, rel_max = [], [], 0.0
-    for x in traj.x:
-        sdf, _, _ = world.query(x, max_dist=10.0)
-        depth = np.maximum(0.0, -sdf.astype(np.float64))
-        per_frame.append(float(depth.max()))
-        depths_all.append(depth)
-        rel_max = max(rel_max, float((depth / spacing).max()))
-    d = np.concatenate(depths_all)
-    pen = d > 0
-    return {"max_m": float(d.max()), "mean_m": float(d[pen].mean()) if pen.any() else 0.0,
-            "fraction": float(pen.mean()), "max_spacing": rel_max, "per_frame_max_m": per_frame}
+    out = _split_start(_depths_in(world, traj.x), traj.spacing[traj.asset_id])
+    vis = np.asarray(traj.eval_visible, bool)
+    if traj.eval_x and vis.any():
+        out["visible_gaussians"] = {**_split_start(_depths_in(world, [x[vis] for x in traj.eval_x])),
+                                    "evaluated": int(vis.sum())}
+    else:
+        out["visible_gaussians"] = {**empty, "evaluated": 0}
+    return out
 
 
 def into_bodies(traj: Trajectory, run_dir: Path, device: str = "cpu") -> dict:
@@ -95,6 +127,29 @@ def inter_body(traj: Trajectory) -> dict:
                 d, _ = cKDTree(x[sb]).query(x[sa], k=1)
                 worst = max(worst, float((d < reach).mean()))
             out[f"{na}|{nb}"] = worst
+    return out
+
+
+def inter_body_gaussians(traj: Trajectory) -> dict:
+    """Per ordered pair "a|b" of a 3DGS asset a and another asset b: the largest fraction (over
+    frames) of a's visible evaluated Gaussian centres closer to one of b's particles than b's
+    radius (half its spacing): what a viewer sees of a drawn inside b."""
+    names = [a["name"] for a in traj.meta["assets"]]
+    vis = np.asarray(traj.eval_visible, bool)
+    out = {}
+    if not traj.eval_x or not vis.any():
+        return out
+    for ia in np.unique(traj.eval_asset):
+        mine = (traj.eval_asset == ia) & vis
+        for ib, nb in enumerate(names):
+            if ib == ia or not mine.any():
+                continue
+            sb = traj.asset_id == ib
+            worst = 0.0
+            for x, gx in zip(traj.x, traj.eval_x):
+                d, _ = cKDTree(x[sb]).query(gx[mine], k=1)
+                worst = max(worst, float((d < 0.5 * traj.spacing[ib]).mean()))
+            out[f"{names[ia]}|{nb}"] = worst
     return out
 
 
@@ -171,7 +226,8 @@ def score(run_dir: Path) -> dict:
         "scene": meta["scene"], "ablation": meta["ablation"], "accuracy": meta["accuracy"], "device": meta["device"],
         "solvers": meta["solvers"], "couplings": meta["couplings"], "effects": meta["effects"],
         "particles": int(len(traj.x_rest)), "gaussians": meta.get("gaussians", {}),
-        "penetration": {**penetration(traj, mesh), "inter_body": inter_body(traj), "bodies": into_bodies(traj, run_dir)},
+        "penetration": {**penetration(traj, mesh), "inter_body": inter_body(traj),
+                        "inter_body_gaussians": inter_body_gaussians(traj), "bodies": into_bodies(traj, run_dir)},
         "momentum": momentum(traj),
         "covariance": covariance(traj),
         "timing": meta["timing"],

@@ -200,9 +200,12 @@ class GaussianRecoupler:
                                  self.out_log_scale.numpy().copy(), self.out_quat.numpy().copy(), sh_rest)
 
     def gaussians(self, d: DeformedGaussians) -> GaussianData:
-        """The deformed asset as GaussianData (what is exported and logged)."""
+        """The deformed asset as GaussianData (what is exported and logged): the input's normals
+        turned by R = polar(F), as its orientations and SH are, and its extra properties as they are."""
         g = self.cache.gaussians
-        return GaussianData(d.centres, d.log_scales, d.quats_wxyz, g.opacity_logit, g.sh_dc, d.sh_rest, None)
+        normals = None if g.normals is None else np.einsum("gij,gj->gi", d.rotations.astype(np.float64),
+                                                             g.normals.astype(np.float64))
+        return GaussianData(d.centres, d.log_scales, d.quats_wxyz, g.opacity_logit, g.sh_dc, d.sh_rest, normals, g.extra)
 
 
 def particle_splats(x: np.ndarray, radius: float, colors_rgb: np.ndarray) -> GaussianData:
