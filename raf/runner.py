@@ -186,8 +186,9 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
     mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
+    pe0 = [None]  # the potential energy at frame 0: the recording's mechanical energy is measured from it
     if restored is not None:
-        p0, traj_j0 = np.array(restored["p0"]), [np.array(restored["j0"])]
+        p0, traj_j0, pe0 = np.array(restored["p0"]), [np.array(restored["j0"])], [restored.get("pe0")]
     if rec is not None:
         writer.submit("logging", lambda: rec.properties("provenance", prov))
 
@@ -258,7 +259,10 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         if world.static_world is not None and len(x):
             sdf, _, _ = world.static_world.query(x, max_dist=10.0)
             pen = float(max(0.0, -sdf.min()))
-        scalars = {"kinetic_energy_J": 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum()),
+        ke = 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum())
+        pe = -float((m * (x.astype(np.float64) @ world.gravity)).sum())
+        pe0[0] = pe if pe0[0] is None else pe0[0]
+        scalars = {"kinetic_energy_J": ke, "mechanical_energy_J": ke + pe - pe0[0],
                    "momentum_error": float(np.linalg.norm(pm - p0 - (jsum - traj_j0[0]))) / mg if step and mg > 0 else 0.0,
                    "max_penetration_m": pen, "substeps": getattr(world, "last_substeps", 0)}
         stages = stage_totals()
@@ -330,7 +334,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
 
         with timer("checkpoint"):
             checkpoint.save(run_dir, world, baseline, {"step": world.step_index, "p0": p0.tolist(),
-                                                        "j0": np.asarray(traj_j0[0]).tolist()}, extras)
+                                                        "j0": np.asarray(traj_j0[0]).tolist(), "pe0": pe0[0]}, extras)
 
     failure = None
     first = world.step_index  # 0, or the frame a resumed run's checkpoint was written after

@@ -80,3 +80,32 @@ def test_the_trajectory_holds_the_covariance_a_viewer_gets(compose_cfg, tmp_path
     expect = np.einsum("eij,ej,ekj->eik", r, s * s, r)
     assert t.eval_cov[6].dtype == np.float64
     assert np.allclose(t.eval_cov[6], expect, rtol=1e-9, atol=1e-18)
+
+
+def falling_trajectory(v_scale: float) -> Trajectory:
+    """Two particles of 2 kg and 1 kg in free fall from rest, sampled at 10 frames: x = x0 + g t^2 / 2,
+    v = v_scale g t (v_scale = 1 is the exact free fall)."""
+    g = np.array([0.0, 0.0, -9.81])
+    t = np.linspace(0.0, 0.5, 10)
+    x0 = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 2.0]])
+    meta = {"impulse_sources": [], "assets": [{"name": "a", "solver": "mpm"}, {"name": "b", "solver": "sph"}],
+            "gravity": g.tolist()}
+    return Trajectory(meta, x0.astype(np.float32), np.array([2.0, 1.0]), np.array([0, 1], np.int32),
+                      np.array([0.01, 0.01]), times=list(t),
+                      x=[(x0 + 0.5 * g * ti**2).astype(np.float32) for ti in t],
+                      v=[np.tile(v_scale * g * ti, (2, 1)).astype(np.float32) for ti in t], impulses=[np.zeros((0, 3))] * 10)
+
+
+def test_energy_of_a_free_fall_is_conserved_and_a_made_up_kick_is_caught():
+    from raf.metrics.score import energy
+
+    # exact free fall: kinetic energy M g^2 t^2 / 2 equals the potential energy released
+    e = energy(falling_trajectory(1.0))
+    t_end, m_tot = 0.5, 3.0
+    assert abs(e["kinetic_J"][-1] - 0.5 * m_tot * (9.81 * t_end) ** 2) < 1e-3
+    assert abs(e["potential_J"][-1] + 0.5 * m_tot * (9.81 * t_end) ** 2) < 1e-3
+    assert abs(e["max_rise_fraction"]) < 1e-5  # float32 positions and velocities
+    # velocities 10 % too fast: the kinetic energy is 1.21 x what the fall released, a 21 % rise
+    k = energy(falling_trajectory(1.1))
+    assert abs(k["max_rise_fraction"] - 0.21 / 1.21) < 1e-4
+    assert abs(k["by_solver"]["sph"]["max_rise_J"] - 0.21 * 0.5 * 1.0 * (9.81 * t_end) ** 2) < 1e-3
