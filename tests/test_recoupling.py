@@ -106,3 +106,42 @@ def test_covariance_scale_rotation_round_trip():
     cov = covariance_from_scale_rotation(s, q)
     s2, q2 = scale_rotation_from_covariance(cov)
     assert np.allclose(covariance_from_scale_rotation(s2, q2), cov, rtol=1e-9, atol=1e-18)
+
+
+@pytest.mark.parametrize("shape", ["needle", "disc"])
+@pytest.mark.parametrize("motion", ["rotation", "shear", "stretch"])
+def test_thin_gaussians_keep_their_thin_axes(shape, motion):
+    """Needles and discs of aspect 1e4 (1 cm by 1 um): the exported scales and rotation, recoupled
+    in float32, against float64's SVD of M = F R0 S0. Scales within 1e-5 (float32 is 6e-8; the
+    SVD's own error is a few ulps); and the whitened covariance Sigma_true^(-1/2) Sigma_got
+    Sigma_true^(-1/2), which a wrong thin axis (scale or direction) moves far from I, within 1e-2
+    of I (measured: up to 7.5e-3, what float32 quaternions resolve of a 1e4 aspect ratio). (On the
+    unscaled M, svd3 returned the needle's thin scales 100 % wrong.)"""
+    from raf.assets.gaussians import GaussianData, covariance_factor
+
+    rng = np.random.default_rng(4)
+    n = 500
+    scales = {"needle": [1e-2, 1e-6, 1e-6], "disc": [1e-2, 1e-2, 1e-6]}[shape]
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    g = GaussianData.from_activated(rng.uniform(-0.05, 0.05, (n, 3)), np.tile(scales, (n, 1)), q, np.full(n, 0.9),
+                                    np.zeros((n, 3)))
+    c, s = np.cos(0.7), np.sin(0.7)
+    a_mat = {"rotation": np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), "shear": A_SHEAR,
+             "stretch": np.diag([1.5, 0.7, 1.0])}[motion]
+    xp = rng.uniform(-0.06, 0.06, size=(400, 3))
+    rc = GaussianRecoupler(bind_gaussians(g, xp, 0, 8, 0.01, "nearest", 0.005), xp, "cpu")
+    d = rc.deform(wp.array((xp @ a_mat.T).astype(np.float32), dtype=wp.vec3),
+                  wp.array(np.tile(a_mat, (len(xp), 1, 1)).astype(np.float32), dtype=wp.mat33),
+                  wp.array(np.arange(len(xp), dtype=np.int32), dtype=int))
+    m = a_mat[None] @ covariance_factor(np.exp(g.log_scales.astype(np.float64)), g.quats_wxyz.astype(np.float64))
+    want = np.linalg.svd(m, compute_uv=False)
+    got = np.sort(np.exp(d.log_scales.astype(np.float64)), axis=1)[:, ::-1]
+    assert np.abs(got / want - 1).max() < 1e-5
+    sig_true = m @ np.swapaxes(m, 1, 2)
+    sig_got = covariance_from_scale_rotation(np.exp(d.log_scales.astype(np.float64)), d.quats_wxyz.astype(np.float64))
+    w, v = np.linalg.eigh(sig_true)
+    inv_half = v @ (np.eye(3)[None] / np.sqrt(w)[:, None, :]) @ np.swapaxes(v, 1, 2)
+    white = inv_half @ sig_got @ inv_half
+    err = np.abs(np.linalg.eigvalsh(white) - 1).max()
+    assert err < 1e-2, err

@@ -7,7 +7,11 @@ For Gaussian j bound to particles k (weights w_jk, see raf.abstraction.particles
 Everything runs on the Warp device, the file representation included. Scales and rotation come
 from the SVD of M_j = F_j R0_j S0_j (rest rotation and scales), since Sigma'_j = M_j M_j^T =
 U diag(s)^2 U^T. This avoids an eigen-decomposition of Sigma', whose eigenvalues are the squared
-scales and lose half the float32 digits of a thin Gaussian. The SH rotation is the least-squares
+scales and lose half the float32 digits of a thin Gaussian. M is scaled to entries of order 1 for
+the SVD and its singular values scaled back: svd3's tolerances are absolute, and on the raw M of a
+needle (scales 1e-2, 1e-6, 1e-6 m) it returned thin scales 100 % wrong; scaled, every scale of
+needles and discs of aspect 1e4 under rotation, shear and stretch is within 4e-6 of float64's
+(tests/test_recoupling.py). The SH rotation is the least-squares
 rule of raf.recoupling.sh (D_l = pinv(Y_l(s)) Y_l(R^T s) on its fixed sample directions), one
 Gaussian a thread; tests/test_recoupling.py compares it with the float64 host version.
 """
@@ -24,6 +28,16 @@ from raf.assets.gaussians import GaussianData, covariance_factor
 from raf.recoupling import sh
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
+
+@wp.func
+def _max_abs(a: wp.mat33):
+    """The largest entry of ``a`` in magnitude."""
+    m = float(0.0)
+    for r in range(3):
+        for c in range(3):
+            m = wp.max(m, wp.abs(a[r, c]))
+    return m
 
 
 @wp.kernel
@@ -64,7 +78,9 @@ def _recouple(
     um = wp.mat33()
     sm = wp.vec3()
     vm = wp.mat33()
-    wp.svd3(mj, um, sm, vm)
+    km = wp.max(_max_abs(mj), 1.0e-30)  # svd3's tolerances are absolute: work at entries of order 1
+    wp.svd3(mj / km, um, sm, vm)
+    sm = km * sm
     if wp.determinant(um) < 0.0:  # a column's sign is free: keep a proper rotation
         um = wp.mat33(um[0, 0], um[0, 1], -um[0, 2], um[1, 0], um[1, 1], -um[1, 2], um[2, 0], um[2, 1], -um[2, 2])
     tiny = 1.0e-9
