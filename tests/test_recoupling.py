@@ -145,3 +145,25 @@ def test_thin_gaussians_keep_their_thin_axes(shape, motion):
     white = inv_half @ sig_got @ inv_half
     err = np.abs(np.linalg.eigvalsh(white) - 1).max()
     assert err < 1e-2, err
+
+
+def test_sh_basis_is_the_standard_real_basis():
+    """RAF's basis against an independent one: scipy's complex spherical harmonics (Condon-Shortley
+    phase) made real, Y_lm = sqrt(2) Re Y_l^m (m > 0), sqrt(2) Im Y_l^|m| (m < 0), Y_l^0 (m = 0),
+    ordered m = -l..l within each degree: the basis and order of the 3DGS renderers' eval_sh. A
+    constant with a flipped sign or a wrong factor fails here (orthonormality alone would not see a
+    sign)."""
+    from scipy.special import sph_harm_y
+
+    from raf.recoupling.sh import sh_basis
+
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(200, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    polar, azimuth = np.arccos(d[:, 2]), np.arctan2(d[:, 1], d[:, 0])
+    ref = []
+    for l in range(4):
+        for m in range(-l, l + 1):
+            y = sph_harm_y(l, abs(m), polar, azimuth)
+            ref.append(np.sqrt(2) * y.real if m > 0 else np.sqrt(2) * y.imag if m < 0 else y.real)
+    assert np.allclose(sh_basis(d, 3), np.stack(ref, 1), atol=1e-12)

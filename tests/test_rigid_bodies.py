@@ -2,7 +2,10 @@
 
 Analytic references: a ball dropped from h0 with restitution e bounces to h_k = e^(2k) h0; a block
 sliding at v0 on a floor with friction mu stops after v0^2 / (2 mu g); a block on an incline of
-angle theta stays put iff tan(theta) <= mu, else accelerates at g (sin theta - mu cos theta)."""
+angle theta stays put iff tan(theta) <= mu, else accelerates at g (sin theta - mu cos theta).
+A contact's coefficients are the mean of its two shapes' (Newton XPBD's rule: newton/_src/solvers/
+xpbd/kernels.py, restitution_kernels.py): the bodies and the static world get different materials
+here, so a body that took the static world's material would fail."""
 
 from __future__ import annotations
 
@@ -33,10 +36,11 @@ def body_z(w):
 
 
 def test_bouncing_ball_heights_follow_e_to_the_2k(compose_cfg):
-    e, r, h0 = 0.7, 0.02, 0.2
-    w = world_with(compose_cfg, {"ball": dict(kind="rigid", shape="sphere", radius=r, restitution=e,
+    e_ball, e_static, r, h0 = 0.9, 0.5, 0.02, 0.2
+    e = 0.5 * (e_ball + e_static)  # 0.7
+    w = world_with(compose_cfg, {"ball": dict(kind="rigid", shape="sphere", radius=r, restitution=e_ball,
                                               transform={"position": [0, 0, TOP + r + h0]})},
-                   ["scene.fps=250", "scene.duration=1.2", "scene.contact.restitution=0.7"])
+                   ["scene.fps=250", "scene.duration=1.2", f"scene.contact.restitution={e_static}"])
     assert w.effects[:1] == ["rigid_bodies"] and w.order == ["rigid"]
     z = []
     for _ in range(w.n_steps):
@@ -58,10 +62,10 @@ PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
 
 
 def test_sliding_block_stops_at_v0_squared_over_2_mu_g(compose_cfg):
-    mu, v0, a = 0.3, 1.0, 0.02
-    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=mu,
+    mu, v0, a = 0.3, 1.0, 0.02  # the block's 0.5 and the plane's 0.1
+    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=0.5,
                                                transform={"position": [-0.1, 0, a]}, velocity=[v0, 0, 0])},
-                   PLANE + ["scene.fps=50", "scene.duration=0.5", "scene.contact.friction=0.3"])
+                   PLANE + ["scene.fps=50", "scene.duration=0.5", "scene.contact.friction=0.1"])
     for _ in range(w.n_steps):
         w.step()
     rot, pos, v, _ = w.rigid.frames()
@@ -73,11 +77,11 @@ def test_sliding_block_stops_at_v0_squared_over_2_mu_g(compose_cfg):
 @pytest.mark.parametrize("theta_deg", [10.0, 20.0])
 def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg):
     """The incline as gravity tilted by theta over a level plane (the same statics in the incline's frame)."""
-    mu, a, th = 0.3, 0.02, np.radians(theta_deg)
+    mu, a, th = 0.3, 0.02, np.radians(theta_deg)  # the block's 0.5 and the plane's 0.1
     g = [G * np.sin(th), 0.0, -G * np.cos(th)]
-    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=mu,
+    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=0.5,
                                                transform={"position": [0, 0, a]})},
-                   PLANE + ["scene.fps=50", "scene.duration=0.6", "scene.contact.friction=0.3",
+                   PLANE + ["scene.fps=50", "scene.duration=0.6", "scene.contact.friction=0.1",
                             f"scene.gravity=[{g[0]},{g[1]},{g[2]}]"])
     for _ in range(w.n_steps):
         w.step()
