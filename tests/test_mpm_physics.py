@@ -237,3 +237,99 @@ def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
     assert (ids0 == np.arange(len(ids0))).all() and not (ids1 == np.arange(len(ids1))).all()  # it did reorder
     assert np.abs(x1 - x0).max() < 1e-5
     assert np.abs(g1 - g0).max() < 1e-5
+
+
+def angular_momentum(mpm, dx: float) -> np.ndarray:
+    """Total angular momentum about the origin: sum m (x x v) plus APIC's affine part, m D : C with
+    D = dx^2 / 4 I for quadratic B-splines (Jiang et al. 2015, APIC, section 5.3): L_i = m (dx^2/4) e_ijk C_kj."""
+    m = mpm.mass.numpy().astype(np.float64)
+    x, v, c = (a.numpy().astype(np.float64) for a in (mpm.x, mpm.v, mpm.C))
+    lin = (m[:, None] * np.cross(x, v)).sum(0)
+    axial = np.stack([c[:, 2, 1] - c[:, 1, 2], c[:, 0, 2] - c[:, 2, 0], c[:, 1, 0] - c[:, 0, 1]], 1)
+    return lin + (m[:, None] * 0.25 * dx * dx * axial).sum(0)
+
+
+@pytest.mark.parametrize("viscosity", [0.0, 5.0])
+def test_angular_momentum_of_a_spinning_block_is_conserved(compose_cfg, viscosity):
+    """A spinning, deforming block without gravity or contact: APIC transfers and a symmetric
+    Kirchhoff stress conserve angular momentum (a stress with an antisymmetric part, e.g. a
+    viscous term eta 2C instead of eta (C + C^T), would torque the block)."""
+    w, cfg = build(compose_cfg, f"scene.dynamic.block.material.viscosity={viscosity}", "~scene.static.slab",
+                   "scene.gravity=[0.0,0.0,0.0]")
+    mpm = w.solvers["mpm"]
+    x = mpm.x.numpy().astype(np.float64)
+    c = x.mean(0)
+    omega = np.array([3.0, -2.0, 5.0])  # rad/s, with a shear on top so that stress acts
+    v = np.cross(omega, x - c) + 2.0 * (x - c) * [1.0, -1.0, 0.0]
+    mpm.v.assign(v.astype(np.float32))
+    l0 = angular_momentum(mpm, cfg.accuracy.dx)
+    for _ in range(200):
+        mpm.substep(5e-4)
+    l1 = angular_momentum(mpm, cfg.accuracy.dx)
+    assert np.abs(mpm.F.numpy() - np.eye(3)).max() > 1e-2  # it deformed
+    # float32 state over 200 substeps: 1e-4 of |L| (measured ~1e-6)
+    assert np.linalg.norm(l1 - l0) < 1e-4 * np.linalg.norm(l0)
+
+
+def test_viscous_dissipation_of_a_simple_shear_is_eta_gamma_squared(compose_cfg):
+    """Kelvin-Voigt: sigma = eta (grad v + grad v^T) dissipates 2 eta eps:eps = eta gamma^2 per unit
+    volume in a simple shear v = (gamma z, 0, 0). Over the first 0.1 ms (before the free faces,
+    where the traction must vanish, reshape the profile: by 2 ms the rate is 6 % lower) the
+    kinetic energy of a nearly stress-free (E = 1 Pa) block, APIC's affine part m tr(C D C^T) / 2
+    included, drops by eta gamma^2 V t more with viscosity than without, to 2 % (measured 0.2 %)."""
+    eta, gamma, dt, n = 5.0, 2.0, 1e-5, 10
+    dx = 0.01
+    drop = {}
+    for visc in (0.0, eta):
+        w, cfg = build(compose_cfg, f"accuracy.dx={dx}", f"scene.dynamic.block.material.viscosity={visc}",
+                       "scene.dynamic.block.material.youngs_modulus=1.0", "~scene.static.slab",
+                       "scene.gravity=[0.0,0.0,0.0]")
+        mpm = w.solvers["mpm"]
+        x = mpm.x.numpy().astype(np.float64)
+        z = x[:, 2] - x[:, 2].mean()
+        mpm.v.assign(np.stack([gamma * z, 0 * z, 0 * z], 1).astype(np.float32))
+        mpm.C.assign(np.tile(np.float32([[0, 0, gamma], [0, 0, 0], [0, 0, 0]]), (mpm.n, 1, 1)))  # grad v
+        m = mpm.mass.numpy().astype(np.float64)
+
+        def ke():
+            v, c = mpm.v.numpy().astype(np.float64), mpm.C.numpy().astype(np.float64)
+            return 0.5 * float((m * (v**2).sum(1)).sum()) + 0.5 * 0.25 * dx * dx * float((m * (c**2).sum((1, 2))).sum())
+
+        k0 = ke()
+        for _ in range(n):
+            mpm.substep(dt)
+        drop[visc] = k0 - ke()
+        volume = float(mpm.vol.numpy().sum())
+    want = eta * gamma**2 * volume * n * dt
+    assert (drop[eta] - drop[0.0]) == pytest.approx(want, rel=0.02), (drop, want)
+
+
+def test_elastic_energy_of_a_simple_shear_is_mu_gamma_squared_over_two(compose_cfg):
+    """A block sheared at rate gamma (v = (gamma z, 0, 0), no viscosity): after t its shear strain is
+    gamma t and the kinetic energy lost is the elastic energy stored, mu (gamma t)^2 / 2 per unit
+    volume (fixed corotated reduces to linear elasticity at small strain: mu = E / (2 (1 + nu))).
+    t = 0.5 ms, before shear waves (6.2 m/s) from the free faces reach beyond a cell. Symplectic
+    Euler evaluates the stress at the start of each substep, so the work done in n substeps is
+    mu gamma^2 dt^2 n (n - 1) / 2 per unit volume (1 - 1/n of the continuous value); to 4 %
+    (measured 1.9 % low: the faces' cells). A halved shear modulus fails here."""
+    e_mod, nu, gamma, dt, n, dx = 1.0e5, 0.3, 2.0, 1e-5, 50, 0.01
+    mu = e_mod / (2 * (1 + nu))
+    w, cfg = build(compose_cfg, f"accuracy.dx={dx}", "~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]",
+                   f"scene.dynamic.block.material.youngs_modulus={e_mod}",
+                   f"scene.dynamic.block.material.poisson_ratio={nu}")
+    mpm = w.solvers["mpm"]
+    x = mpm.x.numpy().astype(np.float64)
+    z = x[:, 2] - x[:, 2].mean()
+    mpm.v.assign(np.stack([gamma * z, 0 * z, 0 * z], 1).astype(np.float32))
+    mpm.C.assign(np.tile(np.float32([[0, 0, gamma], [0, 0, 0], [0, 0, 0]]), (mpm.n, 1, 1)))
+    m = mpm.mass.numpy().astype(np.float64)
+
+    def ke():
+        v, c = mpm.v.numpy().astype(np.float64), mpm.C.numpy().astype(np.float64)
+        return 0.5 * float((m * (v**2).sum(1)).sum()) + 0.5 * 0.25 * dx * dx * float((m * (c**2).sum((1, 2))).sum())
+
+    k0 = ke()
+    for _ in range(n):
+        mpm.substep(dt)
+    want = mu * gamma**2 * dt**2 * n * (n - 1) / 2 * float(mpm.vol.numpy().sum())
+    assert (k0 - ke()) == pytest.approx(want, rel=0.04), (k0 - ke(), want)
