@@ -83,10 +83,14 @@ def test_dam_break_front_against_koshizuka_oka():
         xx = np.sort(sph.x.numpy()[:, 0])
         front.append((xx[-3] + s / 2) / L)  # third-farthest particle: robust to a lone droplet
     front = np.asarray(front)
-    # the surge front follows the experiment within 25 % over its whole published range; the
-    # simulation runs ahead (measured up to +21 % at T = 2.7), as inviscid free-slip SPH does
-    # against this experiment, whose gate release and floor friction slow the real front
-    assert np.all(np.abs(front - data[:, 1]) <= 0.25 * data[:, 1])
+    # the surge front follows the experiment over its whole published range, ahead of it, as
+    # inviscid free-slip SPH runs against this experiment, whose gate release and floor friction
+    # slow the real front: measured -0.3 % to +22.1 %, +10.1 % on average. The band is what this
+    # model achieves, so that a change of its physics shows in either direction (gravity 0.8 x
+    # as strong: +2.5 % on average; the model's accuracy itself is a validation question)
+    rel = (front - data[:, 1]) / data[:, 1]
+    assert np.all((rel >= -0.05) & (rel <= 0.25)), rel
+    assert 0.05 <= rel.mean() <= 0.15, rel.mean()
     assert np.all(np.diff(front) >= -0.05)  # the front only advances
 
 
