@@ -194,9 +194,10 @@ def _cuda_available() -> bool:
 def test_vector_atomic_p2g_matches_scalar_atomics(device, transfer):
     """P2G's node adds as one 16-byte vector reduction (sm_90) must give the grid of four float
     atomics. Where the card lacks the instruction (the CPU here) the snippet falls back to Warp's
-    atomic_add, so the grids are bit for bit equal; on an H100 the order of the float adds differs,
-    so they agree to float32 rounding (measured 1.1e-6 of the largest node value at 262k
-    particles, results/performance/README.md): the bound is 1e-5."""
+    atomic_add, so the grids are bit for bit equal (on the CPU the two paths are one, and what can
+    fail there is the check against the particles' mass and momentum); on an H100 the order of the
+    float adds differs, so they agree to float32 rounding (measured 1.1e-6 of the largest node
+    value at 262k particles, results/performance/README.md): the bound is 1e-5."""
     import sys
     from pathlib import Path
 
@@ -210,7 +211,15 @@ def test_vector_atomic_p2g_matches_scalar_atomics(device, transfer):
         s.v.assign((np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]).astype(np.float32))
         s.reorder()
         s.transfer_to_grid(2e-4)
-        grids.append(s.grid.numpy().astype(np.float64))
+        grid = s.grid.numpy().astype(np.float64)
+        grids.append(grid)
+        # what either path must scatter, whatever the device: the particles' mass and momentum
+        # (B-spline weights sum to 1, APIC's affine part and the stress have no net momentum);
+        # float32 sums of 3000 x 27 adds: 1e-6
+        m, v = s.mass.numpy().astype(np.float64), s.v.numpy().astype(np.float64)
+        assert grid[..., 3].sum() == pytest.approx(m.sum(), rel=1e-6)
+        p = (m[:, None] * v).sum(0)
+        assert np.abs(grid[..., :3].reshape(-1, 3).sum(0) - p).max() <= 1e-6 * np.abs(p).max()
     scalar, vector = grids
     assert np.abs(scalar[..., 3]).max() > 0  # the block scattered its mass
     if device == "cpu":
