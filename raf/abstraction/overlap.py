@@ -31,8 +31,8 @@ MARGIN = 1e-4  # m added to each pass's offset, so a flat contact ends strictly 
 
 
 def _depths(points: np.ndarray, collider, others: list[tuple[cKDTree, float]], r_self: float) -> np.ndarray:
-    # others: (tree of an earlier asset's particles, their radius); r_self: these points' radius
-    """Per point, its deepest overlap (m, <= 0 where clear) with the collider and earlier assets."""
+    """Per point, its deepest overlap (m, <= 0 where clear) with the collider and earlier assets;
+    ``others``: (tree of an earlier asset's particles, their radius), ``r_self``: these points' radius."""
     depth = np.full(len(points), -np.inf)
     if collider is not None and len(points):
         sdf, _, _ = collider.query(points, max_dist=1.0)
@@ -92,10 +92,18 @@ def check_initial_overlap(world, cfg, log) -> None:
                 raise ConfigError(f"{head}; no move along {up.round(3).tolist()} (against gravity) clears it: "
                                   "move the asset")
             t = max(ts)
+            still = [k for k, p in sets.items()  # one set's offset may move the other into something
+                     if _depths(p + t * up, collider, placed, r if k == "particles" else 0.0).max() > tol]
+            if still:
+                raise ConfigError(f"{head}; no single move along {up.round(3).tolist()} clears its {still[0]}: "
+                                  "move the asset")
             offset = (t * up + 0.0).round(5).tolist()  # + 0.0: no "-0.0"
             if not sc.resolve_overlap:
                 raise ConfigError(f"{head}; moving it by {offset} m clears it (set scene.resolve_overlap=true to do "
                                   "that, or move the asset)")
+            if sc.dynamic[a.name].pin_points:  # its pins are points in the world: moved, they would hold nothing
+                raise ConfigError(f"{head}; a pinned cloth is not moved by scene.resolve_overlap: move it and its "
+                                  f"pin_points by {offset} m")
             _move(world, a, t * up)
             log(f"[abstraction] {a.name}: started inside {where} ({what} up to {depth * 1e3:.2f} mm deep); "
                 f"moved by {offset} m (scene.resolve_overlap)")
