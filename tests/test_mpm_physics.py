@@ -280,6 +280,21 @@ def test_angular_momentum_of_a_spinning_block_is_conserved(compose_cfg, viscosit
     assert np.linalg.norm(l1 - l0) < 1e-4 * np.linalg.norm(l0)
 
 
+def start_simple_shear(mpm, gamma: float) -> None:
+    """v = (gamma z, 0, 0) about the block's mid-height, with APIC's C = grad v to match."""
+    x = mpm.x.numpy().astype(np.float64)
+    z = x[:, 2] - x[:, 2].mean()
+    mpm.v.assign(np.stack([gamma * z, 0 * z, 0 * z], 1).astype(np.float32))
+    mpm.C.assign(np.tile(np.float32([[0, 0, gamma], [0, 0, 0], [0, 0, 0]]), (mpm.n, 1, 1)))
+
+
+def apic_kinetic_energy(mpm, dx: float) -> float:
+    """sum m |v|^2 / 2 plus APIC's affine part, m tr(C D C^T) / 2 with D = dx^2 / 4 I (quadratic B-splines)."""
+    m = mpm.mass.numpy().astype(np.float64)
+    v, c = mpm.v.numpy().astype(np.float64), mpm.C.numpy().astype(np.float64)
+    return 0.5 * float((m * (v**2).sum(1)).sum()) + 0.5 * 0.25 * dx * dx * float((m * (c**2).sum((1, 2))).sum())
+
+
 def test_viscous_dissipation_of_a_simple_shear_is_eta_gamma_squared(compose_cfg):
     """Kelvin-Voigt: sigma = eta (grad v + grad v^T) dissipates 2 eta eps:eps = eta gamma^2 per unit
     volume in a simple shear v = (gamma z, 0, 0). Over the first 0.1 ms (before the free faces,
@@ -294,20 +309,11 @@ def test_viscous_dissipation_of_a_simple_shear_is_eta_gamma_squared(compose_cfg)
                        "scene.dynamic.block.material.youngs_modulus=1.0", "~scene.static.slab",
                        "scene.gravity=[0.0,0.0,0.0]")
         mpm = w.solvers["mpm"]
-        x = mpm.x.numpy().astype(np.float64)
-        z = x[:, 2] - x[:, 2].mean()
-        mpm.v.assign(np.stack([gamma * z, 0 * z, 0 * z], 1).astype(np.float32))
-        mpm.C.assign(np.tile(np.float32([[0, 0, gamma], [0, 0, 0], [0, 0, 0]]), (mpm.n, 1, 1)))  # grad v
-        m = mpm.mass.numpy().astype(np.float64)
-
-        def ke():
-            v, c = mpm.v.numpy().astype(np.float64), mpm.C.numpy().astype(np.float64)
-            return 0.5 * float((m * (v**2).sum(1)).sum()) + 0.5 * 0.25 * dx * dx * float((m * (c**2).sum((1, 2))).sum())
-
-        k0 = ke()
+        start_simple_shear(mpm, gamma)
+        k0 = apic_kinetic_energy(mpm, dx)
         for _ in range(n):
             mpm.substep(dt)
-        drop[visc] = k0 - ke()
+        drop[visc] = k0 - apic_kinetic_energy(mpm, dx)
         volume = float(mpm.vol.numpy().sum())
     want = eta * gamma**2 * volume * n * dt
     assert (drop[eta] - drop[0.0]) == pytest.approx(want, rel=0.02), (drop, want)
@@ -327,18 +333,10 @@ def test_elastic_energy_of_a_simple_shear_is_mu_gamma_squared_over_two(compose_c
                    f"scene.dynamic.block.material.youngs_modulus={e_mod}",
                    f"scene.dynamic.block.material.poisson_ratio={nu}")
     mpm = w.solvers["mpm"]
-    x = mpm.x.numpy().astype(np.float64)
-    z = x[:, 2] - x[:, 2].mean()
-    mpm.v.assign(np.stack([gamma * z, 0 * z, 0 * z], 1).astype(np.float32))
-    mpm.C.assign(np.tile(np.float32([[0, 0, gamma], [0, 0, 0], [0, 0, 0]]), (mpm.n, 1, 1)))
-    m = mpm.mass.numpy().astype(np.float64)
-
-    def ke():
-        v, c = mpm.v.numpy().astype(np.float64), mpm.C.numpy().astype(np.float64)
-        return 0.5 * float((m * (v**2).sum(1)).sum()) + 0.5 * 0.25 * dx * dx * float((m * (c**2).sum((1, 2))).sum())
-
-    k0 = ke()
+    start_simple_shear(mpm, gamma)
+    k0 = apic_kinetic_energy(mpm, dx)
     for _ in range(n):
         mpm.substep(dt)
+    lost = k0 - apic_kinetic_energy(mpm, dx)
     want = mu * gamma**2 * dt**2 * n * (n - 1) / 2 * float(mpm.vol.numpy().sum())
-    assert (k0 - ke()) == pytest.approx(want, rel=0.04), (k0 - ke(), want)
+    assert lost == pytest.approx(want, rel=0.04), (lost, want)
