@@ -82,7 +82,7 @@ def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_c
     even the rule cfl h / v lets the paddle move 7 mm, more than the collider band s/2 plus its
     half-thickness (measured: particles left 18 mm behind it in the first frame, and more after).
     Counted, it moves at most cfl (s/2 + 3 mm), 3.4 mm; every particle over it stays above its top
-    face (1 mm margin; the rule puts a particle closer than s/4 back at s/2) and those within 1 cm
+    face (1 mm margin; the rule puts a particle that ended inside back onto the surface) and those within 1 cm
     of it move with it, within 5 %. (Water splashed past its edge and left behind is not counted.)"""
     cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "accuracy.sph_variant=dfsph", "~scene.static.table",
                        "~scene.static.bowl", "scene.dynamic.water.shape=box", "scene.dynamic.water.size=[0.06,0.06,0.04]",

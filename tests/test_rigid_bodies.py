@@ -15,6 +15,7 @@ from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
 from raf.kernel.world import World
+from raf.validation.rigid import PLANE, bouncing_ball, sliding_block
 
 G = 9.81
 TOP = 0.0275  # block_drop's slab top
@@ -35,43 +36,24 @@ def body_z(w):
     return w.rigid.frames()[1][0]
 
 
-def test_bouncing_ball_heights_follow_e_to_the_2k(compose_cfg):
-    e_ball, e_static, r, h0 = 0.9, 0.5, 0.02, 0.2
-    e = 0.5 * (e_ball + e_static)  # 0.7
-    w = world_with(compose_cfg, {"ball": dict(kind="rigid", shape="sphere", radius=r, restitution=e_ball,
-                                              transform={"position": [0, 0, TOP + r + h0]})},
-                   ["scene.fps=250", "scene.duration=1.2", f"scene.contact.restitution={e_static}"])
-    assert w.effects[:1] == ["rigid_bodies"] and w.order == ["rigid"]
-    z = []
-    for _ in range(w.n_steps):
-        w.step()
-        z.append(body_z(w)[2] - TOP - r)
-    z = np.array(z)
-    apex = [z[i] for i in range(1, len(z) - 1) if z[i] >= z[i - 1] and z[i] > z[i + 1] and z[i] > 1e-3]
-    expect = h0 * e ** (2 * np.arange(1, 4))
+def test_bouncing_ball_heights_follow_e_to_the_2k():
+    b = bouncing_ball()  # e = mean(0.9 ball, 0.5 slab) = 0.7, h0 = 0.2 m, 4 ms frames
+    assert b["world"].effects[:1] == ["rigid_bodies"] and b["world"].order == ["rigid"]
     # the first three bounces within 5 % (+ 1 mm for the 4 ms frame sampling of the apex)
-    assert len(apex) >= 3
-    assert np.all(np.abs(np.array(apex[:3]) - expect) <= 0.05 * expect + 1e-3), (apex[:3], expect)
+    assert len(b["apex"]) >= 3
+    assert np.all(np.abs(b["apex"] - b["expected"]) <= 0.05 * b["expected"] + 1e-3), (b["apex"], b["expected"])
 
 
 # Sliding and incline run on the ablation's ideal plane (a Newton plane primitive): on a triangle
 # mesh, Newton 1.8's box-vs-triangle contacts at the mesh's internal edges push a small sliding box
 # sideways (measured: 0.11 m slid and 3.7 cm of lateral drift for the 0.170 m of the analytic
 # answer on block_drop's slab); see docs/coupling/bodies.md.
-PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
 
 
-def test_sliding_block_stops_at_v0_squared_over_2_mu_g(compose_cfg):
-    mu, v0, a = 0.3, 1.0, 0.02  # the block's 0.5 and the plane's 0.1
-    w = world_with(compose_cfg, {"block": dict(kind="rigid", shape="box", size=[2 * a] * 3, friction=0.5,
-                                               transform={"position": [-0.1, 0, a]}, velocity=[v0, 0, 0])},
-                   PLANE + ["scene.fps=50", "scene.duration=0.5", "scene.contact.friction=0.1"])
-    for _ in range(w.n_steps):
-        w.step()
-    rot, pos, v, _ = w.rigid.frames()
-    d = pos[0][0] + 0.1
-    assert d == pytest.approx(v0**2 / (2 * mu * G), rel=0.03)  # 0.170 m; measured 0.6 % short
-    assert abs(pos[0][1]) < 1e-3 and np.linalg.norm(v[0]) < 1e-3
+def test_sliding_block_stops_at_v0_squared_over_2_mu_g():
+    s = sliding_block()  # mu = mean(0.5 block, 0.1 plane) = 0.3, v0 = 1 m/s
+    assert s["distance"] == pytest.approx(s["expected"], rel=0.03)  # 0.170 m; measured 0.6 % short
+    assert s["lateral"] < 1e-3 and s["speed"] < 1e-3
 
 
 @pytest.mark.parametrize("theta_deg", [10.0, 20.0])

@@ -8,31 +8,12 @@ import pandas as pd
 import pytest
 import trimesh
 
-from raf.abstraction.static_world import StaticWorld
 from raf.kernel.world import World
-from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
+from raf.solvers.sph import SPHSolver, fluid_block
+from raf.validation.sph import fluid_in_tank
 
 G = 9.81
 VALIDATION = Path(__file__).resolve().parent.parent.parent / "shared" / "validation" / "koshizuka_oka_1996_front.csv"
-
-
-def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
-    """A watertight tank: a box with a box-shaped, open-topped cavity whose floor is z = 0."""
-    w = np.asarray(inner_extents, float)
-    outer = trimesh.creation.box(extents=[w[0] + 2 * wall, w[1] + 2 * wall, w[2] + wall])
-    outer.apply_translation([origin_xy[0] + w[0] / 2, origin_xy[1] + w[1] / 2, (w[2] + wall) / 2 - wall])
-    cavity = trimesh.creation.box(extents=[w[0], w[1], 2 * w[2]])
-    cavity.apply_translation([origin_xy[0] + w[0] / 2, origin_xy[1] + w[1] / 2, w[2]])
-    return trimesh.boolean.difference([outer, cavity], engine="manifold")
-
-
-def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
-    tank = open_box(inner, (0.0, 0.0), wall)
-    lo = np.array([-wall, -wall, -wall])
-    hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
-    xb = boundary_particles(StaticWorld(tank, "cpu"), lo, hi, s, 2 * s)
-    x = fluid_block([0, 0, 0], column, s, lo)
-    return SPHSolver(x, np.zeros_like(x), s, 1000.0, mu, tension, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
 
 
 @pytest.mark.slow

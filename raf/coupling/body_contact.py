@@ -7,8 +7,8 @@ that point, u = v_b + w_b x (x - p). Within the contact band and approaching (r_
 relative velocity r = v - u), the relative velocity gets the paper's rule
     r_n* = -e r_n,   r_t* = r_t max(0, 1 - mu |r_n| / |r_t|),
 and v = u + r*, blended in with w(d) = min(exp(-d/eps), 1) as against M_static; a
-particle that ends too deep is put back at the band's depth (SPH: at s/2, its rest distance from
-a wall; MPM: on the surface, the safety net behind the grid rule). Every change m dv is summed
+particle that ends too deep is put back (SPH: the fluid's wall rule, SPHSolver.wall_reset; MPM:
+on the surface, the safety net behind the grid rule). Every change m dv is summed
 per body, as the impulse J_b the body gave the particles and its moment L_b about p_b, so that a
 dynamic body can take -J_b, -L_b (Newton's third law) and the ledger stays closed.
 """

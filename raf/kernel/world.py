@@ -592,8 +592,8 @@ class World:
         elif name == "sph":
             sph = self.solvers["sph"]
             sph.substep(dt)
-            if bodies is not None:  # fluid at the body's rest distance s/2, as at walls
-                bodies.particles(sph.x, sph.v, sph.mass, sph.n_active, 0.5 * sph.s, 0.25 * sph.s, 0.5 * sph.s,
+            if bodies is not None:  # SDF impulse within s/2, and the fluid's wall rule
+                bodies.particles(sph.x, sph.v, sph.mass, sph.n_active, 0.5 * sph.s, *sph.wall_reset,
                                  contact, sph.softness)
 
     def _substep_graphs(self, n_sub: int, dt: float) -> dict | None:

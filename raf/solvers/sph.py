@@ -20,8 +20,13 @@ neighbourhood, feels the wall through the pressure term and cannot leak through 
 reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. On top,
 a particle within s/2 of the collider (M_static through wp.Mesh queries, or the ablation's plane)
 and moving inward gets the SDF impulse rule of supplement S6.1 (restitution, Coulomb friction),
-and one closer than s/4 is put back at s/2, the rest distance of the fluid lattice from a wall
-(putting it onto the surface, among the dummy particles, made impacts splash energetically): the pressure of two dummy layers alone let
+and one that comes too close is put back (``wall_reset``). WCSPH: closer than s/4, back at s/2,
+the fluid lattice's rest distance from a wall (onto the surface, among the dummy particles, the
+Tait pressure made impacts splash energetically, and a light sauce on a dense donut blew up).
+DFSPH: only one that ended inside, onto the surface. Lifting it to s/2 put potential energy in
+from nothing every substep a particle rested within s/4 of a wall, which the density solve turned
+into motion: a dam break of 30 particles across gained 4.5 % within 0.08 s (0.9 % with this
+rule). Without any reset, the pressure of two dummy layers alone let
 a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
@@ -230,7 +235,7 @@ def _make_integrate(collider: int):
     def integrate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float,
                   m: float, lo: wp.vec3, hi: wp.vec3, mesh: wp.uint64, plane_z: float, band: float,
                   restitution: float, friction: float, softness: float, reach: float,
-                  ledger: wp.array(dtype=wp.vec3)):
+                  reset_below: float, reset_to: float, ledger: wp.array(dtype=wp.vec3)):
         i = wp.tid()
         vi = v[i] + dt * a[i]
         xi = x[i] + dt * vi
@@ -243,8 +248,8 @@ def _make_integrate(collider: int):
                 before = vi
                 if vn < 0.0:
                     vi = contact_blend(coulomb_tangent(vi, n, vn, friction) - restitution * vn * n, vi, d, softness)
-                if d < 0.5 * band:
-                    xi = cp + band * n  # back to the fluid's rest distance from a wall, not onto it
+                if d < reset_below:  # SPHSolver.wall_reset: how close a particle may come, and where it goes back to
+                    xi = cp + reset_to * n
                 if vn < 0.0:
                     wp.atomic_add(ledger, 0, m * (vi - before))
         # domain walls: a particle reaching the box is put back and loses its outward velocity
@@ -609,6 +614,8 @@ class SPHSolver:
         self.restitution = float(getattr(contact, "restitution", 0.0))
         self.friction = float(getattr(contact, "friction", 0.0))
         self.softness = float(softness)
+        # (reset below, reset to) of the wall rule, m: see the module docstring
+        self.wall_reset = (0.0, 0.0) if variant == "dfsph" else (0.25 * self.s, 0.5 * self.s)
         if self.collider not in _INTEGRATE:
             _INTEGRATE[self.collider] = _make_integrate(self.collider)
         self.k_integrate = _INTEGRATE[self.collider]
@@ -774,7 +781,8 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.softness, self.reach, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.reach] + list(self.wall_reset) + [self.ledger],
+                  device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def substep(self, dt: float) -> None:
@@ -795,7 +803,8 @@ class SPHSolver:
         wp.launch(self.k_integrate, dim=self.n_active,
                   inputs=[self.x, self.v, self.a, dt, self.m, wp.vec3(*self.lo.astype(np.float32)),
                           wp.vec3(*self.hi.astype(np.float32)), self.mesh_id, self.plane_z, 0.5 * self.s,
-                          self.restitution, self.friction, self.softness, self.reach, self.ledger], device=dev)
+                          self.restitution, self.friction, self.softness, self.reach] + list(self.wall_reset) + [self.ledger],
+                  device=dev)
         wp.launch(fold_ledger, dim=len(SPH_LEDGER), inputs=[self.ledger, self.ledger_total], device=dev)
 
     def reorder(self) -> None:

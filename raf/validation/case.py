@@ -1,0 +1,70 @@
+"""What a validation case returns, and the registry ``raf-validate`` runs.
+
+A case is a function of the size (``ci``: the tests' small version; ``full``: the suite's) that
+returns one or more Checks: a measured value, the reference it is compared with, the tolerance
+and whether it holds, and optionally a curve against its reference for the case's plot."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+SIZES = ("ci", "full")
+
+
+@dataclass
+class Curve:
+    """A measured curve and its reference, for a case's plot (SI units, labels in words)."""
+
+    x_label: str
+    y_label: str
+    series: dict  # label -> (x list, y list): RAF's runs
+    reference: tuple | None = None  # (label, x list, y list)
+    band: tuple | None = None  # (lower list, upper list) around the reference: the tolerance
+
+
+@dataclass
+class Check:
+    case: str
+    solver: str
+    quantity: str
+    reference: str  # what the value is compared with, and where it comes from
+    value: float
+    expected: float | None  # the reference's value (None where the check is a bound)
+    error: float  # the measure the tolerance applies to (relative unless ``unit`` says otherwise)
+    tolerance: float
+    unit: str = "relative"  # of error and tolerance: "relative" or an SI unit
+    resolution: str = ""
+    wall_s: float = 0.0
+    note: str = ""
+    curve: Curve | None = field(default=None, repr=False)
+
+    @property
+    def holds(self) -> bool:
+        return bool(abs(self.error) <= self.tolerance)
+
+
+CASES: dict[str, Callable[[str], list[Check]]] = {}
+
+
+def case(name: str):
+    """Register a case under ``name`` (what ``raf-validate cases=`` lists)."""
+
+    def register(fn):
+        CASES[name] = fn
+        return fn
+
+    return register
+
+
+class Stopwatch:
+    """Wall time of a case's run, for its checks' ``wall_s``."""
+
+    def __enter__(self):
+        self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.s = time.perf_counter() - self.t0
+        return False

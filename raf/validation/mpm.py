@@ -1,0 +1,73 @@
+"""MPM cases: the first longitudinal mode of a free-free elastic bar, whose period is 2 L / c
+with the bar wave speed c = sqrt(E / rho) (Poisson's ratio 0, so that no lateral inertia
+corrects it: exact for the continuum), in zero gravity with nothing to touch."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from raf.validation.case import Check, Curve, Stopwatch, case
+
+
+def quiet(*_):
+    pass
+
+
+def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, density: float = 1000.0,
+             amplitude: float = 0.05, periods: float = 2.5, fps: float = 2000.0) -> dict:
+    """A bar of ``length`` along x (square section ``side``) started in its first axial mode,
+    v_x = amplitude sin(pi X / L) about its centre X = 0, stepped through World (one step a frame).
+    Returns the modal coordinate q(t) = sum_p m_p u_p cos(pi X_p / L) / sum_p m_p and its period
+    from the zero crossings, with the analytic period 2 L / sqrt(E / rho)."""
+    import warp as wp
+
+    from raf.config import compose
+    from raf.kernel.world import World
+
+    c = np.sqrt(youngs / density)
+    period = 2 * length / c
+    cfg = compose(["scene=block_drop", "~scene.static.slab", "scene.gravity=[0,0,0]", f"scene.fps={fps}",
+                   f"scene.duration={periods * period}", f"accuracy.dx={dx}",
+                   f"scene.dynamic.block.size=[{length},{side},{side}]", "scene.dynamic.block.transform.position=[0,0,0.15]",
+                   f"scene.dynamic.block.material.youngs_modulus={youngs}", "scene.dynamic.block.material.poisson_ratio=0.0",
+                   f"scene.dynamic.block.material.density={density}",
+                   f"scene.domain_lower=[{-length},-0.1,0.0]", f"scene.domain_upper=[{length},0.1,0.3]"])
+    w = World.build(cfg, log=quiet)
+    mpm = w.solvers["mpm"]
+    x0 = mpm.x.numpy().astype(np.float64).copy()
+    centre = x0.mean(0)
+    X = x0[:, 0] - centre[0]
+    L = length
+    shape = np.sin(np.pi * X / L)  # the first free-free mode: u ~ sin(pi X / L) about the centre
+    v = np.zeros_like(x0)
+    v[:, 0] = amplitude * shape
+    mpm.v.assign(wp.array(v.astype(np.float32), dtype=wp.vec3, device=mpm.x.device))
+    q, t = [0.0], [0.0]
+    with Stopwatch() as sw:
+        for _ in range(w.n_steps):
+            w.step()
+            u = mpm.x.numpy()[:, 0].astype(np.float64) - x0[:, 0]
+            q.append(float((u * shape).sum() / (shape**2).sum()))
+            t.append(w.time)
+    q, t = np.array(q), np.array(t)
+    # the displacement starts at 0 rising (velocity ~ shape), so the zero crossings after t = 0
+    # fall at T/2, T, 3T/2 ...
+    s = np.sign(q[1:])
+    k = np.where(s[1:] * s[:-1] < 0)[0] + 1
+    crossings = np.array([t[i] - q[i] * (t[i + 1] - t[i]) / (q[i + 1] - q[i]) for i in k])
+    measured = 2 * float(np.mean(np.diff(np.concatenate([[0.0], crossings])))) if len(crossings) else float("nan")
+    return {"t": t, "q": q, "period": measured, "expected": 2 * L / c, "length": L, "wall_s": sw.s,
+            "particles": len(x0)}
+
+
+@case("mpm_bar_wave")
+def bar_case(size: str) -> list[Check]:
+    dx = 0.02 if size == "ci" else 0.01
+    r = bar_mode(0.3, 0.04 if size == "full" else 0.06, dx)
+    curve = Curve("time (s)", "modal displacement (m)", {f"MPM, dx = {dx * 1e3:.0f} mm": (r["t"].tolist(), r["q"].tolist())},
+                  reference=("(v0 T / 2 pi) sin(2 pi t / T), T = 2 L / sqrt(E / rho)", r["t"].tolist(),
+                             (0.05 * r["expected"] / (2 * np.pi) * np.sin(2 * np.pi * r["t"] / r["expected"])).tolist()))
+    return [Check("mpm_bar_wave", "mpm", "first axial period of a free bar", "elasticity: T = 2 L / sqrt(E / rho)",
+                  r["period"], r["expected"], r["period"] / r["expected"] - 1, 0.05,
+                  resolution=f"dx = {dx * 1e3:.0f} mm, {r['particles']} particles", wall_s=r["wall_s"],
+                  note="fixed corotated, E = 100 kPa, nu = 0, rho = 1000 kg/m^3", curve=curve)]

@@ -1,0 +1,195 @@
+"""SPH cases: the hydrostatic column (analytic pressure), the Koshizuka & Oka (1996) dam break
+(published experiment, ../shared/validation) and the energy of a free-surface collapse (it can
+only fall)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import trimesh
+
+from raf.validation.case import Check, Curve, Stopwatch, case
+
+G = 9.81
+RHO0 = 1000.0
+KO_COLUMN = 0.146  # m: the experiment's column width L (height 2L, tank 4L long)
+KO_DATA = Path(__file__).resolve().parents[3] / "shared" / "validation" / "koshizuka_oka_1996_front.csv"
+
+
+def quiet(*_):
+    pass
+
+
+def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
+    """A watertight tank: a box with a box-shaped, open-topped cavity whose floor is z = 0."""
+    w = np.asarray(inner_extents, float)
+    outer = trimesh.creation.box(extents=[w[0] + 2 * wall, w[1] + 2 * wall, w[2] + wall])
+    outer.apply_translation([origin_xy[0] + w[0] / 2, origin_xy[1] + w[1] / 2, (w[2] + wall) / 2 - wall])
+    cavity = trimesh.creation.box(extents=[w[0], w[1], 2 * w[2]])
+    cavity.apply_translation([origin_xy[0] + w[0] / 2, origin_xy[1] + w[1] / 2, w[2]])
+    return trimesh.boolean.difference([outer, cavity], engine="manifold")
+
+
+def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
+    """An SPHSolver with a fluid block ``column`` in the corner of a tank of ``inner`` extents,
+    held by the tank's boundary particles (no SDF collider)."""
+    from raf.abstraction.static_world import StaticWorld
+    from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
+
+    tank = open_box(inner, (0.0, 0.0), wall)
+    lo = np.array([-wall, -wall, -wall])
+    hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
+    xb = boundary_particles(StaticWorld(tank, "cpu"), lo, hi, s, 2 * s)
+    x = fluid_block([0, 0, 0], column, s, lo)
+    return SPHSolver(x, np.zeros_like(x), s, RHO0, mu, tension, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
+
+
+def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float) -> dict:
+    """A 0.2 m column of viscous fluid (1 Pa s) settled in a 0.1 m square tank, then measured:
+    the interior density error, the floor load over rho g h, and the pressure's depth slope."""
+    H = 0.2
+    kw = {"variant": variant, "tolerance": 5e-4} if variant == "dfsph" else {}
+    c = 10 * np.sqrt(2 * G * H) if variant == "wcsph" else 20.0  # WCSPH: 10x the free-fall speed
+    sph = fluid_in_tank([0.1, 0.1, 0.3], [0.1, 0.1, H], s, mu=1.0, c=c, **kw)
+    dt = sph.stable_dt(0.4, 2.0) if variant == "wcsph" else 0.004
+    for _ in range(int(settle_s / dt)):
+        sph.substep(dt)
+    j0 = sph.ledger_numpy()["static_collider"].copy()
+    snaps, steps = [], int(measure_s / dt)
+    for k in range(steps):
+        sph.substep(dt)
+        if k % max(1, steps // 10) == 0:
+            snaps.append((sph.x.numpy().copy(), sph.p.numpy().copy(), sph.rho.numpy().copy()))
+    x = np.concatenate([a[0] for a in snaps])
+    p = np.concatenate([a[1] for a in snaps])
+    rho = np.concatenate([a[2] for a in snaps])
+    top = np.percentile(x[:, 2], 99.9) + s / 2
+    interior = (x[:, 2] > 2 * s) & (x[:, 2] < top - 3 * s)
+    force = (sph.ledger_numpy()["static_collider"] - j0)[2] / (steps * dt)
+    return {"density_error": float(np.abs(rho[interior] / RHO0 - 1).mean()),
+            "floor_pressure": float(force / (0.1 * 0.1)), "rho_g_h": RHO0 * G * top,
+            "slope": float(np.polyfit(x[interior, 2], p[interior], 1)[0]),
+            "max_speed": float(np.abs(sph.v.numpy()).max()), "iterations": dict(sph.iterations),
+            "z": x[interior, 2], "p": p[interior], "top": top}
+
+
+def ko_data() -> np.ndarray | None:
+    """Koshizuka & Oka's surge front: (T = t sqrt(2 g / L), Z = x / L), or None where absent."""
+    if not KO_DATA.is_file():
+        return None
+    return pd.read_csv(KO_DATA, comment="#").to_numpy()
+
+
+def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: float = 0.3,
+              extra: tuple = ()) -> dict:
+    """The shipped dam_break scene at ``n_across`` particles across the column, run through World
+    at 240 steps a second. Returns the times, the surge front x_front / L (the third-farthest
+    particle's x plus s/2: robust to a lone droplet) and the mechanical energy (kinetic plus
+    m g z) after every step."""
+    from raf.config import compose
+    from raf.kernel.world import World
+
+    s = KO_COLUMN / n_across
+    cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
+                   f"accuracy.sph_variant={variant}", f"accuracy.sph_tolerance={tolerance}", *extra])
+    w = World.build(cfg, log=quiet)
+    sph = w.solvers["sph"]
+
+    def energy():
+        x = sph.x.numpy()[:sph.n_active].astype(np.float64)
+        v = sph.v.numpy()[:sph.n_active].astype(np.float64)
+        return sph.m * (0.5 * (v**2).sum() + G * x[:, 2].sum())
+
+    def front():
+        xx = np.sort(sph.x.numpy()[:sph.n_active, 0])
+        return (xx[-3] + s / 2) / KO_COLUMN
+
+    times, fronts, energies = [0.0], [front()], [energy()]
+    with Stopwatch() as sw:
+        for _ in range(int(round(duration * cfg.scene.fps))):
+            w.step()
+            times.append(w.time)
+            fronts.append(front())
+            energies.append(energy())
+    return {"t": np.array(times), "front": np.array(fronts), "energy": np.array(energies), "wall_s": sw.s,
+            "n": sph.n, "s": s, "iterations": dict(sph.iterations)}
+
+
+def front_error(run: dict, data: np.ndarray) -> np.ndarray:
+    """Relative error of the surge front against the experiment at its published times."""
+    tau = run["t"] * np.sqrt(2 * G / KO_COLUMN)
+    model = np.interp(data[:, 0], tau, run["front"])
+    return (model - data[:, 1]) / data[:, 1]
+
+
+def energy_rise(run: dict) -> float:
+    """Largest rise of the mechanical energy above its start, over the start."""
+    e = run["energy"]
+    return float((e.max() - e[0]) / abs(e[0]))
+
+
+@case("sph_hydrostatic")
+def hydrostatic_case(size: str) -> list[Check]:
+    out = []
+    for variant in ("wcsph", "dfsph"):
+        with Stopwatch() as sw:
+            r = hydrostatic_column(0.01, variant, 1.0, 0.2)
+        res = "s = 10 mm, 0.2 m column"
+        curve = Curve("depth below the surface (m)", "pressure (Pa)",
+                      {variant.upper(): ((r["top"] - r["z"]).tolist(), r["p"].tolist())},
+                      reference=("rho g (h - z)", [0.0, r["top"]], [0.0, RHO0 * G * r["top"]]))
+        out += [Check("sph_hydrostatic", variant, "floor load / (rho g h)", "hydrostatics: p = rho g h",
+                      r["floor_pressure"], r["rho_g_h"], r["floor_pressure"] / r["rho_g_h"] - 1, 0.05,
+                      resolution=res, wall_s=sw.s, curve=curve),
+                Check("sph_hydrostatic", variant, "pressure slope / (-rho g)", "hydrostatics: dp/dz = -rho g",
+                      r["slope"], -RHO0 * G, r["slope"] / (-RHO0 * G) - 1, 0.25, resolution=res, wall_s=sw.s,
+                      note="SPH's pressure gradient on a disordered particle set"),
+                Check("sph_hydrostatic", variant, "mean interior density error", "incompressibility",
+                      r["density_error"], 0.0, r["density_error"], 0.01 if variant == "wcsph" else 1e-3,
+                      unit="relative", resolution=res, wall_s=sw.s)]
+    return out
+
+
+@case("sph_dam_break")
+def dam_break_case(size: str) -> list[Check]:
+    data = ko_data()
+    if data is None:
+        return [Check("sph_dam_break", "sph", "surge front", f"Koshizuka & Oka (1996): {KO_DATA} absent",
+                      float("nan"), None, float("nan"), 0.05, note="not run: validation data absent")]
+    levels = [15] if size == "ci" else [20, 30]
+    out = []
+    for variant in ("wcsph", "dfsph"):
+        series = {}
+        for n in levels:
+            r = dam_break(n, variant, 1e-3)
+            rel = front_error(r, data)
+            series[f"{variant.upper()}, {n} across"] = ((r["t"] * np.sqrt(2 * G / KO_COLUMN)).tolist(), r["front"].tolist())
+            out.append(Check("sph_dam_break", variant, "surge front, mean error",
+                             "Koshizuka & Oka (1996) experiment", float(np.mean(rel)), 0.0, float(np.mean(rel)), 0.05,
+                             resolution=f"{n} particles across L ({r['n']} particles)", wall_s=r["wall_s"],
+                             note=f"largest error {rel[np.argmax(np.abs(rel))]:+.1%}; free-slip walls, no floor friction"))
+        out[-1].curve = Curve("T = t sqrt(2g/L)", "surge front x / L", series,
+                              reference=("Koshizuka & Oka (1996)", data[:, 0].tolist(), data[:, 1].tolist()),
+                              band=((0.95 * data[:, 1]).tolist(), (1.05 * data[:, 1]).tolist()))
+    return out
+
+
+@case("dfsph_energy")
+def dfsph_energy_case(size: str) -> list[Check]:
+    """A free-surface collapse can only lose mechanical energy: its rise above the start must stay
+    under 0.5 % (time stepping and the solver tolerance leave a little) at every resolution and
+    tolerance, and a tighter tolerance must not make it worse."""
+    grid = [(30, 5e-4)] if size == "ci" else [(20, 1e-3), (30, 1e-3), (30, 5e-4), (30, 1e-4)]
+    duration = 0.08 if size == "ci" else 0.3
+    out, series = [], {}
+    for n, tol in grid:
+        r = dam_break(n, "dfsph", tol, duration)
+        rise = energy_rise(r)
+        series[f"{n} across, tolerance {tol:g}"] = (r["t"].tolist(), (r["energy"] / r["energy"][0] - 1).tolist())
+        out.append(Check("dfsph_energy", "dfsph", "largest rise of mechanical energy",
+                         "energy conservation: a free collapse only loses energy", rise, 0.0, rise, 0.005,
+                         resolution=f"{n} across, tolerance {tol:g}, {duration} s", wall_s=r["wall_s"]))
+    out[-1].curve = Curve("time (s)", "mechanical energy / initial - 1", series)
+    return out

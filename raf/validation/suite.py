@@ -1,0 +1,136 @@
+"""``raf-validate``: run the validation cases and write their table and plots.
+
+    raf-validate                          # every case at full size -> results/validation/
+    raf-validate --cases sph_dam_break,mpm_bar_wave --size ci --out /tmp/v
+
+Writes ``validation.md`` (one row per check: value, reference, error against tolerance,
+resolution, device, wall time, commit, date), ``validation.csv`` with the same rows, and one plot
+per case with a curve (PNG and SVG). Rows are rewritten case by case, so an interrupted run
+keeps what it finished. Exit status 1 where a check does not hold (the table says which)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+from raf.io.atomic import atomic_path
+from raf.validation import mpm, rigid, sph  # noqa: F401  (each registers its cases)
+from raf.validation.case import CASES, SIZES, Check
+
+COLUMNS = ["case", "solver", "quantity", "reference", "value", "expected", "error", "tolerance", "holds",
+           "resolution", "device", "wall_s", "commit", "date", "note"]
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, float):
+        return "nan" if math.isnan(x) else f"{x:.4g}"
+    return str(x)
+
+
+def rows(checks: list[Check], device: str, commit: str, date: str) -> list[dict]:
+    out = []
+    for c in checks:
+        pct = c.unit == "relative"
+        out.append({"case": c.case, "solver": c.solver, "quantity": c.quantity, "reference": c.reference,
+                    "value": c.value, "expected": c.expected,
+                    "error": f"{c.error:+.2%}" if pct and not math.isnan(c.error) else f"{c.error:.3g} {c.unit}",
+                    "tolerance": f"{c.tolerance:.2%}" if pct else f"{c.tolerance:.3g} {c.unit}",
+                    "holds": "yes" if c.holds else "**no**", "resolution": c.resolution, "device": device,
+                    "wall_s": f"{c.wall_s:.1f}", "commit": commit, "date": date, "note": c.note})
+    return out
+
+
+def write_table(out: Path, table: list[dict], size: str) -> None:
+    lines = ["# Validation", "",
+             f"RAF against analytic solutions, conservation laws and published experiments ({size} size). "
+             "What each case checks and why its tolerance: docs/validation.md. Reproduce with "
+             f"`raf-validate --size {size}`.", "",
+             "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in table:
+        lines.append("| " + " | ".join(_fmt(r[k]).replace("|", "/") for k in COLUMNS) + " |")
+    with atomic_path(out / "validation.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    with atomic_path(out / "validation.csv") as tmp, open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows(table)
+
+
+def plot(out: Path, name: str, checks: list[Check]) -> list[str]:
+    """One figure per case with a curve: RAF's series, the reference and its tolerance band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = [c.curve for c in checks if c.curve is not None]
+    if not curves:
+        return []
+    written = []
+    for i, cv in enumerate(curves):
+        fig, ax = plt.subplots(figsize=(6.0, 4.0), dpi=150)
+        if cv.reference is not None:
+            label, rx, ry = cv.reference
+            if cv.band is not None:
+                ax.fill_between(rx, cv.band[0], cv.band[1], color="0.85", label="tolerance", zorder=0)
+            ax.plot(rx, ry, "ko" if len(rx) < 20 else "k-", ms=4, label=label, zorder=3)
+        for label, (x, y) in cv.series.items():
+            ax.plot(x, y, "-o" if len(x) < 20 else "-", ms=3, lw=1.2, label=label)
+        ax.set_xlabel(cv.x_label)
+        ax.set_ylabel(cv.y_label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best", framealpha=0.9)
+        ax.set_title(name.replace("_", " "), fontsize=10)
+        fig.tight_layout()
+        stem = name if len(curves) == 1 else f"{name}_{i}"
+        for ext in ("png", "svg"):
+            fig.savefig(out / f"{stem}.{ext}")
+            written.append(f"{stem}.{ext}")
+        plt.close(fig)
+    return written
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="raf-validate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", default="all", help=f"comma-separated, or all: {', '.join(CASES)}")
+    ap.add_argument("--size", default="full", choices=SIZES)
+    ap.add_argument("--out", default="results/validation")
+    args = ap.parse_args(argv)
+    names = list(CASES) if args.cases == "all" else [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [n for n in names if n not in CASES]
+    if unknown:
+        ap.error(f"unknown case(s) {unknown}; known: {list(CASES)}")
+    import warp as wp
+
+    wp.config.quiet = True
+    from raf.provenance import cpu_model, git_state, utc_now
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    g = git_state()
+    commit = (g["commit"] or "unknown")[:10] + ("+dirty" if g["dirty"] else "")
+    device = f"CPU ({cpu_model()})"
+    table, failed = [], []
+    for name in names:
+        print(f"[raf-validate] {name} ({args.size}) ...", flush=True)
+        checks = CASES[name](args.size)
+        table += rows(checks, device, commit, utc_now()[:10])
+        plot(out, name, checks)
+        write_table(out, table, args.size)
+        for c in checks:
+            print(f"  {c.solver:6s} {c.quantity}: error {c.error:+.4g} (tolerance {c.tolerance:g}) "
+                  f"{'holds' if c.holds else 'DOES NOT HOLD'}  [{c.resolution}, {c.wall_s:.1f} s]", flush=True)
+            if not c.holds:
+                failed.append(f"{name}/{c.solver}/{c.quantity}")
+    print(f"[raf-validate] wrote {out / 'validation.md'}; {len(failed)} check(s) do not hold" +
+          (": " + ", ".join(failed) if failed else ""))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

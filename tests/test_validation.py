@@ -1,0 +1,50 @@
+"""The validation suite's small versions (raf-validate --size ci; the full size writes
+results/validation/, docs/validation.md)."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from raf.validation import sph
+from raf.validation.mpm import bar_mode
+from raf.validation.suite import main
+
+
+def test_dfsph_collapse_gains_no_mechanical_energy():
+    """A free-surface collapse can only lose mechanical energy (kinetic + m g z): the shipped
+    dam_break scene at 30 particles across, DFSPH at the default preset's tolerance 5e-4, through
+    the foot's first run-out (0.08 s, where the energy rose before). Bound 0.5 % for time stepping
+    and the solver tolerance; measured 0.0 %. With the WCSPH wall rule (a particle within s/4 of
+    a wall lifted to s/2) it rose 4.2 % here (4.5 % at tolerance 1e-3, 4.2 % at 1e-4)."""
+    r = sph.dam_break(30, "dfsph", 5e-4, 0.08)
+    assert sph.energy_rise(r) <= 0.005, sph.energy_rise(r)
+    assert r["energy"][-1] < r["energy"][0]  # and it did lose some: the collapse is under way
+    assert r["front"][-1] > 1.1  # the foot ran out (x / L; Koshizuka-Oka: 1.11 at T = 0.38, t = 0.033 s)
+
+
+def test_bar_axial_period_is_two_lengths_over_the_bar_wave_speed():
+    """The first axial mode of a free 0.3 m elastic bar (E = 100 kPa, nu = 0, rho = 1000 kg/m^3)
+    has period 2 L / sqrt(E / rho) = 60 ms (continuum elasticity; nu = 0 so no lateral inertia).
+    At dx = 20 mm the MPM period is 3.5 % long (2.0 % at 10 mm, 1.3 % at 5 mm: it converges);
+    bound 5 %. Half the stress would lengthen it by 41 %."""
+    r = bar_mode(0.3, 0.06, 0.02)
+    assert r["period"] == pytest.approx(r["expected"], rel=0.05)
+
+
+def test_raf_validate_writes_the_table_and_plots(tmp_path):
+    rc = main(["--cases", "rigid_contact", "--size", "ci", "--out", str(tmp_path)])
+    rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
+    assert {r["quantity"] for r in rows} == {"bounce apex heights (first three)", "sliding distance"}
+    assert all(r["holds"] == "yes" and r["device"].startswith("CPU") and r["commit"] for r in rows)
+    assert rc == 0
+    assert (tmp_path / "rigid_contact.png").stat().st_size > 0 and (tmp_path / "rigid_contact.svg").is_file()
+    md = (tmp_path / "validation.md").read_text()
+    assert "Coulomb: v0^2 / (2 mu g)" in md and "raf-validate --size ci" in md
+
+
+def test_raf_validate_rejects_an_unknown_case(capsys):
+    with pytest.raises(SystemExit):
+        main(["--cases", "no_such_case"])
+    assert "unknown case" in capsys.readouterr().err
