@@ -106,15 +106,20 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
         xx = np.sort(sph.x.numpy()[:sph.n_active, 0])
         return (xx[-3] + s / 2) / KO_COLUMN
 
-    times, fronts, energies = [0.0], [front()], [energy()]
+    from raf.errors import SimulationBlowUp
+
+    times, fronts, energies, blow_up = [0.0], [front()], [energy()], None
     with Stopwatch() as sw:
-        for _ in range(int(round(duration * cfg.scene.fps))):
-            w.step()
-            times.append(w.time)
-            fronts.append(front())
-            energies.append(energy())
+        try:
+            for _ in range(int(round(duration * cfg.scene.fps))):
+                w.step()
+                times.append(w.time)
+                fronts.append(front())
+                energies.append(energy())
+        except SimulationBlowUp as exc:  # reported in the check's row, not hidden
+            blow_up = str(exc)
     return {"t": np.array(times), "front": np.array(fronts), "energy": np.array(energies), "wall_s": sw.s,
-            "n": sph.n, "s": s, "iterations": dict(sph.iterations)}
+            "n": sph.n, "s": s, "iterations": dict(sph.iterations), "blow_up": blow_up}
 
 
 def front_error(run: dict, data: np.ndarray) -> np.ndarray:
@@ -140,15 +145,16 @@ def hydrostatic_case(size: str) -> list[Check]:
         curve = Curve("depth below the surface (m)", "pressure (Pa)",
                       {variant.upper(): ((r["top"] - r["z"]).tolist(), r["p"].tolist())},
                       reference=("rho g (h - z)", [0.0, r["top"]], [0.0, RHO0 * G * r["top"]]))
-        out += [Check("sph_hydrostatic", variant, "floor load / (rho g h)", "hydrostatics: p = rho g h",
-                      r["floor_pressure"], r["rho_g_h"], r["floor_pressure"] / r["rho_g_h"] - 1, 0.05,
-                      resolution=res, wall_s=sw.s, curve=curve),
-                Check("sph_hydrostatic", variant, "pressure slope / (-rho g)", "hydrostatics: dp/dz = -rho g",
-                      r["slope"], -RHO0 * G, r["slope"] / (-RHO0 * G) - 1, 0.25, resolution=res, wall_s=sw.s,
-                      note="SPH's pressure gradient on a disordered particle set"),
-                Check("sph_hydrostatic", variant, "mean interior density error", "incompressibility",
-                      r["density_error"], 0.0, r["density_error"], 0.01 if variant == "wcsph" else 1e-3,
-                      unit="relative", resolution=res, wall_s=sw.s)]
+        out.append(Check("sph_hydrostatic", variant, "floor load / (rho g h)", "hydrostatics: p = rho g h",
+                         r["floor_pressure"], r["rho_g_h"], r["floor_pressure"] / r["rho_g_h"] - 1, 0.05,
+                         resolution=res, wall_s=sw.s, curve=curve if variant == "wcsph" else None))
+        if variant == "wcsph":  # DFSPH's pressure lives in its solves' kappa, not in the EOS field p
+            out.append(Check("sph_hydrostatic", variant, "pressure slope / (-rho g)", "hydrostatics: dp/dz = -rho g",
+                             r["slope"], -RHO0 * G, r["slope"] / (-RHO0 * G) - 1, 0.25, resolution=res, wall_s=sw.s,
+                             note="SPH's pressure gradient on a disordered particle set"))
+        out.append(Check("sph_hydrostatic", variant, "mean interior density error", "incompressibility",
+                         r["density_error"], 0.0, r["density_error"], 0.01 if variant == "wcsph" else 1e-3,
+                         resolution=res, wall_s=sw.s))
     return out
 
 
@@ -165,11 +171,14 @@ def dam_break_case(size: str) -> list[Check]:
         for n in levels:
             r = dam_break(n, variant, 1e-3)
             rel = front_error(r, data)
+            if r["blow_up"]:
+                rel = np.full(len(data), np.nan)
             series[f"{variant.upper()}, {n} across"] = ((r["t"] * np.sqrt(2 * G / KO_COLUMN)).tolist(), r["front"].tolist())
             out.append(Check("sph_dam_break", variant, "surge front, mean error",
                              "Koshizuka & Oka (1996) experiment", float(np.mean(rel)), 0.0, float(np.mean(rel)), 0.05,
                              resolution=f"{n} particles across L ({r['n']} particles)", wall_s=r["wall_s"],
-                             note=f"largest error {rel[np.argmax(np.abs(rel))]:+.1%}; free-slip walls, no floor friction"))
+                             note=r["blow_up"] or f"largest error {rel[np.argmax(np.abs(rel))]:+.1%}; "
+                                                      "free-slip walls, no floor friction"))
         out[-1].curve = Curve("T = t sqrt(2g/L)", "surge front x / L", series,
                               reference=("Koshizuka & Oka (1996)", data[:, 0].tolist(), data[:, 1].tolist()),
                               band=((0.95 * data[:, 1]).tolist(), (1.05 * data[:, 1]).tolist()))
@@ -186,10 +195,11 @@ def dfsph_energy_case(size: str) -> list[Check]:
     out, series = [], {}
     for n, tol in grid:
         r = dam_break(n, "dfsph", tol, duration)
-        rise = energy_rise(r)
+        rise = float("nan") if r["blow_up"] else energy_rise(r)
         series[f"{n} across, tolerance {tol:g}"] = (r["t"].tolist(), (r["energy"] / r["energy"][0] - 1).tolist())
         out.append(Check("dfsph_energy", "dfsph", "largest rise of mechanical energy",
                          "energy conservation: a free collapse only loses energy", rise, 0.0, rise, 0.005,
-                         resolution=f"{n} across, tolerance {tol:g}, {duration} s", wall_s=r["wall_s"]))
+                         resolution=f"{n} across, tolerance {tol:g}, {duration} s", wall_s=r["wall_s"],
+                         note=r["blow_up"] or ""))
     out[-1].curve = Curve("time (s)", "mechanical energy / initial - 1", series)
     return out

@@ -116,6 +116,10 @@ def main(argv=None) -> int:
     commit = (g["commit"] or "unknown")[:10] + ("+dirty" if g["dirty"] else "")
     device = f"CPU ({cpu_model()})"
     table, failed = [], []
+    kept = out / "validation.csv"  # rows of cases not run this time stay in the table
+    if kept.is_file():
+        with open(kept, newline="") as f:
+            table = [r for r in csv.DictReader(f) if r.get("case") not in names and set(r) == set(COLUMNS)]
     for name in names:
         print(f"[raf-validate] {name} ({args.size}) ...", flush=True)
         checks = CASES[name](args.size)

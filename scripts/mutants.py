@@ -1,0 +1,86 @@
+"""Targeted physics mutants: apply each one-line bug to a copy of the checkout, run the tests
+that should catch it, and print (and write) which survive.
+
+    python scripts/mutants.py                       # every mutant -> results/mutants.md
+    python scripts/mutants.py --only sph_wall_lift_under_dfsph --out /tmp/mutants.md
+
+A mutant that survives means its tests would pass a wrong implementation."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# name: (file, exact text, replacement, tests that must fail)
+MUTANTS = {
+    "mpm_viscosity_on_rotation": ("raf/solvers/mpm.py", "visc[p] * (cp + wp.transpose(cp))", "visc[p] * (cp + cp)",
+                                  ["tests/test_mpm_physics.py::test_viscous_dissipation_of_a_simple_shear_is_eta_gamma_squared"]),
+    "sph_viscosity_halved": ("raf/solvers/sph.py", "a += (10.0 * mu * m / (ri * rj))", "a += (5.0 * mu * m / (ri * rj))",
+                             ["tests/test_sph.py::test_hydrostatic_column"]),
+    "sph_wall_lift_under_dfsph": ("raf/solvers/sph.py",
+                                  'self.wall_reset = (0.0, 0.0) if variant == "dfsph" else (0.25 * self.s, 0.5 * self.s)',
+                                  "self.wall_reset = (0.25 * self.s, 0.5 * self.s)",
+                                  ["tests/test_validation.py::test_dfsph_collapse_gains_no_mechanical_energy"]),
+    "sph_gravity_0.8": ("raf/solvers/sph.py", "self.gravity = ", "self.gravity = 0.8 * ",
+                        ["tests/test_sph.py::test_dam_break_front_against_koshizuka_oka"]),
+    "rigid_body_takes_static_restitution": ("raf/bodies/rigid.py", "restitution=float(body.restitution))",
+                                            "restitution=float(contact.restitution))",
+                                            ["tests/test_rigid_bodies.py::test_bouncing_ball_heights_follow_e_to_the_2k"]),
+}
+
+
+def run_mutant(name: str, timeout: int) -> tuple[str, float, str]:
+    path, old, new, tests = MUTANTS[name]
+    with tempfile.TemporaryDirectory(prefix=f"raf-mutant-{name}-") as tmp:
+        copy = Path(tmp) / "raf"
+        if (ROOT.parent / "shared").is_dir():  # the tests read ../shared (validation data, the real donut)
+            (Path(tmp) / "shared").symlink_to(ROOT.parent / "shared")
+        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".git", ".venv", "outputs", "multirun", "results",
+                                                                    "__pycache__", ".tools"))
+        target = copy / path
+        text = target.read_text()
+        if text.count(old) != 1:
+            return "not applied", 0.0, f"'{old}' found {text.count(old)} times in {path}"
+        target.write_text(text.replace(old, new))
+        t0 = time.perf_counter()
+        # the copy's sources come first on the path, so its raf is the mutated one
+        r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                           cwd=copy, capture_output=True, text=True, timeout=timeout,
+                           env={**__import__("os").environ, "PYTHONPATH": str(copy)})
+        wall = time.perf_counter() - t0
+        tail = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr.strip()[-200:]
+        if r.returncode and " failed" not in tail:  # an error before any test ran is no kill
+            return "error", wall, tail
+        return ("killed" if r.returncode else "SURVIVED"), wall, tail
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", default="", help="comma-separated mutant names")
+    ap.add_argument("--out", default=str(ROOT / "results" / "mutants.md"))
+    ap.add_argument("--timeout", type=int, default=900)
+    args = ap.parse_args(argv)
+    names = [n for n in args.only.split(",") if n] or list(MUTANTS)
+    lines = ["# Physics mutants", "", "Each row: a one-line bug applied to a copy, the tests that must catch it, "
+             "and whether they did. Reproduce: `python scripts/mutants.py`.", "",
+             "| mutant | file | tests | result | wall s |", "|---|---|---|---|---|"]
+    survivors = 0
+    for name in names:
+        result, wall, tail = run_mutant(name, args.timeout)
+        survivors += result == "SURVIVED"
+        path, _, _, tests = MUTANTS[name]
+        print(f"{name}: {result} ({wall:.0f} s) {tail}", flush=True)
+        lines.append(f"| {name} | {path} | {', '.join(t.split('::')[-1] for t in tests)} | {result} | {wall:.0f} |")
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    return 1 if survivors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
