@@ -68,8 +68,14 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=int, default=900)
     args = ap.parse_args(argv)
     names = [n for n in args.only.split(",") if n] or list(MUTANTS)
+    sys.path.insert(0, str(ROOT))
+    from raf.provenance import cpu_model, git_state, utc_now
+
+    g = git_state()
     lines = ["# Physics mutants", "", "Each row: a one-line bug applied to a copy, the tests that must catch it, "
              "and whether they did. Reproduce: `python scripts/mutants.py`.", "",
+             f"Commit {(g['commit'] or 'unknown')[:10]}{'+dirty' if g['dirty'] else ''}, {utc_now()[:10]}, "
+             f"CPU ({cpu_model()}).", "",
              "| mutant | file | tests | result | wall s |", "|---|---|---|---|---|"]
     survivors = 0
     for name in names:

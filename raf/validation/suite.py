@@ -49,7 +49,7 @@ def write_table(out: Path, table: list[dict], size: str) -> None:
     lines = ["# Validation", "",
              f"RAF against analytic solutions, conservation laws and published experiments ({size} size). "
              "What each case checks and why its tolerance: docs/validation.md. Reproduce with "
-             f"`raf-validate --size {size}`.", "",
+             f"`raf-validate --size {size}`. GPU: not measured on a GPU (the cases build on the CPU).", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for r in table:
         lines.append("| " + " | ".join(_fmt(r[k]).replace("|", "/") for k in COLUMNS) + " |")
