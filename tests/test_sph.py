@@ -1,57 +1,38 @@
 """WCSPH against hydrostatics and the Koshizuka & Oka (1996) dam-break experiment (CPU)."""
 
-from pathlib import Path
 from types import SimpleNamespace as NS
 
 import numpy as np
-import pandas as pd
 import pytest
 import trimesh
 
 from raf.kernel.world import World
 from raf.solvers.sph import SPHSolver, fluid_block
-from raf.validation.sph import fluid_in_tank
+from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data
 
 G = 9.81
-VALIDATION = Path(__file__).resolve().parent.parent.parent / "shared" / "validation" / "koshizuka_oka_1996_front.csv"
 
 
 @pytest.mark.slow
 def test_hydrostatic_column():
-    s, H = 0.01, 0.2
-    c = 10 * np.sqrt(2 * G * H)  # 10x the fastest free-fall speed: ~1 % compressibility
-    sph = fluid_in_tank([0.1, 0.1, 0.3], [0.1, 0.1, H], s, mu=1.0, c=c)
-    dt = sph.stable_dt(0.4, 2.0)
-    for _ in range(int(1.0 / dt)):  # settle (the viscosity damps the sloshing)
-        sph.substep(dt)
-    j0 = sph.ledger_numpy()["static_collider"].copy()
-    snaps, steps = [], int(0.2 / dt)
-    for k in range(steps):
-        sph.substep(dt)
-        if k % 20 == 0:
-            snaps.append((sph.x.numpy().copy(), sph.p.numpy().copy(), sph.rho.numpy().copy()))
-    x = np.concatenate([a[0] for a in snaps])
-    p = np.concatenate([a[1] for a in snaps])
-    rho = np.concatenate([a[2] for a in snaps])
-    top = np.percentile(x[:, 2], 99.9) + s / 2
-    interior = (x[:, 2] > 2 * s) & (x[:, 2] < top - 3 * s)
+    # s = 10 mm, 0.2 m of 1 Pa s fluid settled 1 s, measured 0.2 s; c = 10x the fastest free-fall
+    # speed: ~1 % compressibility
+    r = hydrostatic_column(0.01, "wcsph", 1.0, 0.2)
     # WCSPH density error: the issue's floor is 1 %; measured 0.3 % mean here
-    assert np.abs(rho[interior] / 1000 - 1).mean() < 0.01
+    assert r["density_error"] < 0.01
     # pressure on the tank bottom = the force the fluid exerts there per unit area, which a
     # pressure sensor in the floor reads: within 5 % of rho g h for the settled depth h
-    force = (sph.ledger_numpy()["static_collider"] - j0)[2] / (steps * dt)
-    assert force / (0.1 * 0.1) == pytest.approx(1000 * G * top, rel=0.05)
+    assert r["floor_pressure"] == pytest.approx(r["rho_g_h"], rel=0.05)
     # and the SPH pressure field grows linearly with depth; its slope carries the discretisation
     # error of WCSPH on a disordered particle set (measured 1.2 rho g here), bounded at 25 %
-    slope = np.polyfit(x[interior, 2], p[interior], 1)[0]
-    assert -1.25 * 1000 * G < slope < -0.9 * 1000 * G
+    assert -1.25 * 1000 * G < r["slope"] < -0.9 * 1000 * G
 
 
 @pytest.mark.slow
 def test_dam_break_front_against_koshizuka_oka():
-    if not VALIDATION.is_file():
-        pytest.skip(f"validation data not present at {VALIDATION}")
-    data = pd.read_csv(VALIDATION, comment="#").to_numpy()
+    data = ko_data()
+    if data is None:
+        pytest.skip(f"validation data not present at {KO_DATA}")
     L, s = 0.146, 0.01  # the experiment's 2:1 column of width L; a slab 6 particles deep
     sph = fluid_in_tank([4 * L, 6 * s, 0.4], [L, 6 * s, 2 * L], s, mu=0.0, c=10 * np.sqrt(2 * G * 2 * L))
     times = data[:, 0] / np.sqrt(2 * G / L)

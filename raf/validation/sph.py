@@ -48,7 +48,8 @@ def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
 
 def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float) -> dict:
     """A 0.2 m column of viscous fluid (1 Pa s) settled in a 0.1 m square tank, then measured:
-    the interior density error, the floor load over rho g h, and the pressure's depth slope."""
+    the interior density error, the floor load over rho g h, and the pressure's depth slope
+    (from a snapshot every 20 substeps)."""
     H = 0.2
     kw = {"variant": variant, "tolerance": 5e-4} if variant == "dfsph" else {}
     c = 10 * np.sqrt(2 * G * H) if variant == "wcsph" else 20.0  # WCSPH: 10x the free-fall speed
@@ -60,7 +61,7 @@ def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float
     snaps, steps = [], int(measure_s / dt)
     for k in range(steps):
         sph.substep(dt)
-        if k % max(1, steps // 10) == 0:
+        if k % 20 == 0:
             snaps.append((sph.x.numpy().copy(), sph.p.numpy().copy(), sph.rho.numpy().copy()))
     x = np.concatenate([a[0] for a in snaps])
     p = np.concatenate([a[1] for a in snaps])
