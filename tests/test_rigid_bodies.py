@@ -16,6 +16,7 @@ from omegaconf import OmegaConf, open_dict
 from raf.config import BodyConfig
 from raf.kernel.world import World
 from raf.validation.rigid import PLANE, bouncing_ball, sliding_block
+from raf.validation.rigid import world_with as validation_world
 
 G = 9.81
 TOP = 0.0275  # block_drop's slab top
@@ -26,10 +27,8 @@ def quiet(*_):
 
 
 def world_with(compose_cfg, bodies: dict, extra=()):
-    cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
-    with open_dict(cfg):
-        cfg.scene.bodies = {k: OmegaConf.merge(OmegaConf.structured(BodyConfig), v) for k, v in bodies.items()}
-    return World.build(cfg, log=quiet)
+    """block_drop at draft with the given rigid bodies (the validation suite's builder)."""
+    return validation_world(bodies, extra)
 
 
 def body_z(w):

@@ -58,6 +58,10 @@ def case(name: str):
     return register
 
 
+def quiet(*_):
+    """The build log of a case's World, not shown: raf-validate prints one line per check."""
+
+
 class Stopwatch:
     """Wall time of a case's run, for its checks' ``wall_s``."""
 

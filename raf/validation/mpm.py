@@ -6,11 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case
+from raf.validation.case import Check, Curve, Stopwatch, case, quiet
 
-
-def quiet(*_):
-    pass
 
 
 def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, density: float = 1000.0,

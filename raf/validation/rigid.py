@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from omegaconf import OmegaConf, open_dict
 
-from raf.validation.case import Check, Curve, Stopwatch, case
+from raf.validation.case import Check, Curve, Stopwatch, case, quiet
 
 G = 9.81
 SLAB_TOP = 0.0275  # block_drop's slab top, m
@@ -16,9 +16,6 @@ SLAB_TOP = 0.0275  # block_drop's slab top, m
 # triangle contacts at the mesh's internal edges push a sliding box sideways (docs/coupling/bodies.md)
 PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
 
-
-def quiet(*_):
-    pass
 
 
 def world_with(bodies: dict, extra=()):

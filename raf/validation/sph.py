@@ -10,16 +10,13 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from raf.validation.case import Check, Curve, Stopwatch, case
+from raf.validation.case import Check, Curve, Stopwatch, case, quiet
 
 G = 9.81
 RHO0 = 1000.0
 KO_COLUMN = 0.146  # m: the experiment's column width L (height 2L, tank 4L long)
 KO_DATA = Path(__file__).resolve().parents[3] / "shared" / "validation" / "koshizuka_oka_1996_front.csv"
 
-
-def quiet(*_):
-    pass
 
 
 def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
