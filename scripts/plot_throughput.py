@@ -8,8 +8,8 @@ Reads every markdown table that has a ``device`` column, an integer ``particles`
 throughput column (``particle-substeps / s`` for MLS-MPM, ``particle-steps / s`` for SPH), as
 ``scripts/bench_mpm.py`` and ``scripts/bench_sph.py`` print them. A series is one (section
 heading, device, variant) with the variant from the ``transfer``/``order`` or ``code`` columns,
-so rows of different sessions and cards are never joined into one line. DFSPH rows are left out
-(their step is 10x WCSPH's, so per-step throughput does not compare). The issue's floors are
+so rows of different tables and cards are never joined into one line. DFSPH rows are left out
+(their step is 10x WCSPH's, so per-step throughput does not compare). The throughput targets are
 drawn as dotted lines. Rows are plotted as measured; nothing is interpolated or estimated.
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_FILES = ["results/mpm_step.md", "results/sph_step.md", "results/performance/README.md",
                  "results/performance/cpu_bench.md"]
-FLOORS = {"mpm": 2e9, "sph": 5e8}  # issue 6: particle-substeps/s at >= 1M, particle-steps/s at 1M
+FLOORS = {"mpm": 2e9, "sph": 5e8}  # targets: MPM particle-substeps/s at >= 1M, SPH particle-steps/s at 1M
 THROUGHPUT = {"particle-substeps / s": "mpm", "particle-steps / s": "sph"}
 
 
@@ -77,7 +77,7 @@ def plot(rows: list[dict], out: Path) -> None:
             label = f"{device} | {variant} | {source[:60]}"
             ax.plot([r["particles"] for r in rs], [r["throughput"] for r in rs], marker="o", ms=4,
                     ls="--" if cpu else "-", lw=1, label=label)
-        ax.axhline(FLOORS[solver], color="k", ls=":", lw=1.5, label=f"issue 6 floor {FLOORS[solver]:.0e}")
+        ax.axhline(FLOORS[solver], color="k", ls=":", lw=1.5, label=f"target {FLOORS[solver]:.0e}")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("particles")
@@ -85,7 +85,7 @@ def plot(rows: list[dict], out: Path) -> None:
         ax.set_title(title)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(0.0, -0.1))  # below: the CPU curves lie low
-    fig.suptitle("Throughput against particle count, as measured (each line: one table of one session on one device)")
+    fig.suptitle("Throughput against particle count, as measured (each line: one table on one device)")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=150)

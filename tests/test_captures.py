@@ -1,4 +1,4 @@
-"""Splitting a scene capture into dynamic objects and a closed static world (issue 8)."""
+"""Splitting a scene capture into dynamic objects and a closed static world."""
 
 import numpy as np
 import pytest

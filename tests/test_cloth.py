@@ -34,7 +34,7 @@ def energy(w):
 def test_hanging_cloth_stretch_at_default_accuracy(compose_cfg):
     """A 0.3 m square cloth hanging from its top edge (pinned along it), default accuracy (1 cm
     vertex spacing, 10 XPBD iterations): after 1 s no edge is more than 2 % longer than at rest
-    (the issue's floor is a stated percentage; measured 0.5 % max here)."""
+    (the target is a stated percentage; measured 0.5 % max here)."""
     top = [[round(float(x), 4), 0.0, 0.45] for x in np.linspace(-0.15, 0.15, 31)]
     w = World.build(cloth_cfg(compose_cfg, ["scene.dynamic.cloth.size=[0.3,0.3,0.0]",
                                             "scene.dynamic.cloth.transform.position=[0.0,0.0,0.3]",

@@ -18,7 +18,7 @@ def test_hydrostatic_column():
     # s = 10 mm, 0.2 m of 1 Pa s fluid settled 1 s, measured 0.2 s; c = 10x the fastest free-fall
     # speed: ~1 % compressibility
     r = hydrostatic_column(0.01, "wcsph", 1.0, 0.2)
-    # WCSPH density error: the floor is 1 %; measured 0.3 % mean here
+    # WCSPH density error: the target is 1 %; measured 0.3 % mean here
     assert r["density_error"] < 0.01
     # pressure on the tank bottom = the force the fluid exerts there per unit area, which a
     # pressure sensor in the floor reads: within 5 % of rho g h for the settled depth h

@@ -6,8 +6,8 @@ their mesh (or box / sphere primitive) shapes, kinematic bodies as Newton kinema
 pose RAF sets every substep — and Newton's XPBD solver with restitution steps them, with its
 collision pipeline for rigid-rigid and rigid-mesh contact. Choices: XPBD because it handles
 restitution and Coulomb friction in contact, and mesh-mesh contact, on CPU and CUDA alike (the
-bounce and friction tests in tests/test_rigid_bodies.py measure it); Featherstone and MuJoCo-Warp
-are for the articulated robot, not yet here.
+bounce and friction tests in tests/test_rigid_bodies.py measure it). Featherstone and MuJoCo-Warp
+would suit torque-driven articulations; RAF's robots follow joint keyframes (articulated.py).
 
 What the particles do to a body (body_contact.py sums the impulse J_b the body gave them and its
 moment L_b about the body origin p) comes back as the impulse -J_b and angular impulse

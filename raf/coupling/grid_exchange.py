@@ -1,6 +1,6 @@
 """Grid-mediated momentum exchange between MPM and Lagrangian particles (SPH fluid, PBD cloth).
 
-Paper supplement S6.3, with the correction the fluids issue asks for. Each substep, after the
+Paper supplement S6.3, with one correction (the particles' share, below). Each substep, after the
 MPM grid update and before G2P, the external particles i are splatted onto the MPM grid with the
 same quadratic B-spline weights w_gi: M_g = sum_i w_gi m_i, P_g = sum_i w_gi m_i v_i. At every node
 holding MPM mass m_g and external mass M_g, a perfectly inelastic collision gives the common

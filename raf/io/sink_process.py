@@ -7,8 +7,7 @@ per-frame work (archetype conversion, USD value arrays, .ply records) holds the 
 stepping thread needs to launch kernels. A child interpreter starts importing at the top of the
 run, while the scene is being abstracted, and does its per-frame work on another core with its
 own GIL. Opening the sinks on the writer threads instead was tried and once deadlocked in the
-imports (results/performance/README.md); a separate interpreter shares no import
-locks.
+imports; a separate interpreter shares no import locks.
 
 Protocol: the parent sends pickled ``(method, args, kwargs)`` tuples on the child's stdin, each
 behind its length; a thread of the child takes them off the pipe as they come (up to 1 GiB

@@ -1,0 +1,95 @@
+"""Fingerprints of what every shipped scene writes, to show that a change of structure left the
+physics alone: each scene runs at ``accuracy=draft`` on the CPU (the same binary floats on any
+run of the same code there), and its frames, trajectory and metrics are hashed.
+
+    python scripts/behaviour_hashes.py --out results/behaviour/draft_cpu.json
+    python scripts/behaviour_hashes.py --compare results/behaviour/draft_cpu.json
+
+Hashed per scene: every frame file's bytes (frames/), every array of trajectory.npz, and
+metrics.json without what depends on the clock or the machine (timing, provenance). The
+Rerun recording and the USD stage carry wall times and are left out. ``--compare`` reruns and
+prints each scene whose fingerprint differs (exit status 1 if any does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CLOCK_KEYS = ("timing", "provenance")
+
+
+def scenes() -> list[str]:
+    return sorted(p.stem for p in (ROOT / "conf" / "scene").glob("*.yaml"))
+
+
+def digest(run_dir: Path) -> dict:
+    out = {}
+    h = hashlib.sha256()
+    for f in sorted((run_dir / "frames").glob("*")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    out["frames"] = h.hexdigest()
+    h = hashlib.sha256()
+    with np.load(run_dir / "trajectory.npz", allow_pickle=False) as z:
+        for k in sorted(z.files):
+            if k == "meta":  # the run's config and provenance (paths, clock); its physics is in the arrays
+                continue
+            h.update(k.encode())
+            h.update(np.ascontiguousarray(z[k]).tobytes())
+    out["trajectory"] = h.hexdigest()
+    m = json.loads((run_dir / "metrics.json").read_text())
+    for k in CLOCK_KEYS:
+        m.pop(k, None)
+    out["metrics"] = hashlib.sha256(json.dumps(m, sort_keys=True).encode()).hexdigest()
+    return out
+
+
+def run(scene: str, tmp: Path) -> tuple[dict, float]:
+    d = tmp / scene
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "raf.app", f"scene={scene}", "accuracy=draft", "device=cpu",
+                    "output.rerun=false", "output.usd=false", f"hydra.run.dir={d}"],
+                   check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return digest(d), time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", default="", help="comma-separated scene names (default: every conf/scene/*.yaml)")
+    ap.add_argument("--out", type=Path, help="write the fingerprints here (JSON)")
+    ap.add_argument("--compare", type=Path, help="compare with fingerprints written earlier")
+    args = ap.parse_args(argv)
+    names = [s for s in args.scenes.split(",") if s] or scenes()
+    ref = json.loads(args.compare.read_text())["scenes"] if args.compare else {}
+    result, differ = {}, []
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in names:
+            fp, wall = run(s, Path(tmp))
+            result[s] = fp
+            same = "" if s not in ref else (" same" if ref[s] == fp else " DIFFERS: " + ", ".join(
+                k for k in fp if ref[s].get(k) != fp[k]))
+            if s in ref and ref[s] != fp:
+                differ.append(s)
+            print(f"{s}: {wall:.1f} s{same}", flush=True)
+    if args.out:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip()
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"commit": commit, "accuracy": "draft", "device": "cpu",
+                                        "command": "python scripts/behaviour_hashes.py --out " + str(args.out),
+                                        "scenes": result}, indent=1) + "\n")
+    return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
