@@ -34,7 +34,7 @@ from raf.io.frame_files import save_mesh
 from raf.io.sink_process import SinkError, SinkProcess, mesh_arrays
 from raf.io.sinks import drop_sinks, open_sinks
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
-from raf.kernel.world import World
+from raf.engine.world import World
 from raf.metrics.score import score
 from raf.recoupling.gaussians import particle_splats
 
@@ -183,7 +183,6 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
             write_gaussian_ply(run_dir / STATIC_DIR / f"{name}.ply", g)
     digits = max(5, len(str(world.n_steps)))
     particle_radius = np.array([0.5 * a.spacing for a in ps.assets], np.float32)[ps.asset_id]
-    mpm = world.solvers.get("mpm")
     p0 = None  # momentum and external impulses at step 0, for the per-step momentum error
     traj_j0 = [sum(world.ledger().values())]
     pe0 = [None]  # the potential energy at frame 0: the recording's mechanical energy is measured from it
@@ -224,7 +223,8 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
                     continue
                 sel = eval_sel[a.name]
                 if cfg.ablation.recoupling:
-                    d = rc.deform(mpm.x, mpm.visual_F(), mpm.slot)
+                    owner = world.solvers[a.solver]  # the solver the asset's particles are bound in
+                    d = rc.deform(owner.x, owner.visual_F(), owner.slot)
                     g = displays[a.name] = rc.gaussians(d)
                     # what a viewer gets is the exported float32 scales and rotation: the covariance
                     # they make, in float64 (a float32 Sigma' of a needle is not SPD to round-off)
@@ -379,15 +379,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
         else:
             sink_seconds[stage] = sink_seconds.get(stage, 0.0) + time.perf_counter() - t0
     wall = time.perf_counter() - t_start
-    if world.bodies is not None:
-        meta["body_impulse_N_s"] = {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
-                                    for k, v in world.bodies.impulses().items()}
-    if world.rigid is not None:  # inferred from each body's momentum change: Newton's XPBD reports none
-        meta["rigid_contact_impulse_N_s"] = {k: v.tolist() for k, v in world.rigid.contact_impulses().items()}
-    ci = world.coupling_impulses()
-    if ci is not None:
-        meta["coupling_net"] = ci["net_max_per_substep"]
-        meta["coupling_impulse_N_s"] = {"to_mpm": ci["to_mpm"].tolist(), "to_particles": ci["to_particles"].tolist()}
+    meta.update(world.report())  # per-body impulses, Newton's inferred contacts, the exchange's net impulse
     meta["timing"] = {"wall_s": wall, "sim_time_s": world.time, "steps": world.step_index, "substeps": world.substeps,
                       "wall_s_per_sim_s": wall / max(world.time, 1e-12),
                       "background_writes": bool(out.background_writes),

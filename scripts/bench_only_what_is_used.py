@@ -31,7 +31,7 @@ def child(mode: str, scene: str, accuracy: str, device: str, steps: int) -> dict
     import warp as wp
 
     from raf.config import compose
-    from raf.kernel.world import World
+    from raf.engine.world import World
 
     wp.config.quiet = True
     wp.init()
@@ -41,7 +41,7 @@ def child(mode: str, scene: str, accuracy: str, device: str, steps: int) -> dict
         for other in OTHER_SCENES:
             w = World.build(compose([f"scene={other}", "accuracy=draft", f"device={device}"]), log=quiet)
             w.step()
-            preloaded += [f"{other}: {'+'.join(w.solver_names + (['rigid'] if w.rigid is not None else []))}"]
+            preloaded += [f"{other}: {'+'.join(w.solver_names)}"]
             del w
     cfg = compose([f"scene={scene}", f"accuracy={accuracy}", f"device={device}"])
     w = World.build(cfg, log=quiet)

@@ -25,7 +25,8 @@ import numpy as np
 import warp as wp
 
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.sph import SPHSolver, fluid_block, lattice
+from raf.abstraction.lattices import fluid_block, lattice
+from raf.solvers.sph import SPHSolver
 
 
 # Least DRAM traffic of one WCSPH step per particle (each pass reads and writes the particle arrays

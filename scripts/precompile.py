@@ -23,7 +23,7 @@ CPU-built twins of those (about 200 s, the two largest about 100 s each) no GPU 
 scenes with Newton bodies, one short run on a GPU node (two frames, outputs off) with the same
 ``WARP_CACHE_PATH`` fills the cache for the jobs of a sweep. (Those seconds are from modules that
 still carried adjoint code; RAF now builds its own and Newton's modules forward only, which cut
-robot_arm_cube's cold compile on the CPU by a third: raf/kernel/world.py, _forward_only_modules.)
+robot_arm_cube's cold compile on the CPU by a third: raf/bodies/forward_only.py.)
 
 The cache layout (``<kernel_cache_dir>/<module id>/<module id>.sm<arch>.cubin`` and ``.meta``) is
 Warp 1.x's; after filing, the script checks that each module's folder holds a binary for every

@@ -24,7 +24,7 @@ import warp as wp
 
 from raf.benchmark import device_label
 from raf.config import compose
-from raf.kernel.world import World
+from raf.engine.world import World
 
 
 def main() -> None:

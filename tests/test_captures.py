@@ -107,7 +107,7 @@ def test_closed_static_mesh_is_watertight_and_covers_the_removed_region(garden):
 
 
 def test_footprint_is_kept_or_dropped_from_the_static_rendering(compose_cfg):
-    from raf.kernel.world import World
+    from raf.engine.world import World
 
     w = {}
     for keep in (False, True):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from raf.kernel.world import World
+from raf.engine.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
 G = 9.81
@@ -146,7 +146,7 @@ def test_cloth_and_mpm_exchange_momentum_through_the_grid(compose_cfg):
     p0 = momentum()
     for _ in range(w.n_steps):
         w.step()
-    ci = w.coupling_impulses()
+    ci = w.coupling_objects["grid_exchange"].impulses()
     exchanged = np.linalg.norm(ci["to_particles"])
     assert exchanged > 0.2 * np.linalg.norm(p0)  # the block stopped a good part of the cloth's momentum
     assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
@@ -180,7 +180,7 @@ def test_rigid_ball_is_caught_by_a_cloth_hammock(compose_cfg):
     z = []
     for _ in range(w.n_steps):
         w.step()
-        _, pos, _, _ = w.rigid.frames()
+        _, pos, _, _ = w.solvers["rigid"].frames()
         x = w.solvers["pbd"].x.numpy()
         z.append(pos[0][2])
         assert pos[0][2] > 0.15  # caught well above the floor (the ball's bottom would be at 0.04 on it)

@@ -8,7 +8,7 @@ import pytest
 
 from raf.abstraction.emitters import make_nozzle
 from raf.errors import ConfigError
-from raf.kernel.world import World
+from raf.engine.world import World
 
 NOZZLE = ["scene=fluid_in_bowl", "accuracy=draft", "~scene.static.table", "~scene.static.bowl",
           "scene.dynamic.water.rate=2e-4", "scene.dynamic.water.start=0.0", "scene.dynamic.water.pour_duration=0.1",
@@ -52,7 +52,7 @@ def test_jet_falls_ballistically_and_the_ledger_closes(compose_cfg):
     assert due - 1 <= sph.n_active // len(nz.layer) <= due
     x, v = w.particle_state()
     active = w.active()
-    first = x[w.index["sph"][:len(nz.layer)]]  # the first layer, emitted at t = 0
+    first = x[w.solvers["sph"].scene_index[:len(nz.layer)]]  # the first layer, emitted at t = 0
     # analytic: x0 + u t + g t^2 / 2. Tolerance 1.5 mm (0.2 spacings): the stream's own pressure and
     # the emission's one-substep timing are all that move it off the parabola
     t = w.time

@@ -7,7 +7,7 @@ import pytest
 
 from raf.config import validate
 from raf.errors import AssetError, ConfigError, SimulationBlowUp
-from raf.kernel.world import World
+from raf.engine.world import World
 
 
 def test_typo_in_override_fails_at_composition(compose_cfg):
@@ -80,7 +80,7 @@ def test_blow_up_is_detected_with_solver_and_step_and_nothing_half_written(compo
             v = self.solvers["mpm"].v.numpy().copy()
             v[7] = np.nan
             self.solvers["mpm"].v.assign(v)
-            self._check_state()
+            self.solvers["mpm"].check_state(self.step_index, self.time)
 
     World.step = poisoned
     try:

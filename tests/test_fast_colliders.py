@@ -14,7 +14,7 @@ from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
 from raf.coupling.body_contact import half_thickness
-from raf.kernel.world import World
+from raf.engine.world import World
 
 U, HALF = 20.0, 0.003  # m/s, the paddle's speed; m, half its 6 mm thickness
 

@@ -11,7 +11,7 @@ import warp as wp
 
 from raf.errors import ConfigError
 
-from raf.kernel.world import World
+from raf.engine.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
 G = 9.81
@@ -38,7 +38,7 @@ def test_coupling_conserves_momentum(compose_cfg):
     p0 = total_momentum(w)
     for _ in range(w.n_steps):
         w.step()
-    ci = w.coupling_impulses()
+    ci = w.coupling_objects["grid_exchange"].impulses()
     exchanged = np.linalg.norm(ci["to_particles"])
     assert exchanged > 1e-3  # they did collide: the sauce lost momentum to the donut
     # Newton's third law through the grid: what the SPH side gains the MPM side loses
@@ -53,9 +53,9 @@ def test_coupling_conserves_momentum(compose_cfg):
 
 def test_only_what_the_scene_needs(compose_cfg):
     w = World.build(compose_cfg(["accuracy=draft"]), log=quiet)
-    assert list(w.solvers) == ["mpm"] and w.coupling is None  # gs_drop: no SPH, no coupling
+    assert list(w.solvers) == ["mpm"] and "grid_exchange" not in w.coupling_objects  # gs_drop: no SPH, no coupling
     w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "ablation=no_coupling"]), log=quiet)
-    assert set(w.solvers) == {"mpm", "sph"} and w.coupling is None and w.couplings == []
+    assert set(w.solvers) == {"mpm", "sph"} and "grid_exchange" not in w.coupling_objects and w.couplings == []
     w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut"]), log=quiet)
     assert list(w.solvers) == ["sph"] and w.recouplers == {}  # fluid only: no MPM grid
 
@@ -139,7 +139,7 @@ def test_coupling_iterations_converge_and_conserve(compose_cfg):
     w = World.build(cfg, log=quiet)
     for _ in range(2):  # until the sauce is on the donut
         w.step()
-    mpm, sph, ex = w.solvers["mpm"], w.solvers["sph"], w.coupling
+    mpm, sph, ex = w.solvers["mpm"], w.solvers["sph"], w.coupling_objects["grid_exchange"]
     out = {}
 
     def probe():
@@ -174,7 +174,7 @@ def test_solver_order_is_configurable(compose_cfg):
         w.step()
     mtot = w.particles.mass.sum()
     err = np.linalg.norm(total_momentum(w) - p0 - mtot * np.array([0, 0, -G]) * w.time)
-    assert err / (mtot * G * w.time) < 1e-5 and np.linalg.norm(w.coupling_impulses()["to_particles"]) > 1e-3
+    assert err / (mtot * G * w.time) < 1e-5 and np.linalg.norm(w.coupling_objects["grid_exchange"].impulses()["to_particles"]) > 1e-3
     from raf.config import validate
 
     with pytest.raises(ConfigError, match=r"scene.solver_order: \['mpm'\] leaves out \['sph'\]"):

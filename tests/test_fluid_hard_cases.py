@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from raf.errors import SimulationBlowUp
-from raf.kernel.world import World
+from raf.engine.world import World
 
 G = 9.81
 
@@ -82,6 +82,6 @@ def test_fluid_much_lighter_or_denser_than_the_soft_body(compose_cfg, density):
     run(w)
     x, v = w.particle_state()
     assert np.isfinite(x).all() and np.isfinite(v).all()
-    ci = w.coupling_impulses()
+    ci = w.coupling_objects["grid_exchange"].impulses()
     assert np.linalg.norm(ci["to_particles"]) > 0  # they met
     assert ci["net_max_per_substep"] < 1e-6 * max(np.linalg.norm(ci["to_particles"]), 1e-12)

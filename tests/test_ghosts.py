@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from raf.kernel.world import World
+from raf.engine.world import World
 
 SPARSE = ["scene=sauce_on_donut", "accuracy=draft", "scene.duration=0.5", "scene.dynamic.donut.particle_spacing_dx=1.5",
           "scene.dynamic.sauce.material.viscosity=0.5"]

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf, open_dict
 
 from raf.config import DynamicAssetConfig, TransformConfig
 from raf.errors import ConfigError
-from raf.kernel.world import World
+from raf.engine.world import World
 
 TOL = 0.002  # scene.overlap_tolerance's default, m
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from raf.kernel.world import World
+from raf.engine.world import World
 from raf.solvers.mpm import mpm_kernels
 
 

@@ -14,7 +14,7 @@ from omegaconf import OmegaConf, open_dict
 from raf.bodies.kinematic import KinematicBody
 from raf.config import BodyConfig
 from raf.errors import ConfigError
-from raf.kernel.world import World
+from raf.engine.world import World
 
 U = 0.2  # lift speed, m/s
 

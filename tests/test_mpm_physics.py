@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from raf.kernel.world import World
+from raf.engine.world import World
 
 G = 9.81
 
@@ -236,7 +236,7 @@ def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
     runs = []
     for every in (0, 1):
         w = World.build(compose_cfg(["scene=gs_drop", "accuracy=draft"]), log=lambda *_: None)
-        w.mpm_reorder_every = every
+        w.solvers["mpm"].reorder_every = every
         for _ in range(3):
             w.step()
         mpm = w.solvers["mpm"]

@@ -14,7 +14,7 @@ import pytest
 from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
-from raf.kernel.world import World
+from raf.engine.world import World
 from raf.validation.rigid import PLANE, bouncing_ball, sliding_block
 from raf.validation.rigid import world_with as validation_world
 
@@ -32,7 +32,7 @@ def world_with(compose_cfg, bodies: dict, extra=()):
 
 
 def body_z(w):
-    return w.rigid.frames()[1][0]
+    return w.solvers["rigid"].frames()[1][0]
 
 
 def test_bouncing_ball_heights_follow_e_to_the_2k():
@@ -66,7 +66,7 @@ def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg
                             f"scene.gravity=[{g[0]},{g[1]},{g[2]}]"])
     for _ in range(w.n_steps):
         w.step()
-    v = np.linalg.norm(w.rigid.frames()[2][0])
+    v = np.linalg.norm(w.solvers["rigid"].frames()[2][0])
     if np.tan(th) <= mu:
         assert v < 5e-3  # static friction holds it (XPBD creeps at ~1 mm/s)
     else:  # it slides down, accelerating at g (sin - mu cos): 0.59 m/s^2 at 20 deg
@@ -95,14 +95,14 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
     def total():
         x, v = w.particle_state()
         p = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
-        pending = w.rigid.pending.numpy()[w.rigid.index[0], :3].astype(np.float64)
-        return p, w.rigid.momentum() + pending
+        pending = w.solvers["rigid"].pending.numpy()[w.solvers["rigid"].index[0], :3].astype(np.float64)
+        return p, w.solvers["rigid"].momentum() + pending
 
     p0 = total()[0] + total()[1]
     for _ in range(w.n_steps):
         w.step()
     pp, pb = total()
-    ball0 = w.rigid.mass[w.rigid.index[0]] * 1.0
+    ball0 = w.solvers["rigid"].mass[w.solvers["rigid"].index[0]] * 1.0
     assert np.linalg.norm(pp) > 0.2 * ball0  # they collided: the particles took a good part of it
     walls = w.ledger()["domain_walls"]  # the pushed block may reach the domain's wall band
     # float32 state and impulses over ~1e3 substeps: 1e-4 of the ball's momentum
@@ -160,7 +160,7 @@ def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
     w = World.build(cfg, log=quiet)
     for _ in range(w.n_steps):
         w.step()
-        x = w.rigid.frames()[1][0][0]
+        x = w.solvers["rigid"].frames()[1][0][0]
         assert x < 0.097 - 0.02 + 2e-3  # never past the wall's near face (minus its radius, 2 mm margin)
 
 
@@ -190,7 +190,7 @@ def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compos
         w.step()
         pos = w.bodies.poses()[1]
         assert pos[bi][0] > pos[pi][0] + half + 0.02 - 1e-4
-    vel = w.rigid.frames()[2]
+    vel = w.solvers["rigid"].frames()[2]
     assert pos[bi][0] > 0.2 and abs(vel[bi][0] - u) < 0.05 * u
 
 
@@ -200,10 +200,10 @@ def test_contact_gap_is_set_or_derived_from_the_substep(compose_cfg):
     ball at draft (cfl 0.5) 40 mm, and twice that at dt_scale 2."""
     bodies = dict(ball=dict(kind="rigid", shape="sphere", radius=0.02, transform={"position": [0.05, 0, 0.15]}),
                   big=dict(kind="rigid", shape="box", size=[0.1, 0.1, 0.1], transform={"position": [-0.05, 0, 0.15]}))
-    assert world_with(compose_cfg, bodies).rigid.gap == pytest.approx(0.04, rel=1e-6)
-    assert world_with(compose_cfg, bodies, ["accuracy.dt_scale=2.0"]).rigid.gap == pytest.approx(0.08, rel=1e-6)
+    assert world_with(compose_cfg, bodies).solvers["rigid"].gap == pytest.approx(0.04, rel=1e-6)
+    assert world_with(compose_cfg, bodies, ["accuracy.dt_scale=2.0"]).solvers["rigid"].gap == pytest.approx(0.08, rel=1e-6)
     w = world_with(compose_cfg, bodies, ["scene.contact.gap=0.05"])
-    assert w.rigid.gap == 0.05 and np.allclose(w.rigid.model.shape_gap.numpy(), 0.025)
+    assert w.solvers["rigid"].gap == 0.05 and np.allclose(w.solvers["rigid"].model.shape_gap.numpy(), 0.025)
     from raf.config import validate
     from raf.errors import ConfigError
 
@@ -227,7 +227,7 @@ def test_articulated_pendulum_period(compose_cfg):
     ang = []
     for _ in range(w.n_steps):
         w.step()
-        rot = w.rigid.frames()[0][0]
+        rot = w.solvers["rigid"].frames()[0][0]
         ang.append(np.arctan2(rot[0, 2], rot[2, 2]))  # rotation about y
     ang = np.array(ang)
     assert abs(ang.max() - np.radians(5.0)) < np.radians(0.5)
@@ -251,7 +251,7 @@ def test_mjcf_ant_lands_on_the_plane(compose_cfg):
     assert len(w.bodies.bodies) == 9
     for _ in range(w.n_steps):
         w.step()
-    rot, pos, vel, _ = w.rigid.frames()
+    rot, pos, vel, _ = w.solvers["rigid"].frames()
     torso = [b.name for b in w.bodies.bodies].index("ant/torso")
     assert np.isfinite(pos).all() and pos[torso][2] > 0.1
     for (r, p), b in zip(zip(rot, pos), w.bodies.bodies):
@@ -270,8 +270,8 @@ def test_resting_ball_contact_impulse_is_its_weight(compose_cfg):
                    PLANE + ["scene.fps=50", "scene.duration=0.5"])
     for _ in range(w.n_steps):
         w.step()
-    j = w.rigid.contact_impulses()["ball"]
-    m = w.rigid.mass[w.rigid.index[0]]
+    j = w.solvers["rigid"].contact_impulses()["ball"]
+    m = w.solvers["rigid"].mass[w.solvers["rigid"].index[0]]
     assert j == pytest.approx([0.0, 0.0, m * G * 0.5], abs=1e-3 * m * G * 0.5)
 
 
@@ -303,6 +303,6 @@ def test_dynamic_surface_speed_bounds_the_fastest_vertex_about_the_centre_of_mas
                                                   transform={"position": [0, 0, 0.2]})), ["scene.gravity=[0.0,0.0,0.0]"])
     r = box.vertices - box.center_mass
     exact = np.max(np.linalg.norm(np.cross([0, 0, 10.0], r), axis=1))
-    bound = w.rigid.surface_speeds()[[b.name for b in w.bodies.bodies].index("spinner")]
+    bound = w.solvers["rigid"].surface_speeds()[[b.name for b in w.bodies.bodies].index("spinner")]
     assert exact == pytest.approx(10 * np.hypot(0.05, 0.05), rel=1e-9)
     assert exact <= bound <= 1.04 * exact

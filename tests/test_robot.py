@@ -13,7 +13,7 @@ from raf.abstraction.static_world import StaticWorld  # noqa: E402
 from raf.bodies.articulated import KinematicArm  # noqa: E402
 from raf.config import BodyConfig  # noqa: E402
 from raf.errors import ConfigError  # noqa: E402
-from raf.kernel.world import World  # noqa: E402
+from raf.engine.world import World  # noqa: E402
 
 READY = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0, 0.0]
 
@@ -58,17 +58,17 @@ def test_arm_pushes_the_cube_across_the_table(compose_cfg):
     face = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
     pts = np.concatenate([np.insert(face, k, s * 0.025, axis=1) for k in range(3) for s in (-1, 1)])
     table_top = 0.039 - 0.025  # the cube's rest height minus its half size, measured before the push
-    start = w.rigid.frames()[1][ci].copy()
+    start = w.solvers["rigid"].frames()[1][ci].copy()
     worst, z = 0.0, []
     for _ in range(w.n_steps):
         w.step()
-        rot, pos, _, _ = w.rigid.frames()
+        rot, pos, _, _ = w.solvers["rigid"].frames()
         cube = pts @ rot[ci].T + pos[ci]
         z.append(pos[ci][2])
         for (li, _), q in zip(links, queries):
             local = (cube - pos[li]) @ rot[li]
             worst = max(worst, float(-q.query(local, max_dist=1.0)[0].min()))
-    end = w.rigid.frames()[1][ci]
+    end = w.solvers["rigid"].frames()[1][ci]
     # pushed: the tool travels 14.5 cm along +x from behind the cube; the cube follows it >= 10 cm
     assert end[0] - start[0] > 0.10 and abs(end[1]) < 0.01
     # on the table all along: its centre within 2 mm of the resting height (no sinking in, no hopping)
@@ -101,7 +101,7 @@ def test_arm_pressing_the_cube_into_the_table_stays_stable(compose_cfg):
     rest = 0.039
     for _ in range(w.n_steps):
         w.step()
-        _, pos, vel, _ = w.rigid.frames()
+        _, pos, vel, _ = w.solvers["rigid"].frames()
         assert np.isfinite(pos).all() and np.linalg.norm(vel[ci]) < 0.5
         assert rest - 0.014 < pos[ci][2] < rest + 5e-3
-    assert abs(w.rigid.frames()[1][ci][2] - rest) < 2e-3
+    assert abs(w.solvers["rigid"].frames()[1][ci][2] - rest) < 2e-3

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from raf.abstraction.meshes import bind_skin, particles_in_mesh
 from raf.errors import AssetError
-from raf.kernel.world import World
+from raf.engine.world import World
 
 
 def quiet(*_):

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from raf.kernel.world import World
-from raf.solvers.sph import SPHSolver, fluid_block
+from raf.engine.world import World
+from raf.abstraction.lattices import fluid_block
+from raf.solvers.sph import SPHSolver
 from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data
 
 G = 9.81
@@ -104,7 +105,7 @@ def test_reordered_fluid_gives_the_same_outputs(compose_cfg, variant):
     for every in (0, 1):
         w = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", f"accuracy.sph_variant={variant}"]),
                         log=lambda *_: None)
-        w.sph_reorder_every = every
+        w.solvers["sph"].reorder_every = every
         for _ in range(4):
             w.step()
         sph = w.solvers["sph"]
@@ -184,7 +185,7 @@ def test_dfsph_thrown_into_a_corner_of_the_domain_box_gains_no_energy(walls):
     walls as a clamp alone let the pile in the corner blow up (measured: 3.8x the initial
     energy within 115 substeps, 55 m/s), which the second case asserts, so that this setup is
     known to be a hard case and not one any solver passes."""
-    from raf.solvers.sph import domain_wall_particles
+    from raf.abstraction.lattices import domain_wall_particles
 
     s = 0.005
     lo, hi = np.zeros(3), np.array([0.1, 0.1, 0.15])

@@ -8,14 +8,15 @@ the same order on the same arrays, so the states must agree bit for bit.
 import numpy as np
 import pytest
 
-from raf.kernel.world import World
+from raf.engine.world import World
 
 
 def run(cfg, graphs: bool, steps: int, reorder: bool = False):
     w = World.build(cfg, log=lambda *a: None)
     w.substep_graphs = graphs
     if reorder:  # what the World does on CUDA: particle arrays sorted in place once a step
-        w.mpm_reorder_every = w.sph_reorder_every = 1
+        for s in w.solvers.values():
+            s.reorder_every = 1
     for _ in range(steps):
         w.step()
     return w

@@ -21,7 +21,7 @@ import json
 import warp as wp
 from warp._src.context import user_modules  # Warp exposes no public registry of modules
 from raf.config import compose
-from raf.kernel.world import World
+from raf.engine.world import World
 
 wp.config.quiet = True
 default = wp.config.enable_backward

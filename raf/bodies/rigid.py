@@ -26,7 +26,9 @@ import warp as wp
 
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from raf.bodies.forward_only import forward_only_modules
-from raf.errors import ConfigError
+from raf.bodies.kinematic import KinematicBody
+from raf.errors import ConfigError, SimulationBlowUp
+from raf.solvers.base import Solver
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -96,9 +98,35 @@ class ArticulatedLink:
     mesh: trimesh.Trimesh  # convex hull of its collision shapes, in the link frame
 
 
-class RigidBodies:
+class RigidBodies(Solver):
     """The scene's bodies in one Newton model. Body order is RAF's (``bodies``): kinematic and
-    rigid bodies as the scene lists them, then the links of dynamic articulations."""
+    rigid bodies as the scene lists them, then the links of dynamic articulations. As a solver
+    of the unified kernel (``rigid``) it has no particles: its substep moves the bodies, sets
+    the colliders the particle solvers see, and takes their reaction (raf/coupling/body_contact.py)."""
+
+    name = "rigid"
+    graph_safe = False  # the bodies' frames go through the host every substep
+    max_dt = 2.0e-3  # s: the largest substep of Newton's contact solver (accuracy.rigid_max_dt)
+    colliders = None
+
+    @classmethod
+    def from_scene(cls, scene) -> "RigidBodies | None":
+        """Newton's model of the scene's bodies when any is dynamic (rigid or articulated), against
+        M_static, or the ablation's ground plane."""
+        cfg = scene.cfg
+        sc, acc = cfg.scene, cfg.accuracy
+        if not scene.articulations and all(isinstance(b, KinematicBody) for b in scene.bodies):
+            return None
+        static = scene.static_mesh if cfg.ablation.static_mesh else None
+        plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
+        rigid = cls(scene.bodies, static, plane, scene.gravity, sc.contact, scene.device, acc.rigid_iterations,
+                    scene.articulations, acc.cfl * acc.dt_scale)
+        rigid.max_dt = float(acc.rigid_max_dt)
+        against = "M_static" if static is not None else ("the ground plane" if plane is not None else "nothing")
+        scene.log(f"[kernel] rigid (Newton XPBD): {sum(rigid.dynamic)} dynamic, "
+                  f"{len(rigid.bodies) - sum(rigid.dynamic)} kinematic bodies against {against}, "
+                  f"contact gap {rigid.gap * 1e3:.2f} mm")
+        return rigid
 
     @forward_only_modules()  # its imports, model and collision pipeline
     def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
@@ -222,9 +250,57 @@ class RigidBodies:
         where 16, 28, 35, 40, 50 mm and Newton's 200 mm kept it at 0.18-0.29 m/s and 11-12 mm (measured)."""
         return 2.0 * 2.0 * cfl_scale * min(self._half_sizes, default=0.0)
 
-    def stable_dt(self, cfl: float, vmax: float, max_dt: float) -> float:
+    def stable_dt(self, cfl: float, vmax: float) -> float:
         """CFL on the smallest body half-size, and at most ``max_dt`` (the contact solver's step)."""
-        return min([max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
+        return min([self.max_dt] + [cfl * s / (vmax + 1e-3) for s in self._half_sizes])
+
+    # ---- the solver contract ---------------------------------------------------------------
+    @property
+    def effects(self) -> list[str]:
+        return ["rigid_bodies"]
+
+    def scene_bodies(self, bodies: list) -> list:
+        return self.bodies  # with the articulations' links
+
+    def dynamic_body_masses(self) -> np.ndarray:
+        return np.array([self.mass[k] if d else 0.0 for k, d in zip(self.index, self.dynamic)])
+
+    def attach_bodies(self, bodies, masses: np.ndarray) -> None:
+        """The colliders the particle solvers see, set to every body's pose now."""
+        self.colliders = bodies
+        bodies.set_frames(*self.body_frames(0.0, 0.0))
+
+    def body_frames(self, t: float, t_next: float):
+        """Every body's (R, p, v, w): kinematic ones from their keyframes (pose at t_next, velocity of
+        the segment from t), dynamic ones from Newton's current state."""
+        rot, pos, vel, ang = self.frames()
+        for i, b in enumerate(self.bodies):
+            if isinstance(b, KinematicBody):
+                rot[i], pos[i], vel[i], ang[i] = b.substep_state(t, t_next)
+        return rot, pos, vel, ang
+
+    def max_speed(self, t: float, t_next: float) -> float:
+        return float(self.colliders.surface_speeds(t, t_next, self).max())
+
+    def prepare(self, t: float, dt: float, first: bool) -> None:
+        if not first:  # the particle solvers before it see the bodies where they are; first, its stage sets them
+            self.colliders.set_frames(*self.body_frames(t, t + dt))
+
+    def stage(self, dt: float, t0: float, phases) -> None:
+        self.step(dt, t0)
+        self.colliders.set_frames(*self.body_frames(t0, t0 + dt))
+        phases.after_solver(self, dt, t0)
+
+    def check_state(self, step: int, time: float) -> None:
+        q = self.state0.body_q.numpy()
+        qd = self.state0.body_qd.numpy()
+        bad = ~(np.isfinite(q).all(1) & np.isfinite(qd).all(1))
+        if bad.any():
+            raise SimulationBlowUp(self.name, step, time, f"{int(bad.sum())} of {len(q)} bodies have non-finite state")
+
+    def report(self) -> dict:
+        # inferred from each body's momentum change: Newton's XPBD reports none
+        return {"rigid_contact_impulse_N_s": {k: v.tolist() for k, v in self.contact_impulses().items()}}
 
     def surface_speeds(self) -> np.ndarray:
         """Per body (RAF's order): a bound on a dynamic one's fastest surface point now, |v| + |w| r

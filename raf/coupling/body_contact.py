@@ -20,6 +20,7 @@ import functools
 import numpy as np
 import warp as wp
 
+from raf.coupling.base import Coupling
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -252,3 +253,79 @@ class BodyColliders:
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         return self.rot.numpy().astype(np.float64), self.pos.numpy().astype(np.float64)
+
+    def surface_speeds(self, t: float, t_next: float, driver=None) -> np.ndarray:
+        """Per body, its fastest surface point (m/s): a keyframed one's over [t, t_next], from its
+        keyframes, a dynamic one's now, from ``driver`` (the solver that moves it)."""
+        speeds = driver.surface_speeds() if driver is not None else np.zeros(self.n)
+        for i, b in enumerate(self.bodies):
+            if hasattr(b, "surface_speed"):  # keyframed (KinematicBody)
+                speeds[i] = b.surface_speed(t, t_next)
+        return speeds
+
+
+class BodyContact(Coupling):
+    """Particles and MPM nodes against the scene's moving bodies, both ways: the SDF impulse rule
+    at the MPM nodes after the grid update and at every solver's particles after its substep
+    (each solver's ``body_rule`` gives the band and the wall rule), the reaction summed per body,
+    passed to the solver that moves the bodies (Newton) and folded into the run's ledger. Keyframed
+    bodies without such a solver get their frames from a per-step schedule on the device."""
+
+    name = "body_contact"
+    order = 0
+
+    @classmethod
+    def applies(cls, solvers: dict, scene) -> bool:
+        return scene.colliders is not None
+
+    @classmethod
+    def from_solvers(cls, solvers: dict, scene) -> "BodyContact":
+        driver = next((s for s in solvers.values() if s.dynamic_body_masses() is not None), None)
+        particle_solvers = [s for s in solvers.values() if len(s.scene_index)]
+        return cls(scene.colliders, driver, scene.cfg.scene.contact, scene.cfg.accuracy.max_substeps_per_step,
+                   [s.body_coupling for s in particle_solvers if s.body_coupling])
+
+    def __init__(self, colliders: BodyColliders, driver, contact, capacity: int, labels: list[str]):
+        self.colliders, self.driver, self.contact = colliders, driver, contact
+        self.capacity = int(capacity)
+        self._labels = list(labels)
+        # keyframed bodies only: every substep's frames are known ahead (schedule_step)
+        self.scheduled = driver is None
+
+    @property
+    def graph_safe(self) -> bool:
+        return self.scheduled
+
+    @property
+    def labels(self) -> list[str]:
+        return self._labels
+
+    def begin_step(self, t: float, dt: float, n_sub: int) -> None:
+        if self.scheduled:
+            self.colliders.schedule_step(t, dt, n_sub, self.capacity)
+
+    def begin_substep(self, t0: float, dt: float) -> None:
+        if self.scheduled:
+            self.colliders.next_frame()
+
+    def after_grid(self, solver) -> None:
+        self.colliders.grid(solver, self.contact)
+
+    def after_g2p(self, solver) -> None:
+        # safety net: a grid solver's particle that ended inside a body goes to its surface
+        self.colliders.particles(solver.x, solver.v, solver.mass, solver.n, 0.0, 0.0, 0.0, self.contact)
+
+    def after_solver(self, solver, dt: float, t0: float) -> None:
+        rule = solver.body_rule
+        if rule is not None:
+            self.colliders.particles(solver.x, solver.v, solver.mass, solver.n_active, rule.band, rule.reset_below,
+                                     rule.reset_to, self.contact, rule.softness)
+
+    def end_substep(self) -> None:
+        if self.driver is not None:
+            self.driver.reaction(self.colliders)  # what the particles did to the bodies, for its next step
+        self.colliders.fold()
+
+    def report(self) -> dict:
+        return {"body_impulse_N_s": {k: {"impulse": v["impulse"].tolist(), "moment": v["moment"].tolist()}
+                                     for k, v in self.colliders.impulses().items()}}

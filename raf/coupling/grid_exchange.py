@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from raf.coupling.base import Coupling
 from raf.solvers.mpm import _bspline, _stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -89,11 +90,24 @@ def _fold(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d), net_ma
     step[1] = wp.vec3(0.0)
 
 
-class GridExchange:
+class GridExchange(Coupling):
     """MPM <-> Lagrangian particles (SPH fluid, PBD cloth) through the MPM grid, built only when a
-    scene has MPM and at least one of them. ``external``: objects with x, v, a per-particle ``mass``
-    array and ``n_active``; all of them are splatted together, so they also exchange momentum with
-    each other where they share nodes with MPM material."""
+    scene has MPM and at least one of them and the ablation keeps coupling. ``external``: objects
+    with x, v, a per-particle ``mass`` array and ``n_active``; all of them are splatted together,
+    so they also exchange momentum with each other where they share nodes with MPM material."""
+
+    name = "grid_exchange"
+    order = 1  # after the moving bodies set their nodes: the exchange shares what they left
+
+    @classmethod
+    def applies(cls, solvers: dict, scene) -> bool:
+        return (bool(scene.cfg.ablation.coupling) and any(s.owns_grid for s in solvers.values())
+                and any(s.exchanges_on_grid for s in solvers.values()))
+
+    @classmethod
+    def from_solvers(cls, solvers: dict, scene) -> "GridExchange":
+        grid = next(s for s in solvers.values() if s.owns_grid)
+        return cls(grid, [s for s in solvers.values() if s.exchanges_on_grid], scene.cfg.accuracy.coupling_iterations)
 
     def __init__(self, mpm, external: list, iterations: int = 1):
         self.mpm, self.external = mpm, list(external)
@@ -107,8 +121,17 @@ class GridExchange:
         self.net_max = wp.zeros(1, dtype=wp.float64, device=dev)
 
     @property
-    def name(self) -> str:
-        return "mpm_" + "_".join(e.name for e in self.external) + "_grid_exchange"
+    def labels(self) -> list[str]:
+        return ["mpm_" + "_".join(e.name for e in self.external) + "_grid_exchange"]
+
+    def after_grid(self, solver) -> None:
+        if solver is self.mpm:
+            self()
+
+    def report(self) -> dict:
+        ci = self.impulses()
+        return {"coupling_net": ci["net_max_per_substep"],
+                "coupling_impulse_N_s": {"to_mpm": ci["to_mpm"].tolist(), "to_particles": ci["to_particles"].tolist()}}
 
     def __call__(self) -> None:
         """Run between the MPM grid update and G2P (MPMSolver.substep's after_grid hook)."""

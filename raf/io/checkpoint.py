@@ -38,7 +38,7 @@ FORMAT = 1
 
 # attributes never walked: the config, timers, cached graphs, output helpers and geometry that
 # the build makes and no step changes (its arrays stay as built)
-SKIP = frozenset({"cfg", "timer", "_graphs", "log", "captures", "static_mesh", "mesh", "template", "recouplers",
+SKIP = frozenset({"cfg", "timer", "_graphs", "log", "phases", "_f64", "_counts", "captures", "static_mesh", "mesh", "template", "recouplers",
                   "skins", "cloth_faces"})
 SCALARS = (bool, int, float, str, type(None))
 

@@ -66,7 +66,7 @@ def collider_distance(kind: int, mesh: wp.uint64, plane_z: float, x: wp.vec3, re
     the first surface it meets from inside faces the ray (M_static is closed, outward wound), and
     such a point is searched without bound, so that it is still pushed out. (This was written for
     bear_in_garden's blow-up at high, whose cause later proved to be fluid piled in a corner of
-    the domain box, see sph.domain_wall_particles; the rule stays as a guard, tested on its own.)"""
+    the domain box, see raf.abstraction.lattices.domain_wall_particles; the rule stays as a guard, tested on its own.)"""
     d = float(1.0e6)
     n = wp.vec3(0.0, 0.0, 1.0)
     cp = x

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from raf.errors import SimulationBlowUp
+from raf.solvers.base import Solver
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 
@@ -42,7 +44,7 @@ P2G_BLOCK_DIM = 128  # threads per spatial block
 # "runs" (runs of consecutive particles in one cell summed in registers, one atomic per node and run)
 TRANSFERS = ("atomic", "tiled", "gather", "runs")
 RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200 (whole substep, 1M and 4M)
-# with the particle arrays sorted by cell once a step (World.mpm_reorder_every), the runs P2G was the
+# with the particle arrays sorted by cell once a step (MPMSolver.reorder_every), the runs P2G was the
 # fastest measured: 0.86 ms a substep at 1M particles on an H200 against 1.38 ms for the plain atomic
 # P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
 GPU_TRANSFER = "runs"
@@ -508,10 +510,62 @@ class Collider:
     node_normal: np.ndarray
 
 
-class MPMSolver:
+@wp.kernel
+def _check_mpm(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), f: wp.array(dtype=wp.mat33),
+               escaped: wp.array(dtype=int), out: wp.array(dtype=int)):
+    # out[0]: particles with a non-finite x, v or F; out[1]: the others with det(F) <= 0 (in
+    # float64: an inverted element is a sign, not a round-off); out[2]: grid-boundary escapes
+    i = wp.tid()
+    m = f[i]
+    ok = True
+    for r in range(3):
+        ok = ok and wp.isfinite(x[i][r]) and wp.isfinite(v[i][r])
+        for k in range(3):
+            ok = ok and wp.isfinite(m[r, k])
+    if not ok:
+        wp.atomic_add(out, 0, 1)
+    else:
+        d0 = wp.float64(m[0, 0]) * (wp.float64(m[1, 1]) * wp.float64(m[2, 2]) - wp.float64(m[1, 2]) * wp.float64(m[2, 1]))
+        d1 = wp.float64(m[0, 1]) * (wp.float64(m[1, 0]) * wp.float64(m[2, 2]) - wp.float64(m[1, 2]) * wp.float64(m[2, 0]))
+        d2 = wp.float64(m[0, 2]) * (wp.float64(m[1, 0]) * wp.float64(m[2, 1]) - wp.float64(m[1, 1]) * wp.float64(m[2, 0]))
+        if d0 - d1 + d2 <= wp.float64(0.0):
+            wp.atomic_add(out, 1, 1)
+    if i == 0:
+        out[2] = escaped[0]
+
+
+class MPMSolver(Solver):
     """Owns the MPM particle and grid arrays of one scene on one device."""
 
     name = "mpm"
+    body_coupling = "body_sdf_impulse_mpm"
+    owns_grid = True
+
+    @classmethod
+    def from_scene(cls, scene) -> "MPMSolver | None":
+        """Every MPM particle of the scene (3DGS, box and mesh assets), with the static collider's
+        signed distance and normal cached at the grid nodes."""
+        ps, sc = scene.particles, scene.cfg.scene
+        idx = ps.by_solver(cls.name)
+        if not len(idx):
+            return None
+        collider = None
+        if scene.collider_world is not None:
+            nodes = cls.node_positions(sc.domain_lower, sc.domain_upper, scene.dx)
+            flat = nodes.reshape(-1, 3)
+            sdf, nrm, _ = scene.collider_world.query(flat, max_dist=float(np.ptp(flat, 0).max() * 2))
+            collider = Collider(scene.collider_kind, sdf.reshape(nodes.shape[:3]), nrm.reshape(nodes.shape))
+        assets = [a for a in ps.assets if a.solver == cls.name]
+        mat_index = np.searchsorted([ps.assets.index(a) for a in assets], ps.asset_id[idx])
+        mpm = cls(ps.x[idx], ps.v[idx], ps.mass[idx], ps.volume[idx], [a.material for a in assets], mat_index,
+                  sc.domain_lower, sc.domain_upper, scene.dx, scene.gravity, sc.contact, collider, scene.device)
+        mpm.scene_index = idx
+        # on CUDA the arrays are sorted by cell once a step, so that every pass reads them
+        # coalesced; the CPU gains nothing from it
+        mpm.reorder_every = 1 if wp.get_device(scene.device).is_cuda else 0
+        scene.log(f"[kernel] mpm: {mpm.n} particles, grid {mpm.shape} at dx = {scene.dx} m, models {sorted(mpm.models)}, "
+                  f"collider {scene.collider_kind or 'none'}")
+        return mpm
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
@@ -620,7 +674,38 @@ class MPMSolver:
     def stable_dt(self, cfl: float, vmax: float) -> float:
         return min(cfl * self.dx / (self.wave_speed + vmax), self.viscous_dt)
 
+    @property
+    def effects(self) -> list[str]:
+        return (["plasticity"] if self.plastic else []) + (["viscosity"] if self.viscous else [])
+
+    @property
+    def friction_effect(self) -> bool:  # the collider's friction acts at the grid nodes
+        return float(self.contact.friction) > 0 and self.collider is not None
+
+    @property
+    def restitution_effect(self) -> bool:
+        return float(self.contact.restitution) > 0
+
     # ---- stepping ----------------------------------------------------------------------
+    def stage(self, dt: float, t0: float, phases) -> None:
+        """The substep with the couplings' grid phases: ``after_grid`` between the grid update
+        and G2P (moving colliders at the nodes, exchanges with other solvers), ``after_g2p``."""
+        self.substep(dt, after_grid=lambda: phases.after_grid(self), after_g2p=lambda: phases.after_g2p(self))
+        phases.after_solver(self, dt, t0)
+
+    def check_state(self, step: int, time: float) -> None:
+        if self.n == 0:
+            return
+        bad, inverted, escaped = self._count(_check_mpm, [self.x, self.v, self.F, self.escaped], self.n, 3)[:3]
+        if bad:
+            raise SimulationBlowUp(self.name, step, time, f"{bad} of {self.n} particles have non-finite state")
+        if inverted:
+            raise SimulationBlowUp(self.name, step, time, f"{inverted} particles have det(F) <= 0 (inverted elements)")
+        if escaped:
+            raise SimulationBlowUp(self.name, step, time,
+                                   f"particles reached the grid boundary {escaped} times (they would leave the grid); "
+                                   "enlarge scene.domain_lower/upper")
+
     def substep(self, dt: float, after_grid=None, after_g2p=None) -> None:
         """One substep; ``after_grid()`` (couplings, moving colliders) runs between the grid update
         and G2P, ``after_g2p()`` (particle-level safety nets) after it."""

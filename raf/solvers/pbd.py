@@ -36,6 +36,7 @@ import numpy as np
 import trimesh
 import warp as wp
 
+from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -251,24 +252,52 @@ def colour(constraints: np.ndarray, n_vertices: int) -> list[np.ndarray]:
     return [np.array(c, np.int32) for c in colours]
 
 
-def cloth_grid(size, spacing: float) -> trimesh.Trimesh:
-    """A rectangular cloth in the xy plane, centred on the origin, triangulated with alternating diagonals."""
-    nx, ny = (max(2, int(round(s / spacing)) + 1) for s in size)
-    xs, ys = np.linspace(-size[0] / 2, size[0] / 2, nx), np.linspace(-size[1] / 2, size[1] / 2, ny)
-    v = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
-    v = np.column_stack([v, np.zeros(len(v))])
-    f = []
-    for i in range(nx - 1):
-        for j in range(ny - 1):
-            a, b, c, d = i * ny + j, (i + 1) * ny + j, (i + 1) * ny + j + 1, i * ny + j + 1
-            f += [[a, b, c], [a, c, d]] if (i + j) % 2 == 0 else [[a, b, d], [b, c, d]]
-    return trimesh.Trimesh(v, np.array(f), process=False)
-
-
-class PBDCloth:
+class PBDCloth(Solver):
     """The cloths of a scene (one material) as one XPBD particle system on one device."""
 
     name = "pbd"
+    body_coupling = "body_position_correction_pbd"
+    exchanges_on_grid = True
+
+    @classmethod
+    def from_scene(cls, scene) -> "PBDCloth | None":
+        """Every cloth of the scene: their sheets' edges and bending pairs, pinned vertices, and
+        the static collider; one material for all."""
+        from raf.abstraction.static_world import GroundPlane, StaticWorld
+        from raf.errors import ConfigError
+
+        cfg, ps = scene.cfg, scene.particles
+        sc = cfg.scene
+        idx = ps.by_solver(cls.name)
+        if not len(idx):
+            return None
+        cloths = [a for a in ps.assets if a.solver == cls.name]
+        if len({(a.material.density, sc.dynamic[a.name].material.stretch_compliance,
+                 sc.dynamic[a.name].material.bend_compliance) for a in cloths}) > 1:
+            raise ConfigError("scene.dynamic: all cloth assets of a scene share one cloth material for now")
+        faces, pinned, start = [], np.zeros(len(idx), bool), 0
+        for a in cloths:
+            faces.append(scene.cloth_faces[a.name] + start)
+            ac = sc.dynamic[a.name]
+            xa = ps.x[a.slice]
+            for pt in ac.pin_points:
+                pinned[start:start + a.count] |= np.linalg.norm(xa - np.asarray(pt, float), axis=1) <= ac.pin_radius
+            start += a.count
+        m = sc.dynamic[cloths[0].name].material
+        coll = {}
+        if isinstance(scene.collider_world, StaticWorld):
+            coll = {"mesh_id": scene.collider_world.wp_mesh.id}
+        elif isinstance(scene.collider_world, GroundPlane):
+            coll = {"plane_z": scene.collider_world.z0}
+        sp = cfg.accuracy.cloth_spacing_dx * scene.dx
+        pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, m.stretch_compliance,
+                  m.bend_compliance, 0.5 * sp, cfg.accuracy.pbd_iterations, scene.gravity, sc.domain_lower,
+                  sc.domain_upper, scene.device, sc.contact.friction, max_dt=cfg.accuracy.pbd_max_dt, **coll)
+        pbd.scene_index = idx
+        scene.log(f"[kernel] pbd (XPBD cloth): {pbd.n} vertices ({int(pinned.sum())} pinned), {len(pbd.edges_np)} "
+                  f"distance and {pbd.n_bend} bending constraints, {cfg.accuracy.pbd_iterations} iterations, "
+                  f"collision radius {pbd.radius * 1e3:.1f} mm")
+        return pbd
 
     def __init__(self, x, v, mass, faces, pinned, stretch_compliance: float, bend_compliance: float, radius: float,
                  iterations: int, gravity, domain_lower, domain_upper, device: str, friction: float,
@@ -298,6 +327,8 @@ class PBDCloth:
         self.b_colours = [wp.array(c, dtype=int, device=dev) for c in colour(quads, self.n)] if len(quads) else []
         self.alpha_s, self.alpha_b = float(stretch_compliance), float(bend_compliance)
         self.radius = float(radius)
+        # moving bodies after the substep: position correction within the collision radius
+        self.body_rule = BodyRule(self.radius, self.radius, self.radius)
         # how far from M_static a vertex is still looked at: a vertex moves at most cfl x radius a
         # substep (stable_dt), so one deeper inside than this has no way in; the bound keeps the
         # query of a vertex in the air from walking the whole BVH (cloth_on_statue default, its

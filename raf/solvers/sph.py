@@ -42,6 +42,8 @@ import math
 import numpy as np
 import warp as wp
 
+from raf.abstraction.lattices import boundary_particles, domain_wall_particles
+from raf.solvers.base import BodyRule, Solver
 from raf.solvers.binning import permute_in_place
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
@@ -487,53 +489,63 @@ def _kick(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
     a[i] = wp.vec3(0.0)
 
 
-def lattice(lo, hi, spacing: float, origin) -> np.ndarray:
-    """Points origin + (i + 1/2) spacing that lie in the box [lo, hi]."""
-    lo, hi, origin = (np.asarray(a, float) for a in (lo, hi, origin))
-    i0 = np.ceil((lo - origin) / spacing - 0.5 - 1e-9).astype(int)
-    i1 = np.floor((hi - origin) / spacing - 0.5 + 1e-9).astype(int)
-    if np.any(i1 < i0):
-        return np.zeros((0, 3))
-    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(i0, i1)], indexing="ij"), -1).reshape(-1, 3)
-    return origin + (idx + 0.5) * spacing
-
-
-def boundary_particles(collider, lo, hi, spacing: float, depth: float) -> np.ndarray:
-    """Dummy boundary particles: the points of the fluid's lattice (origin ``lo``) that lie inside
-    the collider (StaticWorld or GroundPlane) no deeper than ``depth`` (the kernel support)."""
-    if collider is None:
-        return np.zeros((0, 3))
-    pts = lattice(lo, hi, spacing, lo)
-    sdf, _, _ = collider.query(pts, max_dist=depth + spacing)
-    return pts[(sdf < 0) & (sdf >= -depth)]
-
-
-def domain_wall_particles(collider, lo, hi, spacing: float, depth: float) -> np.ndarray:
-    """Dummy boundary particles behind the domain box's floor and four side walls (its top stays
-    open): the points of the fluid's lattice (origin ``lo``) within ``depth`` outside the box.
-    Points deeper than ``depth`` inside the collider are left out: no fluid gets near them.
-
-    Why: the box's walls hold the fluid by clamping (SPHSolver's integration), and a clamp alone
-    gives a particle at a wall no neighbours beyond it. WCSPH tolerates that; DFSPH does not. A
-    DFSPH block thrown into a corner of the box blew up within 60 substeps (the particles piled
-    on the clamped planes have large alpha, and the density solve's kappa drove them to 100 m/s),
-    and in bear_in_garden at high the splash that ran off the captured lawn did the same in the
-    box's bottom corner. With these particles the wall is a boundary like M_static's."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    ext_lo, ext_hi = lo - depth, hi + depth
-    ext_hi[2] = hi[2]  # no ceiling
-    pts = lattice(ext_lo, ext_hi, spacing, lo)
-    pts = pts[np.any((pts < lo) | (pts > hi), axis=1)]
-    if collider is not None and len(pts):
-        sdf, _, _ = collider.query(pts, max_dist=10.0)  # far enough that a deep point's sign is known
-        pts = pts[sdf >= -depth]
-    return pts
-
-
-class SPHSolver:
+class SPHSolver(Solver):
     """Owns the fluid particles of a scene (one fluid material) on one device."""
 
     name = "sph"
+    body_coupling = "body_sdf_impulse_sph"
+    exchanges_on_grid = True
+
+    @classmethod
+    def from_scene(cls, scene) -> "SPHSolver | None":
+        """Every fluid particle of the scene (those of nozzles last, in emission order), the dummy
+        boundary particles of the collider (and of the domain box for DFSPH) on the fluid's lattice,
+        the collider's SDF impulse and the accuracy preset's variant."""
+        from raf.abstraction.emitters import schedule
+        from raf.abstraction.static_world import GroundPlane, StaticWorld
+        from raf.errors import ConfigError
+
+        cfg, ps = scene.cfg, scene.particles
+        sc, acc = cfg.scene, cfg.accuracy
+        idx = ps.by_solver(cls.name)
+        if not len(idx):
+            return None
+        # slots: fluids present at t = 0 first, then the nozzles' particles in emission order
+        poured = [(scene.nozzles[a.name], np.arange(a.start, a.start + a.count)) for a in ps.assets
+                  if a.name in scene.nozzles]
+        emission, emitted_idx = schedule(poured)
+        if poured:
+            idx = np.concatenate([np.setdiff1d(idx, emitted_idx), emitted_idx])
+        fluids = [a for a in ps.assets if a.solver == cls.name]
+        if len({(a.material.density, a.material.viscosity, a.material.surface_tension) for a in fluids}) > 1:
+            raise ConfigError("scene.dynamic: all fluid assets of a scene share one fluid material for now")
+        mat = fluids[0].material
+        sp = acc.sph_spacing_dx * scene.dx
+        lo = np.asarray(sc.domain_lower, float)
+        hi = np.asarray(sc.domain_upper, float)
+        xb = boundary_particles(scene.collider_world, lo, hi, sp, 2 * sp)
+        if acc.sph_variant == "dfsph":  # DFSPH needs the box's walls as a boundary too
+            xb = np.concatenate([xb, domain_wall_particles(scene.collider_world, lo, hi, sp, 2 * sp)])
+        # 10x the fastest expected flow: free fall over the domain height, a nozzle's jet, what
+        # moves at the start (fluids, rigid bodies), and at least 1 m/s (a still, weightless fluid)
+        v_fast = max([1.0, float(np.sqrt(2 * np.linalg.norm(scene.gravity) * (hi[2] - lo[2])))]
+                     + [float(np.linalg.norm(nz.velocity)) for nz in scene.nozzles.values()]
+                     + [float(np.linalg.norm(ps.v[idx], axis=1).max())]
+                     + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
+        c = mat.speed_of_sound or 10.0 * v_fast
+        coll = {}
+        if isinstance(scene.collider_world, StaticWorld):
+            coll = {"mesh_id": scene.collider_world.wp_mesh.id}
+        elif isinstance(scene.collider_world, GroundPlane):
+            coll = {"plane_z": scene.collider_world.z0}
+        sph = cls(ps.x[idx], ps.v[idx], sp, mat.density, mat.viscosity, mat.surface_tension, c, xb, lo, hi,
+                  scene.gravity, scene.device, contact=sc.contact, variant=acc.sph_variant, tolerance=acc.sph_tolerance,
+                  emission=emission if poured else None, softness=sc.contact.fluid_softness_dx * scene.dx, **coll)
+        sph.scene_index = idx
+        sph.reorder_every = 1 if wp.get_device(scene.device).is_cuda else 0  # sorted by hash cell, as MPM
+        scene.log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, "
+                  f"h = {sph.h * 1e3:.2f} mm, c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
+        return sph
 
     def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
                  speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
@@ -616,6 +628,8 @@ class SPHSolver:
         self.softness = float(softness)
         # (reset below, reset to) of the wall rule, m: see the module docstring
         self.wall_reset = (0.0, 0.0) if variant == "dfsph" else (0.25 * self.s, 0.5 * self.s)
+        # moving bodies: the SDF impulse within s/2, and the same wall rule
+        self.body_rule = BodyRule(0.5 * self.s, *self.wall_reset, self.softness)
         if self.collider not in _INTEGRATE:
             _INTEGRATE[self.collider] = _make_integrate(self.collider)
         self.k_integrate = _INTEGRATE[self.collider]
@@ -644,10 +658,26 @@ class SPHSolver:
         self.psi = wp.full(max(nb, 1), self.m if nb else 0.0, dtype=float, device=dev)
         self.bgrid.build(self.xb, self.h)
 
-    def attach_bodies(self, bodies, local_points: list[np.ndarray]) -> None:
-        """Moving colliders (BodyColliders) with their boundary particles in each body's frame: they
-        join the static ones, move with their body every substep, and what they exert on the
-        fluid is summed into the body's impulse and moment instead of the static ledger."""
+    @property
+    def graph_safe(self) -> bool:  # DFSPH's solves read their error on the host
+        return self.variant != "dfsph"
+
+    def attach_bodies(self, bodies, masses: np.ndarray) -> str:
+        """Moving colliders (BodyColliders) with boundary particles in each body's frame, on a
+        lattice of the fluid spacing to 2 s deep: they join the static ones, move with their body
+        every substep, and what they exert on the fluid is summed into the body's impulse and
+        moment instead of the static ledger."""
+        from raf.abstraction.static_world import StaticWorld
+
+        local = []
+        for b in bodies.bodies:
+            lo_b, hi_b = b.mesh.bounds[0] - self.s, b.mesh.bounds[1] + self.s
+            local.append(boundary_particles(StaticWorld(b.mesh, self.device), lo_b, hi_b, self.s, 2 * self.s))
+        self.attach_body_particles(bodies, local)
+        return f"[kernel] sph: {sum(map(len, local))} boundary particles on bodies"
+
+    def attach_body_particles(self, bodies, local_points: list[np.ndarray]) -> None:
+        """``bodies`` with the given boundary particles in each body's frame."""
         self.bodies = bodies
         xs = np.asarray(self.xb.numpy()[:self.n_static_boundary], np.float64)
         local = np.concatenate(local_points) if local_points else np.zeros((0, 3))
@@ -687,6 +717,10 @@ class SPHSolver:
             return 0.0
         return float(np.linalg.norm(self.emission.velocity, axis=1).max())
 
+    def prepare(self, t: float, dt: float, first: bool) -> None:
+        if self.emission is not None:
+            self.emit(t)  # on the host, between substeps: a new particle count picks another graph
+
     def emit(self, t: float) -> int:
         """Activate every layer due by time ``t``; returns how many particles entered."""
         em = self.emission
@@ -711,7 +745,7 @@ class SPHSolver:
     def effects(self) -> list[str]:
         return [e for e, on in (("viscosity", self.mu > 0), ("surface_tension", self.tension > 0),
                                 ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0),
-                                ("emitter", self.emission is not None)) if on]
+                                ("emitter", self.emission is not None)) if on] + [self.variant]
 
     def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
         """How far each moving body may go in one substep, over cfl: s/2, the collider band, plus
@@ -832,9 +866,3 @@ class SPHSolver:
         if self.emission is not None:
             out["emitter"] = self.inflow.copy()
         return out
-
-
-def fluid_block(lo, hi, spacing: float, origin) -> np.ndarray:
-    """Fluid particles filling the box [lo, hi] on the lattice of the domain (``origin`` = its
-    lower corner), so that fluid and boundary particles form one regular lattice at rest."""
-    return lattice(lo, hi, spacing, origin)

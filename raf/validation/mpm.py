@@ -19,7 +19,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     import warp as wp
 
     from raf.config import compose
-    from raf.kernel.world import World
+    from raf.engine.world import World
 
     c = np.sqrt(youngs / density)
     period = 2 * length / c

@@ -21,7 +21,7 @@ PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
 def world_with(bodies: dict, extra=()):
     """block_drop at draft accuracy with its MPM block replaced by the given rigid bodies."""
     from raf.config import BodyConfig, compose
-    from raf.kernel.world import World
+    from raf.engine.world import World
 
     cfg = compose(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
     with open_dict(cfg):
@@ -38,7 +38,7 @@ def bouncing_ball(e_ball: float = 0.9, e_static: float = 0.5, r: float = 0.02, h
     z, t = [], []
     for _ in range(w.n_steps):
         w.step()
-        z.append(w.rigid.frames()[1][0][2] - SLAB_TOP - r)
+        z.append(w.solvers["rigid"].frames()[1][0][2] - SLAB_TOP - r)
         t.append(w.time)
     z = np.array(z)
     apex = [z[i] for i in range(1, len(z) - 1) if z[i] >= z[i - 1] and z[i] > z[i + 1] and z[i] > 1e-3]
@@ -54,7 +54,7 @@ def sliding_block(v0: float = 1.0, a: float = 0.02, mu_block: float = 0.5, mu_pl
                    PLANE + ["scene.fps=50", "scene.duration=0.5", f"scene.contact.friction={mu_plane}"])
     for _ in range(w.n_steps):
         w.step()
-    _, pos, v, _ = w.rigid.frames()
+    _, pos, v, _ = w.solvers["rigid"].frames()
     mu = 0.5 * (mu_block + mu_plane)
     return {"world": w, "distance": float(pos[0][0] + 0.1), "expected": v0**2 / (2 * mu * G),
             "lateral": float(abs(pos[0][1])), "speed": float(np.linalg.norm(v[0]))}

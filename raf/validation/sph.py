@@ -33,7 +33,8 @@ def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     """An SPHSolver with a fluid block ``column`` in the corner of a tank of ``inner`` extents,
     held by the tank's boundary particles (no SDF collider)."""
     from raf.abstraction.static_world import StaticWorld
-    from raf.solvers.sph import SPHSolver, boundary_particles, fluid_block
+    from raf.abstraction.lattices import boundary_particles, fluid_block
+    from raf.solvers.sph import SPHSolver
 
     tank = open_box(inner, (0.0, 0.0), wall)
     lo = np.array([-wall, -wall, -wall])
@@ -87,7 +88,7 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
     particle's x plus s/2: robust to a lone droplet) and the mechanical energy (kinetic plus
     m g z) after every step."""
     from raf.config import compose
-    from raf.kernel.world import World
+    from raf.engine.world import World
 
     s = KO_COLUMN / n_across
     cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",

@@ -14,7 +14,7 @@ import pytest
 
 from raf.assets.gaussians import GaussianData, write_gaussian_ply
 from raf.errors import MissingExtraError, OutputError
-from raf.kernel.world import World
+from raf.engine.world import World
 from raf.runner import run_scene
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -13,7 +13,7 @@ import pytest
 from raf.errors import RunInterrupted
 from raf.interrupts import StopRequest
 from raf.io import checkpoint
-from raf.kernel.world import World
+from raf.engine.world import World
 from raf.runner import run_scene
 
 QUIET = dict(log=lambda *_: None)
