@@ -34,6 +34,7 @@ from raf.io.frame_files import save_mesh
 from raf.io.sink_process import SinkError, SinkProcess, mesh_arrays
 from raf.io.sinks import drop_sinks, open_sinks
 from raf.io.trajectory import BODIES_DIR, MESH_FILE, Trajectory
+from raf.engine.build import build_world
 from raf.engine.world import World
 from raf.metrics.score import score
 from raf.recoupling.gaussians import particle_splats
@@ -67,7 +68,7 @@ def run_scene(cfg, run_dir: Path, log=print, sinks: dict | None = None, sink_sec
         wp.config.quiet = True
         wp.init()
         prov["gpu"] = provenance.device_info(cfg.device)
-        world = World.build(cfg, log=log)
+        world = build_world(cfg, log=log)
         baseline = checkpoint.Baseline(world) if (cfg.output.checkpoint_every or resume) else None
         restored = None
         if resume:

@@ -31,6 +31,7 @@ def child(mode: str, scene: str, accuracy: str, device: str, steps: int) -> dict
     import warp as wp
 
     from raf.config import compose
+    from raf.engine.build import build_world
     from raf.engine.world import World
 
     wp.config.quiet = True
@@ -39,16 +40,16 @@ def child(mode: str, scene: str, accuracy: str, device: str, steps: int) -> dict
     preloaded = []
     if mode == "all_registered":
         for other in OTHER_SCENES:
-            w = World.build(compose([f"scene={other}", "accuracy=draft", f"device={device}"]), log=quiet)
+            w = build_world(compose([f"scene={other}", "accuracy=draft", f"device={device}"]), log=quiet)
             w.step()
             preloaded += [f"{other}: {'+'.join(w.solver_names)}"]
             del w
     cfg = compose([f"scene={scene}", f"accuracy={accuracy}", f"device={device}"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     w.step()  # compile and warm up
     wp.synchronize_device(device)
     if mode == "bare":
-        probe = World.build(cfg, log=quiet)  # the substep sizes the World picks over the same steps
+        probe = build_world(cfg, log=quiet)  # the substep sizes the World picks over the same steps
         probe.step()
         subs = []
         for _ in range(steps):

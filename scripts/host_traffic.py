@@ -34,12 +34,13 @@ import raf
 assert Path(raf.__file__).resolve().parent == (Path(root) / "raf").resolve(), raf.__file__
 from raf.config import compose
 try:
-    from raf.engine.world import World
+    from raf.engine.build import build_world
 except ImportError:  # trees from before the engine package
     from raf.kernel.world import World
+    build_world = World.build
 wp.config.quiet = True
 cfg = compose([f"scene={scene}", "accuracy=draft", "device=cpu"])
-w = World.build(cfg, log=lambda *a: None)
+w = build_world(cfg, log=lambda *a: None)
 w.step()  # compiles, runs eagerly
 counts = {"launches": 0, "graph_replays": 0, "to_host": 0, "to_device": 0}
 real = {"launch": wp.launch, "launch_tiled": wp.launch_tiled, "capture_launch": wp.capture_launch,

@@ -24,6 +24,7 @@ import warp as wp
 
 from raf.benchmark import device_label
 from raf.config import compose
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 
@@ -36,7 +37,7 @@ def main() -> None:
     wp.config.quiet = True
     wp.init()
     cfg = compose(args.overrides)
-    world = World.build(cfg, log=lambda *a: None)
+    world = build_world(cfg, log=lambda *a: None)
     world.step()  # compiles the kernels
     cuda = wp.get_device(world.device).is_cuda
     before = dict(world.timer.totals)

@@ -1,6 +1,6 @@
 """Step time of two source trees side by side: each scene's World is built and stepped to the end
 in a fresh process per tree, the trees alternated round by round, so that a ratio of step times
-is measured in one run on one machine (outputs off: World.build, then every World.step timed).
+is measured in one run on one machine (outputs off: build_world, then every World.step timed).
 
     git worktree add /tmp/before <commit>
     python scripts/step_time.py --trees /tmp/before . --scenes gs_drop,block_drop --rounds 3
@@ -26,11 +26,12 @@ import raf
 assert Path(raf.__file__).resolve().parent == (Path(root) / "raf").resolve(), raf.__file__
 from raf.config import compose
 try:
-    from raf.engine.world import World
+    from raf.engine.build import build_world
 except ImportError:  # trees from before the engine package
     from raf.kernel.world import World
+    build_world = World.build
 cfg = compose([f"scene={scene}", f"accuracy={acc}", f"device={device}"])
-w = World.build(cfg, log=lambda *a: None)
+w = build_world(cfg, log=lambda *a: None)
 t = time.perf_counter()
 for _ in range(w.n_steps):
     w.step()

@@ -6,7 +6,8 @@ from omegaconf import open_dict
 from scipy.spatial import Delaunay
 
 from raf.abstraction.segmentation import split_capture
-from raf.abstraction.static_world import StaticWorld, extract_mesh_from_gaussians
+from raf.abstraction.static_world import extract_mesh_from_gaussians
+from raf.geometry import StaticWorld
 from raf.assets.gaussians import write_gaussian_ply
 from raf.assets.synthetic import GARDEN_LABELS, garden_capture, garden_ground_z
 from raf.config import SelectConfig
@@ -107,12 +108,12 @@ def test_closed_static_mesh_is_watertight_and_covers_the_removed_region(garden):
 
 
 def test_footprint_is_kept_or_dropped_from_the_static_rendering(compose_cfg):
-    from raf.engine.world import World
+    from raf.engine.build import build_world
 
     w = {}
     for keep in (False, True):
         cfg = compose_cfg(["scene=bear_in_garden", "accuracy=draft", f"scene.static.garden.keep_footprint={keep}"])
-        w[keep] = World.build(cfg, log=lambda *_: None)
+        w[keep] = build_world(cfg, log=lambda *_: None)
     sp = w[True].captures["garden"]
     n_foot = int(sp.footprint.sum())
     assert n_foot > 100  # the lawn around the bear's feet

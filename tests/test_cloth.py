@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -36,7 +37,7 @@ def test_hanging_cloth_stretch_at_default_accuracy(compose_cfg):
     vertex spacing, 10 XPBD iterations): after 1 s no edge is more than 2 % longer than at rest
     (the target is a stated percentage; measured 0.5 % max here)."""
     top = [[round(float(x), 4), 0.0, 0.45] for x in np.linspace(-0.15, 0.15, 31)]
-    w = World.build(cloth_cfg(compose_cfg, ["scene.dynamic.cloth.size=[0.3,0.3,0.0]",
+    w = build_world(cloth_cfg(compose_cfg, ["scene.dynamic.cloth.size=[0.3,0.3,0.0]",
                                             "scene.dynamic.cloth.transform.position=[0.0,0.0,0.3]",
                                             "scene.dynamic.cloth.transform.rotation_deg=[90.0,0.0,0.0]",
                                             f"scene.dynamic.cloth.pin_points={top}", "scene.dynamic.cloth.pin_radius=0.004",
@@ -55,7 +56,7 @@ def test_hanging_cloth_stretch_at_default_accuracy(compose_cfg):
 def test_falling_cloth_on_the_floor_closes_the_ledger_and_loses_energy(compose_cfg):
     """Dropped flat on the floor: P(t) - P(0) = J_gravity + J_floor (all of the cloth's external
     impulses), and KE + PE never grows (XPBD constraints and inelastic contact only dissipate)."""
-    w = World.build(cloth_cfg(compose_cfg, ["accuracy=draft", "scene.dynamic.cloth.transform.position=[0.0,0.0,0.1]",
+    w = build_world(cloth_cfg(compose_cfg, ["accuracy=draft", "scene.dynamic.cloth.transform.position=[0.0,0.0,0.1]",
                                             "scene.duration=0.4"]), log=quiet)
     e = [energy(w)]
     for _ in range(w.n_steps):
@@ -82,7 +83,7 @@ def test_cloth_on_a_sharp_edge_stays_stable_and_outside(compose_cfg):
     with open_dict(cfg.scene.static):
         cfg.scene.static["knife"] = StaticSourceConfig(kind="box", size=[0.002, 0.6, 0.2],
                                                        transform=TransformConfig(position=[0.0, 0.0, 0.1]))
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     e0 = energy(w)
     for _ in range(w.n_steps):
         w.step()
@@ -136,7 +137,7 @@ def test_cloth_and_mpm_exchange_momentum_through_the_grid(compose_cfg):
         cfg.scene.dynamic["sheet"] = OmegaConf.merge(OmegaConf.structured(DynamicAssetConfig), dict(
             kind="cloth", solver="pbd", size=[0.12, 0.12, 0.0], transform={"position": [0.0, 0.0, 0.22]},
             velocity=[0.0, 0.0, -1.5], material={"model": "xpbd_cloth", "areal_density": 2.0}))
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert w.couplings[0] == "mpm_pbd_grid_exchange" and w.order == ["mpm", "pbd"]
 
     def momentum():
@@ -175,7 +176,7 @@ def test_rigid_ball_is_caught_by_a_cloth_hammock(compose_cfg):
     with open_dict(cfg):
         cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="rigid", shape="sphere", radius=0.04, density=1100.0, transform={"position": [0.0, 0.0, 0.4]}))}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert w.order == ["rigid", "pbd"] and "body_position_correction_pbd" in w.couplings
     z = []
     for _ in range(w.n_steps):

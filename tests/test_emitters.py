@@ -8,7 +8,7 @@ import pytest
 
 from raf.abstraction.emitters import make_nozzle
 from raf.errors import ConfigError
-from raf.engine.world import World
+from raf.engine.build import build_world
 
 NOZZLE = ["scene=fluid_in_bowl", "accuracy=draft", "~scene.static.table", "~scene.static.bowl",
           "scene.dynamic.water.rate=2e-4", "scene.dynamic.water.start=0.0", "scene.dynamic.water.pour_duration=0.1",
@@ -41,7 +41,7 @@ def test_nozzle_narrower_than_a_particle_is_an_error():
 
 
 def test_jet_falls_ballistically_and_the_ledger_closes(compose_cfg):
-    w = World.build(compose_cfg(NOZZLE), log=quiet)
+    w = build_world(compose_cfg(NOZZLE), log=quiet)
     sph, nz = w.solvers["sph"], w.nozzles["water"]
     assert sph.n_active == 0 and "emitter" in w.effects
     g = w.gravity
@@ -72,4 +72,4 @@ def test_nozzle_inside_the_static_mesh_is_an_error(compose_cfg):
     cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "scene.dynamic.water.transform.position=[0.0,0.0,0.016]",
                        "scene.dynamic.water.rate=1e-4"])  # in the bowl's 12 mm floor
     with pytest.raises(ConfigError, match="scene.dynamic.water.transform.position.*inside the static_mesh"):
-        World.build(cfg, log=quiet)
+        build_world(cfg, log=quiet)

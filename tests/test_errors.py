@@ -7,6 +7,7 @@ import pytest
 
 from raf.config import validate
 from raf.errors import AssetError, ConfigError, SimulationBlowUp
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 
@@ -55,7 +56,7 @@ def test_unknown_device(compose_cfg):
 def test_scene_that_would_leave_the_grid(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.transform.position=[0.0,0.0,0.33]"])
     with pytest.raises(ConfigError, match=r"scene\.dynamic\.block: particles span .* outside the grid interior"):
-        World.build(cfg, log=lambda *_: None)
+        build_world(cfg, log=lambda *_: None)
 
 
 def test_malformed_ply_asset_names_the_file(compose_cfg, tmp_path):
@@ -64,7 +65,7 @@ def test_malformed_ply_asset_names_the_file(compose_cfg, tmp_path):
     cfg = compose_cfg(["scene.dynamic.donut.source=" + str(p)])
     validate(cfg)
     with pytest.raises(AssetError, match=r"broken\.ply"):
-        World.build(cfg, log=lambda *_: None)
+        build_world(cfg, log=lambda *_: None)
 
 
 def test_blow_up_is_detected_with_solver_and_step_and_nothing_half_written(compose_cfg, tmp_path):
@@ -104,6 +105,6 @@ def test_blow_up_is_detected_with_solver_and_step_and_nothing_half_written(compo
 
 def test_stiffness_beyond_the_substep_budget_is_reported(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "accuracy.max_substeps_per_step=5"])
-    w = World.build(cfg, log=lambda *_: None)
+    w = build_world(cfg, log=lambda *_: None)
     with pytest.raises(SimulationBlowUp, match=r"mpm: .* step 0 .*CFL needs"):
         w.step()

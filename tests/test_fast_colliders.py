@@ -14,6 +14,7 @@ from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
 from raf.coupling.body_contact import half_thickness
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 U, HALF = 20.0, 0.003  # m/s, the paddle's speed; m, half its 6 mm thickness
@@ -59,7 +60,7 @@ def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
                        "scene.dynamic.cloth.transform.position=[0.0,0.0,0.1]",
                        "scene.dynamic.cloth.transform.rotation_deg=[0.0,0.0,0.0]", "scene.fps=400",
                        "scene.duration=0.01"])
-    w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
+    w = build_world(with_paddle(cfg, 0.05, 0.01), log=quiet)
     pushed_ahead(w, w.solvers["pbd"], 0.1, near=1.0, clearance=w.solvers["pbd"].radius)
 
 
@@ -73,7 +74,7 @@ def test_fast_paddle_pushes_the_mpm_block_instead_of_passing_through(compose_cfg
     face move with it, within 5 %."""
     cfg = compose_cfg(["scene=block_drop", "~scene.static.slab", "accuracy=draft", "scene.gravity=[0.0,0.0,0.0]",
                        "scene.fps=400", "scene.duration=0.01", "scene.domain_upper=[0.15,0.15,0.5]"])
-    w = World.build(with_paddle(cfg, 0.09, 0.01), log=quiet)
+    w = build_world(with_paddle(cfg, 0.09, 0.01), log=quiet)
     pushed_ahead(w, w.solvers["mpm"], 0.11, near=0.5 * w.dx)
 
 def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_cfg):
@@ -88,7 +89,7 @@ def test_fast_paddle_pushes_the_dfsph_fluid_instead_of_passing_through(compose_c
                        "~scene.static.bowl", "scene.dynamic.water.shape=box", "scene.dynamic.water.size=[0.06,0.06,0.04]",
                        "scene.dynamic.water.transform.position=[0,0,0.1]", "scene.dynamic.water.velocity=[0,0,0]",
                        "scene.gravity=[0.0,0.0,0.0]", "scene.fps=400", "scene.duration=0.01"])
-    w = World.build(with_paddle(cfg, 0.05, 0.01), log=quiet)
+    w = build_world(with_paddle(cfg, 0.05, 0.01), log=quiet)
     pushed_ahead(w, w.solvers["sph"], 0.08, near=0.01)
 
 

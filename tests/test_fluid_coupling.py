@@ -11,6 +11,7 @@ import warp as wp
 
 from raf.errors import ConfigError
 
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,7 +34,7 @@ def test_coupling_conserves_momentum(compose_cfg):
                        "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]",
                        "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
                        "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert w.couplings == ["mpm_sph_grid_exchange"]
     p0 = total_momentum(w)
     for _ in range(w.n_steps):
@@ -52,11 +53,11 @@ def test_coupling_conserves_momentum(compose_cfg):
 
 
 def test_only_what_the_scene_needs(compose_cfg):
-    w = World.build(compose_cfg(["accuracy=draft"]), log=quiet)
+    w = build_world(compose_cfg(["accuracy=draft"]), log=quiet)
     assert list(w.solvers) == ["mpm"] and "grid_exchange" not in w.coupling_objects  # gs_drop: no SPH, no coupling
-    w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "ablation=no_coupling"]), log=quiet)
+    w = build_world(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "ablation=no_coupling"]), log=quiet)
     assert set(w.solvers) == {"mpm", "sph"} and "grid_exchange" not in w.coupling_objects and w.couplings == []
-    w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut"]), log=quiet)
+    w = build_world(compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut"]), log=quiet)
     assert list(w.solvers) == ["sph"] and w.recouplers == {}  # fluid only: no MPM grid
 
 
@@ -136,7 +137,7 @@ def test_coupling_iterations_converge_and_conserve(compose_cfg):
                        "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]",
                        "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
                        "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     for _ in range(2):  # until the sauce is on the donut
         w.step()
     mpm, sph, ex = w.solvers["mpm"], w.solvers["sph"], w.coupling_objects["grid_exchange"]
@@ -167,7 +168,7 @@ def test_solver_order_is_configurable(compose_cfg):
     base = ["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
             "scene.dynamic.donut.transform.position=[0.0,0.0,0.25]", "scene.dynamic.sauce.transform.position=[0.07,0.0,0.38]",
             "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"]
-    w = World.build(compose_cfg(base + ["scene.solver_order=[sph,mpm]"]), log=quiet)
+    w = build_world(compose_cfg(base + ["scene.solver_order=[sph,mpm]"]), log=quiet)
     assert w.order == ["sph", "mpm"]
     p0 = total_momentum(w)
     for _ in range(w.n_steps):

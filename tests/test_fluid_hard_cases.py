@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from raf.errors import SimulationBlowUp
-from raf.engine.world import World
+from raf.engine.build import build_world
 
 G = 9.81
 
@@ -27,8 +27,8 @@ def run(w):
 def test_very_stiff_fluid_cfl_picks_the_step(compose_cfg):
     """c = 300 m/s (30x the usual): the CFL rule takes ~15x more substeps and stays stable."""
     base = ["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut", "scene.duration=0.1"]
-    soft = World.build(compose_cfg(base), log=quiet)
-    stiff = World.build(compose_cfg(base + ["scene.dynamic.sauce.material.speed_of_sound=300.0"]), log=quiet)
+    soft = build_world(compose_cfg(base), log=quiet)
+    stiff = build_world(compose_cfg(base + ["scene.dynamic.sauce.material.speed_of_sound=300.0"]), log=quiet)
     e0 = energy(stiff)
     run(soft)
     run(stiff)
@@ -41,7 +41,7 @@ def test_very_stiff_fluid_cfl_picks_the_step(compose_cfg):
 def test_too_stiff_for_the_substep_budget_is_a_clear_error(compose_cfg):
     cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.dynamic.donut",
                        "scene.dynamic.sauce.material.speed_of_sound=1.0e5"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     with pytest.raises(SimulationBlowUp, match=r"^sph: .*step 0.*CFL needs"):
         w.step()
 
@@ -63,7 +63,7 @@ def test_fast_jet_into_a_wall(compose_cfg, fluid_softness):
     with open_dict(cfg.scene.static):
         cfg.scene.static["wall"] = StaticSourceConfig(kind="box", size=[0.006, 0.5, 0.7],  # spans the domain
                                                       transform=TransformConfig(position=[0.103, 0.0, 0.25]))
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     e0 = energy(w)
     run(w)
     x, v = w.particle_state()
@@ -78,7 +78,7 @@ def test_fluid_much_lighter_or_denser_than_the_soft_body(compose_cfg, density):
     balances."""
     cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "scene.duration=0.15",
                        f"scene.dynamic.sauce.material.density={density}", "scene.dynamic.sauce.velocity=[0.0,0.0,-2.0]"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     run(w)
     x, v = w.particle_state()
     assert np.isfinite(x).all() and np.isfinite(v).all()

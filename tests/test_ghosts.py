@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from raf.engine.world import World
+from raf.engine.build import build_world
 
 SPARSE = ["scene=sauce_on_donut", "accuracy=draft", "scene.duration=0.5", "scene.dynamic.donut.particle_spacing_dx=1.5",
           "scene.dynamic.sauce.material.viscosity=0.5"]
@@ -26,7 +26,7 @@ def test_fluid_leaks_into_a_sparse_asset_without_ghosts_and_not_with_them(compos
     fill it (1747 besides its 65 particles) and none gets in."""
     inside = {}
     for ghost in ("off", "auto"):
-        w = World.build(compose_cfg(SPARSE + [f"scene.dynamic.donut.ghost_particles={ghost}"]), log=lambda *_: None)
+        w = build_world(compose_cfg(SPARSE + [f"scene.dynamic.donut.ghost_particles={ghost}"]), log=lambda *_: None)
         donut = w.particles.assets[0]
         if ghost == "auto":
             assert donut.ghosts > 10 * (donut.count - donut.ghosts)
@@ -44,10 +44,10 @@ def test_fluid_leaks_into_a_sparse_asset_without_ghosts_and_not_with_them(compos
 def test_auto_ghosts_only_where_a_fluid_is_denser(compose_cfg):
     quiet = lambda *_: None  # noqa: E731
     # at the default spacing the donut is as dense as the fluid: no ghosts
-    w = World.build(compose_cfg(["scene=sauce_on_donut", "accuracy=draft"]), log=quiet)
+    w = build_world(compose_cfg(["scene=sauce_on_donut", "accuracy=draft"]), log=quiet)
     assert w.particles.assets[0].ghosts == 0
     # without a fluid a sparse asset gets none either
-    w = World.build(compose_cfg(["scene=gs_drop", "accuracy=draft", "scene.dynamic.donut.particle_spacing_dx=1.5"]), log=quiet)
+    w = build_world(compose_cfg(["scene=gs_drop", "accuracy=draft", "scene.dynamic.donut.particle_spacing_dx=1.5"]), log=quiet)
     assert w.particles.assets[0].ghosts == 0 and not w.particles.ghost.any()
 
 
@@ -60,7 +60,7 @@ def test_ghosts_never_reach_an_output(tmp_path, compose_cfg):
 
     cfg = compose_cfg(SPARSE + ["scene.duration=0.1", "output.rerun=false", "output.usd=false"])
     m = run_scene(cfg, tmp_path, log=lambda *_: None)
-    w = World.build(cfg, log=lambda *_: None)
+    w = build_world(cfg, log=lambda *_: None)
     donut, sauce = w.particles.assets
     frames = sorted((tmp_path / "frames").glob("particles_*.ply"))
     x, _, aid, _ = read_particles_ply(frames[-1])

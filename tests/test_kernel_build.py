@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from raf.engine.build import build_world
 from raf.engine.world import World
 from raf.solvers.mpm import mpm_kernels
 
@@ -12,7 +13,7 @@ def quiet(*_):
 
 def test_scene_without_dynamic_assets_builds_no_solver(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert w.solvers == {} and w.recouplers == {} and w.effects == []
     assert w.static_world is not None  # the static world still exists (for metrics and future solvers)
     w.step()  # stepping an empty scene is valid and allocates nothing
@@ -21,14 +22,14 @@ def test_scene_without_dynamic_assets_builds_no_solver(compose_cfg):
 
 def test_scene_without_static_sources_has_no_collider_arrays(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "~scene.static.slab"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     mpm = w.solvers["mpm"]
     assert mpm.collider is None and mpm.node_sdf.shape == (1, 1, 1)  # placeholder, no grid-sized SDF
     assert not any("collision" in e for e in w.effects)
 
 
 def test_kernel_variants_follow_the_models_used(compose_cfg):
-    w = World.build(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
+    w = build_world(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
     mpm = w.solvers["mpm"]
     assert mpm.models == frozenset({"fixed_corotated"}) and not mpm.plastic
     assert mpm.F_total.shape == (1,)  # no total-F array without plasticity
@@ -36,14 +37,14 @@ def test_kernel_variants_follow_the_models_used(compose_cfg):
     # different model sets compile different kernels; the same set reuses them
     assert mpm_kernels(frozenset({"fixed_corotated"}), True) is mpm_kernels(frozenset({"fixed_corotated"}), True)
     assert mpm_kernels(frozenset({"von_mises"}), True)[0] is not mpm_kernels(frozenset({"fixed_corotated"}), True)[0]
-    wp_ = World.build(compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.material.model=von_mises",
+    wp_ = build_world(compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.material.model=von_mises",
                                    "scene.dynamic.block.material.yield_stress=1e3"]), log=quiet)
     assert wp_.solvers["mpm"].plastic and wp_.solvers["mpm"].F_total.shape[0] == wp_.solvers["mpm"].n
     assert "plasticity" in wp_.effects
 
 
 def test_no_static_mesh_ablation_uses_the_ground_plane(compose_cfg):
-    w = World.build(compose_cfg(["scene=block_drop", "accuracy=draft", "ablation=no_static_mesh"]), log=quiet)
+    w = build_world(compose_cfg(["scene=block_drop", "accuracy=draft", "ablation=no_static_mesh"]), log=quiet)
     assert w.collider_kind == "ground_plane"
     assert w.static_mesh is not None  # still kept: penetration is measured against it
     sdf = w.solvers["mpm"].node_sdf.numpy()
@@ -82,14 +83,14 @@ def test_mpm_only_scene_allocates_no_other_solver(compose_cfg):
     from raf.solvers.pbd import PBDCloth
     from raf.solvers.sph import SPHSolver
 
-    w = World.build(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
+    w = build_world(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
     w.step()
     assert w.solver_names == ["mpm"] and w.couplings == []
     kinds = (SPHSolver, PBDCloth, RigidBodies, BodyColliders, GridExchange, wp.HashGrid)
     found = [type(o).__name__ for o in _reachable(w) if isinstance(o, kinds)]
     assert found == []
     # while the same check sees a fluid scene's solver and hash grids (the check can fail)
-    wf = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
+    wf = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
     names = {type(o).__name__ for o in _reachable(wf) if isinstance(o, kinds)}
     assert {"SPHSolver", "HashGrid"} <= names
 
@@ -99,15 +100,15 @@ def test_turning_viscosity_off_removes_its_kernels(compose_cfg):
     material has it: with viscosity 0 the scene runs a different, viscosity-free kernel."""
     from raf.solvers import sph as sph_mod
 
-    on = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
-    off = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft",
+    on = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=quiet)
+    off = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft",
                                    "scene.dynamic.water.material.viscosity=0"]), log=quiet)
     s_on, s_off = on.solvers["sph"], off.solvers["sph"]
     assert "viscosity" in on.effects and "viscosity" not in off.effects
     assert s_on.k_forces is sph_mod._KERNELS[(True, False)][1]
     assert s_off.k_forces is sph_mod._KERNELS[(False, False)][1] and s_off.k_forces is not s_on.k_forces
-    m_off = World.build(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet).solvers["mpm"]
-    m_on = World.build(compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.material.viscosity=1"]),
+    m_off = build_world(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet).solvers["mpm"]
+    m_on = build_world(compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.material.viscosity=1"]),
                        log=quiet).solvers["mpm"]
     assert not m_off.viscous and m_on.viscous and m_on.p2g is not m_off.p2g
     assert m_off.visc.shape == (1,)  # no per-particle viscosity array without viscosity

@@ -14,6 +14,7 @@ from omegaconf import OmegaConf, open_dict
 from raf.bodies.kinematic import KinematicBody
 from raf.config import BodyConfig
 from raf.errors import ConfigError
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 U = 0.2  # lift speed, m/s
@@ -46,7 +47,7 @@ def test_bad_keyframes_are_errors(compose_cfg):
     with open_dict(cfg):
         cfg.scene.bodies = {"lift": body(keyframes=[{"t": 1.0}, {"t": 0.5}])}
     with pytest.raises(ConfigError, match=r"scene.bodies.lift.keyframes: times \[1.0, 0.5\] must increase"):
-        World.build(cfg, log=quiet)
+        build_world(cfg, log=quiet)
 
 
 def _history(w, solver, steps):
@@ -65,7 +66,7 @@ def test_platform_lifts_an_elastic_block(compose_cfg):
         cfg.scene.bodies = {"lift": body(shape="box", size=[0.2, 0.2, 0.04],
                                          keyframes=[{"t": 0.0, "position": [0, 0, 0.05]},
                                                     {"t": 1.0, "position": [0, 0, 0.05 + U]}])}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert "kinematic_bodies" in w.effects and "body_sdf_impulse_mpm" in w.couplings
     h = _history(w, "mpm", 12)
     mass = w.solvers["mpm"].total_mass
@@ -104,7 +105,7 @@ def test_tank_holds_and_lifts_fluid(compose_cfg, tmp_path):
                                          keyframes=[{"t": 0.0, "position": [0, 0, 0.07]},
                                                     {"t": 0.3, "position": [0, 0, 0.07]},
                                                     {"t": 1.3, "position": [0, 0, 0.07 + U]}])}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     sph = w.solvers["sph"]
     assert sph.n_moving_boundary > 0
     h = _history(w, "sph", 24)

@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from raf.engine.world import World
+from raf.engine.build import build_world
 
 G = 9.81
 
 
 def build(compose_cfg, *over):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "accuracy.dx=0.02", *over])
-    return World.build(cfg, log=lambda *_: None), cfg
+    return build_world(cfg, log=lambda *_: None), cfg
 
 
 def momentum(world):
@@ -235,7 +235,7 @@ def test_reordered_particle_arrays_give_the_same_outputs(compose_cfg):
     to float32 rounding (the sums run in another order: measured 2.2e-7 m)."""
     runs = []
     for every in (0, 1):
-        w = World.build(compose_cfg(["scene=gs_drop", "accuracy=draft"]), log=lambda *_: None)
+        w = build_world(compose_cfg(["scene=gs_drop", "accuracy=draft"]), log=lambda *_: None)
         w.solvers["mpm"].reorder_every = every
         for _ in range(3):
             w.step()

@@ -14,7 +14,7 @@ import pytest
 from omegaconf import OmegaConf, open_dict
 
 from raf.config import BodyConfig
-from raf.engine.world import World
+from raf.engine.build import build_world
 from raf.validation.rigid import PLANE, bouncing_ball, sliding_block
 from raf.validation.rigid import world_with as validation_world
 
@@ -89,7 +89,7 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
         cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="rigid", shape="sphere", radius=0.025, density=1500.0,
             transform={"position": [-0.1, 0, 0.15]}, velocity=[1.0, 0, 0]))}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert w.order == ["rigid", solver] and f"body_sdf_impulse_{solver}" in w.couplings
 
     def total():
@@ -157,7 +157,7 @@ def test_fast_ball_does_not_tunnel_through_a_thin_wall(compose_cfg, speed):
                                                       transform=TransformConfig(position=[0.1, 0.0, 0.15]))
         cfg.scene.bodies = {"ball": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="rigid", shape="sphere", radius=0.02, transform={"position": [-0.1, 0, 0.15]}, velocity=[speed, 0, 0]))}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     for _ in range(w.n_steps):
         w.step()
         x = w.solvers["rigid"].frames()[1][0][0]
@@ -183,7 +183,7 @@ def test_fast_kinematic_paddle_pushes_the_ball_instead_of_passing_through(compos
             paddle=dict(kind="kinematic", shape="box", size=[2 * half, 0.1, 0.1],
                         keyframes=[{"t": 0.0, "position": [-0.1, 0, 0]}, {"t": 0.015, "position": [-0.1 + u * 0.015, 0, 0]}]),
             ball=dict(kind="rigid", shape="sphere", radius=0.02)).items()}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     names = [b.name for b in w.bodies.bodies]
     pi, bi = names.index("paddle"), names.index("ball")
     for _ in range(w.n_steps):
@@ -221,7 +221,7 @@ def test_articulated_pendulum_period(compose_cfg):
         cfg.scene.bodies = {"pendulum": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="articulated", path="assets/robots/pendulum.urdf", transform={"position": [0, 0, 0.6]},
             joint_q=[float(np.radians(5.0))]))}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     names = [b.name for b in w.bodies.bodies]
     assert names == ["pendulum/bob"] and "rigid_bodies" in w.effects
     ang = []
@@ -247,7 +247,7 @@ def test_mjcf_ant_lands_on_the_plane(compose_cfg):
     with open_dict(cfg):
         cfg.scene.bodies = {"ant": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="articulated", path="newton:nv_ant.xml", transform={"position": [0, 0, 0.3]}))}
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     assert len(w.bodies.bodies) == 9
     for _ in range(w.n_steps):
         w.step()

@@ -9,11 +9,11 @@ from omegaconf import OmegaConf
 
 pytest.importorskip("pybullet_data", reason="the Panda URDF comes with pybullet (pip install -e '.[robots]')")
 
-from raf.abstraction.static_world import StaticWorld  # noqa: E402
+from raf.geometry import StaticWorld  # noqa: E402
 from raf.bodies.articulated import KinematicArm  # noqa: E402
 from raf.config import BodyConfig  # noqa: E402
 from raf.errors import ConfigError  # noqa: E402
-from raf.engine.world import World  # noqa: E402
+from raf.engine.build import build_world  # noqa: E402
 
 READY = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785, 0.0, 0.0]
 
@@ -48,7 +48,7 @@ def test_joint_limits_and_keyframe_sizes_are_checked():
 
 @pytest.mark.slow
 def test_arm_pushes_the_cube_across_the_table(compose_cfg):
-    w = World.build(compose_cfg(["scene=robot_arm_cube", "accuracy=draft"]), log=lambda *a: None)
+    w = build_world(compose_cfg(["scene=robot_arm_cube", "accuracy=draft"]), log=lambda *a: None)
     names = [b.name for b in w.bodies.bodies]
     ci = names.index("cube")
     links = [(i, b) for i, b in enumerate(w.bodies.bodies) if b.name.startswith("panda/")]
@@ -96,7 +96,7 @@ def test_arm_pressing_the_cube_into_the_table_stays_stable(compose_cfg):
                              (1.1, [0.105, 0.0, 0.15])], READY)
     with open_dict(cfg):
         cfg.scene.bodies.panda.joint_keyframes = [JointKeyframeConfig(t=t, q=q) for t, q in frames]
-    w = World.build(cfg, log=lambda *a: None)
+    w = build_world(cfg, log=lambda *a: None)
     ci = [b.name for b in w.bodies.bodies].index("cube")
     rest = 0.039
     for _ in range(w.n_steps):

@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from raf.abstraction.meshes import bind_skin, particles_in_mesh
 from raf.errors import AssetError
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 
@@ -62,7 +63,7 @@ def test_mesh_soft_body_drops_and_its_skin_follows(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft", "scene.dynamic.block.kind=mesh",
                        "scene.dynamic.block.source=assets/meshes/lemon.obj", "scene.dynamic.block.transform.scale=2.0",
                        "scene.duration=0.5"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     sk = w.skins["block"]
     vol0 = trimesh.Trimesh(sk.rest_vertices, sk.faces).volume
     spacing = w.particles.assets[0].spacing

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from raf.engine.build import build_world
 from raf.engine.world import World
 from raf.abstraction.lattices import fluid_block
 from raf.solvers.sph import SPHSolver
@@ -103,7 +104,7 @@ def test_reordered_fluid_gives_the_same_outputs(compose_cfg, variant):
     1e-4 m, 1.3 % of the particle spacing at draft (measured 3.5e-7 m WCSPH, 3.8e-7 m DFSPH)."""
     runs = []
     for every in (0, 1):
-        w = World.build(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", f"accuracy.sph_variant={variant}"]),
+        w = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", f"accuracy.sph_variant={variant}"]),
                         log=lambda *_: None)
         w.solvers["sph"].reorder_every = every
         for _ in range(4):

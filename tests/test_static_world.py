@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from raf.abstraction.static_world import StaticWorld, compose_static_mesh, extract_mesh_from_gaussians
+from raf.abstraction.static_world import compose_static_mesh, extract_mesh_from_gaussians
+from raf.geometry import StaticWorld
 from raf.assets.synthetic import tabletop
 from raf.errors import StaticWorldError
 

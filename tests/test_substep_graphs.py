@@ -8,11 +8,12 @@ the same order on the same arrays, so the states must agree bit for bit.
 import numpy as np
 import pytest
 
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 
 def run(cfg, graphs: bool, steps: int, reorder: bool = False):
-    w = World.build(cfg, log=lambda *a: None)
+    w = build_world(cfg, log=lambda *a: None)
     w.substep_graphs = graphs
     if reorder:  # what the World does on CUDA: particle arrays sorted in place once a step
         for s in w.solvers.values():

@@ -21,6 +21,7 @@ import json
 import warp as wp
 from warp._src.context import user_modules  # Warp exposes no public registry of modules
 from raf.config import compose
+from raf.engine.build import build_world
 from raf.engine.world import World
 
 wp.config.quiet = True
@@ -34,7 +35,7 @@ if ARM_FIRST:
         kind="robot", path="assets/robots/pendulum.urdf", joint_keyframes=[{"t": 0.0, "q": [0.0]}])))
     assert any(k.startswith("newton.") for k in user_modules)
 before = set(user_modules)
-World.build(compose(["scene=fruits_in_basket", "accuracy=draft"]), log=lambda *_: None)
+build_world(compose(["scene=fruits_in_basket", "accuracy=draft"]), log=lambda *_: None)
 made_by_build = [k for k in user_modules if k not in before]
 ours = [k for k in user_modules if k.startswith(("raf.", "newton."))] + made_by_build
 # Warp's own geometry modules (marching cubes, ...) are imported by RAF's abstraction with

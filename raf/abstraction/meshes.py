@@ -37,7 +37,7 @@ class SkinBinding:
 
 def particles_in_mesh(mesh: trimesh.Trimesh, dx: float, r_min: float, seed: int, device: str, where: str):
     """(x, V_total) for a watertight mesh."""
-    from raf.abstraction.static_world import StaticWorld
+    from raf.geometry import StaticWorld
 
     if not mesh.is_watertight:
         raise AssetError(f"{where}: the mesh is not watertight ({len(mesh.faces)} faces); a soft body needs an inside")

@@ -49,7 +49,7 @@ def gaussians_from_mesh(
     if n_interior > 0:
         lo, hi = mesh.bounds
         cand = rng.uniform(lo, hi, size=(n_interior * 4, 3))
-        from raf.abstraction.static_world import StaticWorld  # wp.Mesh sign query: no rtree needed
+        from raf.geometry import StaticWorld  # wp.Mesh sign query: no rtree needed
 
         inside = StaticWorld(mesh, "cpu").query(cand)[0] < 0
         inner = cand[inside][:n_interior]

@@ -56,7 +56,7 @@ def resolve_urdf(path: str, key: str) -> Path:
     return p
 
 
-def _patched_urdf(p: Path) -> str:
+def patched_urdf(p: Path) -> str:
     # "package://<dir>/..." relative to the URDF's own folder, which Newton cannot resolve alone
     text = p.read_text()
     for pkg in {seg.split("/", 1)[0] for seg in text.split("package://")[1:]}:
@@ -110,7 +110,7 @@ class KinematicArm:
         self.newton = newton
         self.name = name
         urdf = resolve_urdf(cfg.path, f"{key}.path")
-        patched = _patched_urdf(urdf)
+        patched = patched_urdf(urdf)
         try:
             b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, 0.0))
             rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)

@@ -7,7 +7,7 @@ adjoints of every function (GJK, MPR, ...) were compiled too. robot_arm_cube at 
 cache, this project's CPU: 78.1 s with them, 50.6 s without, the same trajectory bit for bit.
 Everything of RAF's that imports Newton or builds a Newton model does it under
 ``forward_only_modules`` (as a decorator on its constructor), whoever calls it first: a script
-that poses a KinematicArm before any World.build gets the same modules as a build. RAF's own
+that poses a KinematicArm before any build_world gets the same modules as a build. RAF's own
 modules say the same with ``wp.set_module_options``.
 """
 

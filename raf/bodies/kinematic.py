@@ -1,6 +1,8 @@
 """Bodies that follow a prescribed trajectory and act as one-way colliders.
 
-A kinematic body is a watertight mesh in its own frame plus keyframes (t_k, p_k, R_k) of that
+The dynamic rigid bodies and articulation links that Newton moves are described here too (their
+specs: ``RigidBody``, ``ArticulatedLink``), so that every module of the bodies layer reads them from
+one place. A kinematic body is a watertight mesh in its own frame plus keyframes (t_k, p_k, R_k) of that
 frame's pose in the world. Between keyframes the position is interpolated linearly and the
 rotation along the geodesic, R(t) = exp(s log(R_{k+1} R_k^T)) R_k with s = (t - t_k)/(t_{k+1} - t_k),
 so within a segment the body moves with the constant linear velocity v = (p_{k+1} - p_k)/dt_k of
@@ -117,6 +119,28 @@ def body_mesh(key: str, cfg) -> trimesh.Trimesh:
     return mesh
 
 
+@dataclass
+class RigidBody:
+    name: str
+    mesh: trimesh.Trimesh  # in the body frame
+    rotation: np.ndarray  # (3,3) initial
+    position: np.ndarray  # (3,) initial body-frame origin
+    velocity: np.ndarray  # (3,) initial, of the centre of mass
+    angular_velocity: np.ndarray  # (3,)
+    density: float
+    restitution: float
+    friction: float
+    primitive: tuple | None = None  # ("box", half extents) or ("sphere", radius): exact Newton shapes
+
+
+@dataclass
+class ArticulatedLink:
+    """A link of a dynamic articulation (a URDF Newton simulates), as RAF's colliders see it."""
+
+    name: str
+    mesh: trimesh.Trimesh  # convex hull of its collision shapes, in the link frame
+
+
 def kinematic_body(name: str, key: str, cfg) -> KinematicBody:
     if not cfg.keyframes:
         raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
@@ -130,8 +154,6 @@ def kinematic_body(name: str, key: str, cfg) -> KinematicBody:
 
 def rigid_body(name: str, key: str, cfg, contact):
     """A dynamic rigid body from its config (``scene.bodies.<name>`` with kind rigid)."""
-    from raf.bodies.rigid import RigidBody
-
     prim = None
     if cfg.shape == "box":
         prim = ("box", [0.5 * float(s) for s in cfg.size])

@@ -18,33 +18,17 @@ with a lag of one substep.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import trimesh
 import warp as wp
 
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from raf.bodies.forward_only import forward_only_modules
-from raf.bodies.kinematic import KinematicBody
+from raf.bodies.kinematic import ArticulatedLink, KinematicBody, RigidBody  # noqa: F401 (specs)
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.solvers.base import Solver
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
-
-
-@dataclass
-class RigidBody:
-    name: str
-    mesh: trimesh.Trimesh  # in the body frame
-    rotation: np.ndarray  # (3,3) initial
-    position: np.ndarray  # (3,) initial body-frame origin
-    velocity: np.ndarray  # (3,) initial, of the centre of mass
-    angular_velocity: np.ndarray  # (3,)
-    density: float
-    restitution: float
-    friction: float
-    primitive: tuple | None = None  # ("box", half extents) or ("sphere", radius): exact Newton shapes
 
 
 def _wp_transform(rot: np.ndarray, pos: np.ndarray):
@@ -88,14 +72,6 @@ def _infer_contacts(qd_after: wp.array(dtype=wp.spatial_vector), qd_before: wp.a
     dv = wp.spatial_top(qd_after[k]) - wp.spatial_top(qd_before[k])
     j = m * dv - m * dt * gravity - wp.spatial_top(applied[k])
     total[k] = total[k] + wp.vec3d(wp.float64(j[0]), wp.float64(j[1]), wp.float64(j[2]))
-
-
-@dataclass
-class ArticulatedLink:
-    """A link of a dynamic articulation (a URDF Newton simulates), as RAF's colliders see it."""
-
-    name: str
-    mesh: trimesh.Trimesh  # convex hull of its collision shapes, in the link frame
 
 
 class RigidBodies(Solver):
@@ -175,7 +151,7 @@ class RigidBodies(Solver):
             self.dynamic.append(rigid)
         joint_q0 = []  # (first joint coordinate, initial values) per articulation
         for name, key, cfg in articulations or []:
-            from raf.bodies.articulated import _patched_urdf, link_hulls, resolve_urdf
+            from raf.bodies.articulated import patched_urdf, link_hulls, resolve_urdf
 
             n0, c0 = b.body_count, b.joint_coord_count
             source = resolve_urdf(cfg.path, f"{key}.path")
@@ -186,7 +162,7 @@ class RigidBodies(Solver):
             if source.suffix.lower() == ".xml":  # MJCF: its own free or fixed root joint decides floating
                 b.add_mjcf(str(source), xform=xform, parse_mujoco_options=False, enable_self_collisions=False)
             else:
-                patched = _patched_urdf(source)
+                patched = patched_urdf(source)
                 try:
                     b.add_urdf(patched, xform=xform, floating=bool(cfg.floating), enable_self_collisions=False)
                 finally:

@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from raf.coupling.base import Coupling
-from raf.solvers.mpm import _bspline, _stencil_weight
+from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -33,13 +33,13 @@ def _splat_external(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass
                     inv_dx: float, ext_m: wp.array3d(dtype=float), ext_mv: wp.array3d(dtype=wp.vec3)):
     p = wp.tid()
     m = mass[p]
-    base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    base, fx, w0, w1, w2 = bspline_stencil((x[p] - origin) * inv_dx)
     if not _inside(base, ext_m.shape[0], ext_m.shape[1], ext_m.shape[2]):
         return
     for i in range(3):
         for j in range(3):
             for k in range(3):
-                w = _stencil_weight(w0, w1, w2, i, j, k)
+                w = stencil_weight(w0, w1, w2, i, j, k)
                 wp.atomic_add(ext_m, base[0] + i, base[1] + j, base[2] + k, w * m)
                 wp.atomic_add(ext_mv, base[0] + i, base[1] + j, base[2] + k, w * m * v[p])
 
@@ -65,14 +65,14 @@ def _feedback(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), mass: wp.a
               inv_dx: float, dv_per_mass: wp.array3d(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
     p = wp.tid()
     m = mass[p]
-    base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+    base, fx, w0, w1, w2 = bspline_stencil((x[p] - origin) * inv_dx)
     if not _inside(base, dv_per_mass.shape[0], dv_per_mass.shape[1], dv_per_mass.shape[2]):
         return
     dv = wp.vec3(0.0)
     for i in range(3):
         for j in range(3):
             for k in range(3):
-                dv += _stencil_weight(w0, w1, w2, i, j, k) * dv_per_mass[base[0] + i, base[1] + j, base[2] + k]
+                dv += stencil_weight(w0, w1, w2, i, j, k) * dv_per_mass[base[0] + i, base[1] + j, base[2] + k]
     v[p] = v[p] + dv
     if wp.length_sq(dv) > 0.0:  # one shared address: only particles the exchange reached
         wp.atomic_add(ledger, 1, m * dv)  # impulse given to the external particles

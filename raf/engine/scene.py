@@ -21,7 +21,8 @@ from raf.abstraction.overlap import check_initial_overlap
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
 from raf.abstraction.segmentation import split_capture
-from raf.abstraction.static_world import GroundPlane, StaticWorld, compose_static_mesh, load_capture
+from raf.abstraction.static_world import compose_static_mesh, load_capture
+from raf.geometry import GroundPlane, StaticWorld
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
 from raf.assets.meshes import read_mesh
 from raf.assets.synthetic import load_gaussian_source

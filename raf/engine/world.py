@@ -1,6 +1,6 @@
 """The unified kernel's stepping: a scheduler of registered solvers and couplings.
 
-``World.build`` (raf/engine/build.py) makes the scene's Stage 1 (raf/engine/scene.py) and only
+``build_world`` (raf/engine/build.py) makes the scene's Stage 1 (raf/engine/scene.py) and only
 the solvers and couplings it calls for. ``World.step`` advances one kernel step (one output frame
 of 1/fps s) in CFL-limited substeps: the smallest stable dt of all solvers is taken by all, and
 no body moves further in a substep than a solver resolves it. Each substep: every solver's host
@@ -62,12 +62,6 @@ class World:
         # GPU, where launch overhead dominates small scenes, Warp's CPU graphs on the CPU
         self.substep_graphs = True
         self._graphs: dict = {}
-
-    @classmethod
-    def build(cls, cfg, log=print) -> "World":
-        from raf.engine.build import build_world
-
-        return build_world(cfg, log)
 
     # ------------------------------------------------------------------------------------
     @property

@@ -82,7 +82,7 @@ def penetration(traj: Trajectory, mesh, device: str = "cpu") -> dict:
              "per_frame_max_m": []}
     if mesh is None or len(traj.x_rest) == 0:
         return {**empty, "max_spacing": 0.0, "visible_gaussians": {**empty, "evaluated": 0}}
-    from raf.abstraction.static_world import StaticWorld
+    from raf.geometry import StaticWorld
 
     world = StaticWorld(mesh, device)
     out = _split_start(_depths_in(world, traj.x), traj.spacing[traj.asset_id])
@@ -100,7 +100,7 @@ def into_bodies(traj: Trajectory, run_dir: Path, device: str = "cpu") -> dict:
     (bodies/<name>.ply, in its frame) at its recorded pose."""
     import trimesh
 
-    from raf.abstraction.static_world import StaticWorld
+    from raf.geometry import StaticWorld
 
     out = {}
     for bi, name in enumerate(traj.meta.get("bodies", [])):

@@ -30,6 +30,7 @@ from raf.errors import SimulationBlowUp
 from raf.solvers.base import Solver
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -86,18 +87,6 @@ def _polar_svd(f: wp.mat33):
 
 
 @wp.func
-def _bspline(xp: wp.vec3):
-    """Quadratic B-spline stencil of a particle at grid coordinates xp: base node, offset from
-    it, and the per-axis weights of the three nodes."""
-    base = wp.vec3i(int(xp[0] - 0.5), int(xp[1] - 0.5), int(xp[2] - 0.5))
-    fx = xp - wp.vec3(float(base[0]), float(base[1]), float(base[2]))
-    w0 = 0.5 * wp.cw_mul(wp.vec3(1.5) - fx, wp.vec3(1.5) - fx)
-    w1 = wp.vec3(0.75) - wp.cw_mul(fx - wp.vec3(1.0), fx - wp.vec3(1.0))
-    w2 = 0.5 * wp.cw_mul(fx - wp.vec3(0.5), fx - wp.vec3(0.5))
-    return base, fx, w0, w1, w2
-
-
-@wp.func
 def _in_grid(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
     # a particle whose state went non-finite (or flew off within a substep) has no valid stencil:
     # skip it rather than index out of the grid; the end-of-step check then reports the blow-up
@@ -113,32 +102,12 @@ def _node_term(mv: wp.vec3, affine: wp.mat33, m: float, weight: float, fx: wp.ve
 
 
 @wp.func
-def _stencil_weight(w0: wp.vec3, w1: wp.vec3, w2: wp.vec3, i: int, j: int, k: int) -> float:
-    wi = w0[0]
-    if i == 1:
-        wi = w1[0]
-    elif i == 2:
-        wi = w2[0]
-    wj = w0[1]
-    if j == 1:
-        wj = w1[1]
-    elif j == 2:
-        wj = w2[1]
-    wk = w0[2]
-    if k == 1:
-        wk = w1[2]
-    elif k == 2:
-        wk = w2[2]
-    return wi * wj * wk
-
-
-@wp.func
 def _cell_end(src_x: wp.array(dtype=wp.vec3), p: int, lim: int, cell: wp.vec3i, origin: wp.vec3, inv_dx: float) -> int:
     """The first index q >= p (at most lim) whose particle's base cell is not ``cell``."""
     q = int(p)  # declared: it changes inside the dynamic loop
     same = bool(True)
     while q < lim and same:
-        b, f_, u0, u1, u2 = _bspline((src_x[q] - origin) * inv_dx)
+        b, f_, u0, u1, u2 = bspline_stencil((src_x[q] - origin) * inv_dx)
         same = b[0] == cell[0] and b[1] == cell[1] and b[2] == cell[2]
         if same:
             q += 1
@@ -186,7 +155,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
                visc: wp.array(dtype=float), origin: wp.vec3, inv_dx: float, dt: float):
         """What particle p scatters: its stencil, m v and the fused APIC + stress affine matrix."""
-        base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+        base, fx, w0, w1, w2 = bspline_stencil((x[p] - origin) * inv_dx)
         m = mass[p]
         tau = kirchhoff(f[p], mu[p], lam[p], model[p])
         if wp.static(viscous):
@@ -214,7 +183,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                    term = _node_term(mv, affine, m, stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                     add_node(grid, base[0] + i, base[1] + j, base[2] + k, term)
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
@@ -249,7 +218,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
             for i in range(3):
                 for j in range(3):
                     for k in range(3):
-                        term = _node_term(mv, affine, m, _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                        term = _node_term(mv, affine, m, stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                         wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, term, ok)
         wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
 
@@ -303,11 +272,11 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                         cell = (bi * ny + bj) * nz + bk
                         s0 = start[cell]
                         for t in range(s0, s0 + count[cell]):
-                            base, fx, w0, w1, w2 = _bspline((src_x[t] - origin) * inv_dx)
+                            base, fx, w0, w1, w2 = bspline_stencil((src_x[t] - origin) * inv_dx)
                             if base[0] == bi and base[1] == bj and base[2] == bk:  # not a clamped stray
                                 smv = src_mv[t]
                                 acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[t], smv[3],
-                                                  _stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
+                                                  stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
         grid[i, j, k] = acc
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
@@ -339,24 +308,24 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         if aligned != 0:
             reach = n
             if p > 0 and p < end:
-                prev, f_, u0, u1, u2 = _bspline((src_x[p - 1] - origin) * inv_dx)
+                prev, f_, u0, u1, u2 = bspline_stencil((src_x[p - 1] - origin) * inv_dx)
                 p = _cell_end(src_x, p, end, prev, origin, inv_dx)
         dx = 1.0 / inv_dx
         while p < end:
-            base, fx0, w00, w10, w20 = _bspline((src_x[p] - origin) * inv_dx)
+            base, fx0, w00, w10, w20 = bspline_stencil((src_x[p] - origin) * inv_dx)
             q = _cell_end(src_x, p + 1, reach, base, origin, inv_dx)
             if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
                 for i in range(i0, i1):
                     acc = _Plane()
                     for r in range(p, q):
-                        b, fx, w0, w1, w2 = _bspline((src_x[r] - origin) * inv_dx)
+                        b, fx, w0, w1, w2 = bspline_stencil((src_x[r] - origin) * inv_dx)
                         smv = src_mv[r]
                         mv = wp.vec3(smv[0], smv[1], smv[2])
                         aff = src_affine[r]
                         for j in range(3):
                             for k in range(3):
                                 acc[j * 3 + k] = acc[j * 3 + k] + _node_term(
-                                    mv, aff, smv[3], _stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                                    mv, aff, smv[3], stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
                     for j in range(3):
                         for k in range(3):
                             add_node(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
@@ -420,7 +389,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         # in memory order: through the binned order the particle arrays are read scattered,
         # measured 2x slower on an H100 (results/performance/README.md)
         p = wp.tid()
-        base, fx, w0, w1, w2 = _bspline((x[p] - origin) * inv_dx)
+        base, fx, w0, w1, w2 = bspline_stencil((x[p] - origin) * inv_dx)
         if not _in_grid(base, grid_v.shape[0], grid_v.shape[1], grid_v.shape[2]):
             wp.atomic_add(escaped, 0, 1)
             return
@@ -430,7 +399,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    weight = _stencil_weight(w0, w1, w2, i, j, k)
+                    weight = stencil_weight(w0, w1, w2, i, j, k)
                     dpos = (wp.vec3(float(i), float(j), float(k)) - fx) * dx
                     gv = grid_v[base[0] + i, base[1] + j, base[2] + k]
                     new_v += weight * gv

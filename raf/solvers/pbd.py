@@ -263,7 +263,7 @@ class PBDCloth(Solver):
     def from_scene(cls, scene) -> "PBDCloth | None":
         """Every cloth of the scene: their sheets' edges and bending pairs, pinned vertices, and
         the static collider; one material for all."""
-        from raf.abstraction.static_world import GroundPlane, StaticWorld
+        from raf.geometry import GroundPlane, StaticWorld
         from raf.errors import ConfigError
 
         cfg, ps = scene.cfg, scene.particles

@@ -502,7 +502,7 @@ class SPHSolver(Solver):
         boundary particles of the collider (and of the domain box for DFSPH) on the fluid's lattice,
         the collider's SDF impulse and the accuracy preset's variant."""
         from raf.abstraction.emitters import schedule
-        from raf.abstraction.static_world import GroundPlane, StaticWorld
+        from raf.geometry import GroundPlane, StaticWorld
         from raf.errors import ConfigError
 
         cfg, ps = scene.cfg, scene.particles
@@ -667,7 +667,7 @@ class SPHSolver(Solver):
         lattice of the fluid spacing to 2 s deep: they join the static ones, move with their body
         every substep, and what they exert on the fluid is summed into the body's impulse and
         moment instead of the static ledger."""
-        from raf.abstraction.static_world import StaticWorld
+        from raf.geometry import StaticWorld
 
         local = []
         for b in bodies.bodies:

@@ -19,6 +19,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     import warp as wp
 
     from raf.config import compose
+    from raf.engine.build import build_world
     from raf.engine.world import World
 
     c = np.sqrt(youngs / density)
@@ -29,7 +30,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
                    f"scene.dynamic.block.material.youngs_modulus={youngs}", "scene.dynamic.block.material.poisson_ratio=0.0",
                    f"scene.dynamic.block.material.density={density}",
                    f"scene.domain_lower=[{-length},-0.1,0.0]", f"scene.domain_upper=[{length},0.1,0.3]"])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     mpm = w.solvers["mpm"]
     x0 = mpm.x.numpy().astype(np.float64).copy()
     centre = x0.mean(0)

@@ -21,12 +21,13 @@ PLANE = ["ablation=no_static_mesh", "scene.ground_plane_z=0.0"]
 def world_with(bodies: dict, extra=()):
     """block_drop at draft accuracy with its MPM block replaced by the given rigid bodies."""
     from raf.config import BodyConfig, compose
+    from raf.engine.build import build_world
     from raf.engine.world import World
 
     cfg = compose(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
     with open_dict(cfg):
         cfg.scene.bodies = {k: OmegaConf.merge(OmegaConf.structured(BodyConfig), v) for k, v in bodies.items()}
-    return World.build(cfg, log=quiet)
+    return build_world(cfg, log=quiet)
 
 
 def bouncing_ball(e_ball: float = 0.9, e_static: float = 0.5, r: float = 0.02, h0: float = 0.2,

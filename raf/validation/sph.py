@@ -32,7 +32,7 @@ def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
 def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     """An SPHSolver with a fluid block ``column`` in the corner of a tank of ``inner`` extents,
     held by the tank's boundary particles (no SDF collider)."""
-    from raf.abstraction.static_world import StaticWorld
+    from raf.geometry import StaticWorld
     from raf.abstraction.lattices import boundary_particles, fluid_block
     from raf.solvers.sph import SPHSolver
 
@@ -88,12 +88,13 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
     particle's x plus s/2: robust to a lone droplet) and the mechanical energy (kinetic plus
     m g z) after every step."""
     from raf.config import compose
+    from raf.engine.build import build_world
     from raf.engine.world import World
 
     s = KO_COLUMN / n_across
     cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
                    f"accuracy.sph_variant={variant}", f"accuracy.sph_tolerance={tolerance}", *extra])
-    w = World.build(cfg, log=quiet)
+    w = build_world(cfg, log=quiet)
     sph = w.solvers["sph"]
 
     def energy():

@@ -13,6 +13,7 @@ import pytest
 from raf.errors import RunInterrupted
 from raf.interrupts import StopRequest
 from raf.io import checkpoint
+from raf.engine.build import build_world
 from raf.engine.world import World
 from raf.runner import run_scene
 
@@ -93,7 +94,7 @@ def test_a_resumed_run_is_bit_identical_to_an_uninterrupted_one(compose_cfg, tmp
 
 def test_a_checkpoint_holds_only_what_the_run_changed(compose_cfg):
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft"])
-    w = World.build(cfg, **QUIET)
+    w = build_world(cfg, **QUIET)
     base = checkpoint.Baseline(w)
     arrays, scalars, _ = checkpoint.changed_state(w, base)
     assert not arrays and not scalars  # nothing changed yet
@@ -101,7 +102,7 @@ def test_a_checkpoint_holds_only_what_the_run_changed(compose_cfg):
     arrays, scalars, _ = checkpoint.changed_state(w, base)
     assert "world.solvers['mpm'].x" in arrays and scalars["world.step_index"] == 1
     # a rebuilt world with the state put back steps exactly as the original does
-    w2 = World.build(cfg, **QUIET)
+    w2 = build_world(cfg, **QUIET)
     checkpoint.restore(w2, arrays, scalars)
     w2.eager_until = w2.step_index
     w.step()
