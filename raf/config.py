@@ -314,6 +314,18 @@ def check_config(cfg) -> None:
     library and OmegaConf: raf-sim runs it before it opens the output sinks, which should start as
     early as they can (raf/io/sinks.py); tests/test_sinks.py holds it to that for every shipped
     scene."""
+    _check_run(cfg)
+    sc = cfg.scene
+    for name, a in sc.dynamic.items():
+        _check_dynamic(sc, name, a)
+    for name, s in sc.static.items():
+        _check_static(sc, name, s)
+    for name, b in sc.bodies.items():
+        _check_body(name, b)
+
+
+def _check_run(cfg) -> None:
+    """The device's name, the accuracy preset, the domain, the solver order, the outputs."""
     dev = str(cfg.device)
     if not (dev == "cpu" or dev.startswith("cuda")):
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
@@ -350,90 +362,97 @@ def check_config(cfg) -> None:
     cells = [int(round((h - l) / acc.dx)) for l, h in zip(lo, hi)]
     if min(cells) < 8:
         raise ConfigError(f"accuracy.dx={acc.dx} gives only {cells} cells over the scene domain; need >= 8 per axis")
-    for name, a in sc.dynamic.items():
-        key = f"scene.dynamic.{name}"
-        if a.kind not in DYNAMIC_KINDS:
-            raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
-        if a.solver not in SOLVERS:
-            raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
-        if {"fluid": "sph", "cloth": "pbd"}.get(a.kind, "mpm") != a.solver:
-            raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', cloth "
-                              "solver 'pbd', solids (gaussians, box) solver 'mpm'")
-        if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
-            raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
-        m = a.material
-        if m.model not in MODELS_OF[a.solver]:
-            raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "
-                              f"expected one of {list(MODELS_OF[a.solver])}")
-        if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5) or m.surface_tension < 0 \
-                or m.speed_of_sound < 0:
-            raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5, "
-                              "surface_tension >= 0, speed_of_sound >= 0")
-        if m.viscosity < 0:
-            raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
-        if m.model == "von_mises" and m.yield_stress <= 0:
-            raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
-        if a.kind == "gaussians" and a.source.startswith("capture:"):
-            cap = a.source.split(":", 1)[1]
-            if cap not in sc.static or name not in sc.static[cap].split:
-                raise ConfigError(f"{key}.source: '{a.source}' needs a static gaussians source '{cap}' whose split "
-                                  f"has a selection named '{name}' (scene.static.{cap}.split.{name})")
-            if list(a.transform.position) != [0.0, 0.0, 0.0] or list(a.transform.rotation_deg) != [0.0, 0.0, 0.0] \
-                    or a.transform.scale != 1.0:
-                raise ConfigError(f"{key}.transform: an object split out of a capture stays where the capture has it; "
-                                  f"transform the capture (scene.static.{cap}.transform) instead")
-        elif a.kind == "gaussians":
-            _check_source(f"{key}.source", a.source)
-        if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
-            raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
-        if a.kind == "mesh" and not (a.source and resolve_path(a.source).is_file()):
-            raise ConfigError(f"{key}.source: mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
-        if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
-            raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
-        if a.ghost_particles not in ("auto", "on", "off") or a.ghost_ratio <= 0 or a.particle_spacing_dx < 0:
-            raise ConfigError(f"{key}: ghost_particles '{a.ghost_particles}' (expected auto, on or off), ghost_ratio "
-                              f"{a.ghost_ratio} (need > 0), particle_spacing_dx {a.particle_spacing_dx} (need >= 0)")
-        if a.rest_covariance not in ("nearest", "isotropic"):
-            raise ConfigError(f"{key}.rest_covariance: '{a.rest_covariance}'; expected 'nearest' or 'isotropic'")
-        if a.binding_neighbors < 1:
-            raise ConfigError(f"{key}.binding_neighbors must be >= 1")
-    for name, s in sc.static.items():
-        key = f"scene.static.{name}"
-        if s.kind not in STATIC_KINDS:
-            raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
-        if s.kind in ("mesh", "gaussians"):
-            _check_source(f"{key}.path", s.path)
-        if s.split and s.kind != "gaussians":
-            raise ConfigError(f"{key}.split: only a gaussians capture can be split (kind is '{s.kind}')")
-        if s.split and (s.close_margin_cells < 1 or s.footprint_radius < 0):
-            raise ConfigError(f"{key}: close_margin_cells must be >= 1 and footprint_radius >= 0 "
-                              f"(got {s.close_margin_cells}, {s.footprint_radius})")
-        for obj, sel in s.split.items():
-            if sel.kind not in SELECT_KINDS:
-                raise ConfigError(f"{key}.split.{obj}.kind: unknown selection '{sel.kind}'; expected one of "
-                                  f"{list(SELECT_KINDS)}")
-            if obj not in sc.dynamic or sc.dynamic[obj].source != f"capture:{name}":
-                raise ConfigError(f"{key}.split.{obj}: no dynamic asset takes this object; add scene.dynamic.{obj} "
-                                  f"with kind gaussians and source 'capture:{name}'")
-            if sel.kind == "labels" and not sel.label:
-                raise ConfigError(f"{key}.split.{obj}.label: list the label values that make up the object")
-            if sel.kind == "component" and (sel.dx <= 0 or sel.erode_cells < 0):
-                raise ConfigError(f"{key}.split.{obj}: a component selection needs dx > 0 and erode_cells >= 0")
-    for name, b in sc.bodies.items():
-        key = f"scene.bodies.{name}"
-        if b.kind not in BODY_KINDS:
-            raise ConfigError(f"{key}.kind: unknown body kind '{b.kind}'; expected one of {list(BODY_KINDS)}")
-        if b.kind in ("robot", "articulated"):
-            continue  # the URDF, its joints and limits are checked when it is loaded
-        if b.shape not in BODY_SHAPES:
-            raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
-        if b.shape == "mesh" and not resolve_path(b.path).is_file():
-            raise ConfigError(f"{key}.path: file '{b.path}' not found (resolved to {resolve_path(b.path)})")
-        if b.kind == "kinematic" and not b.keyframes:
-            raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
-        if b.kind == "rigid" and (b.density <= 0 or (b.friction is not None and b.friction < 0)
-                                  or (b.restitution is not None and not 0 <= b.restitution <= 1)):
-            raise ConfigError(f"{key}: a rigid body needs density > 0, friction >= 0, 0 <= restitution <= 1")
+
+
+def _check_dynamic(sc, name: str, a) -> None:
+    """One dynamic asset: its kind, solver, material and source."""
+    key = f"scene.dynamic.{name}"
+    if a.kind not in DYNAMIC_KINDS:
+        raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
+    if a.solver not in SOLVERS:
+        raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
+    if {"fluid": "sph", "cloth": "pbd"}.get(a.kind, "mpm") != a.solver:
+        raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', cloth "
+                          "solver 'pbd', solids (gaussians, box) solver 'mpm'")
+    if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
+        raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
+    m = a.material
+    if m.model not in MODELS_OF[a.solver]:
+        raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "
+                          f"expected one of {list(MODELS_OF[a.solver])}")
+    if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5) or m.surface_tension < 0 \
+            or m.speed_of_sound < 0:
+        raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5, "
+                          "surface_tension >= 0, speed_of_sound >= 0")
+    if m.viscosity < 0:
+        raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
+    if m.model == "von_mises" and m.yield_stress <= 0:
+        raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
+    if a.kind == "gaussians" and a.source.startswith("capture:"):
+        cap = a.source.split(":", 1)[1]
+        if cap not in sc.static or name not in sc.static[cap].split:
+            raise ConfigError(f"{key}.source: '{a.source}' needs a static gaussians source '{cap}' whose split "
+                              f"has a selection named '{name}' (scene.static.{cap}.split.{name})")
+        if list(a.transform.position) != [0.0, 0.0, 0.0] or list(a.transform.rotation_deg) != [0.0, 0.0, 0.0] \
+                or a.transform.scale != 1.0:
+            raise ConfigError(f"{key}.transform: an object split out of a capture stays where the capture has it; "
+                              f"transform the capture (scene.static.{cap}.transform) instead")
+    elif a.kind == "gaussians":
+        _check_source(f"{key}.source", a.source)
+    if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
+        raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
+    if a.kind == "mesh" and not (a.source and resolve_path(a.source).is_file()):
+        raise ConfigError(f"{key}.source: mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
+    if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
+        raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
+    if a.ghost_particles not in ("auto", "on", "off") or a.ghost_ratio <= 0 or a.particle_spacing_dx < 0:
+        raise ConfigError(f"{key}: ghost_particles '{a.ghost_particles}' (expected auto, on or off), ghost_ratio "
+                          f"{a.ghost_ratio} (need > 0), particle_spacing_dx {a.particle_spacing_dx} (need >= 0)")
+    if a.rest_covariance not in ("nearest", "isotropic"):
+        raise ConfigError(f"{key}.rest_covariance: '{a.rest_covariance}'; expected 'nearest' or 'isotropic'")
+    if a.binding_neighbors < 1:
+        raise ConfigError(f"{key}.binding_neighbors must be >= 1")
+
+def _check_static(sc, name: str, s) -> None:
+    """One static source and its split selections."""
+    key = f"scene.static.{name}"
+    if s.kind not in STATIC_KINDS:
+        raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
+    if s.kind in ("mesh", "gaussians"):
+        _check_source(f"{key}.path", s.path)
+    if s.split and s.kind != "gaussians":
+        raise ConfigError(f"{key}.split: only a gaussians capture can be split (kind is '{s.kind}')")
+    if s.split and (s.close_margin_cells < 1 or s.footprint_radius < 0):
+        raise ConfigError(f"{key}: close_margin_cells must be >= 1 and footprint_radius >= 0 "
+                          f"(got {s.close_margin_cells}, {s.footprint_radius})")
+    for obj, sel in s.split.items():
+        if sel.kind not in SELECT_KINDS:
+            raise ConfigError(f"{key}.split.{obj}.kind: unknown selection '{sel.kind}'; expected one of "
+                              f"{list(SELECT_KINDS)}")
+        if obj not in sc.dynamic or sc.dynamic[obj].source != f"capture:{name}":
+            raise ConfigError(f"{key}.split.{obj}: no dynamic asset takes this object; add scene.dynamic.{obj} "
+                              f"with kind gaussians and source 'capture:{name}'")
+        if sel.kind == "labels" and not sel.label:
+            raise ConfigError(f"{key}.split.{obj}.label: list the label values that make up the object")
+        if sel.kind == "component" and (sel.dx <= 0 or sel.erode_cells < 0):
+            raise ConfigError(f"{key}.split.{obj}: a component selection needs dx > 0 and erode_cells >= 0")
+
+def _check_body(name: str, b) -> None:
+    """One body: its kind, shape, mesh file, keyframes or rigid material."""
+    key = f"scene.bodies.{name}"
+    if b.kind not in BODY_KINDS:
+        raise ConfigError(f"{key}.kind: unknown body kind '{b.kind}'; expected one of {list(BODY_KINDS)}")
+    if b.kind in ("robot", "articulated"):
+        return  # the URDF, its joints and limits are checked when it is loaded
+    if b.shape not in BODY_SHAPES:
+        raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
+    if b.shape == "mesh" and not resolve_path(b.path).is_file():
+        raise ConfigError(f"{key}.path: file '{b.path}' not found (resolved to {resolve_path(b.path)})")
+    if b.kind == "kinematic" and not b.keyframes:
+        raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
+    if b.kind == "rigid" and (b.density <= 0 or (b.friction is not None and b.friction < 0)
+                              or (b.restitution is not None and not 0 <= b.restitution <= 1)):
+        raise ConfigError(f"{key}: a rigid body needs density > 0, friction >= 0, 0 <= restitution <= 1")
 
 
 def _check_source(key: str, src: str) -> None:

@@ -149,34 +149,7 @@ class RigidBodies(Solver):
                     b.add_shape_mesh(k, mesh=nm, cfg=cfg)
             self.index.append(k)
             self.dynamic.append(rigid)
-        joint_q0 = []  # (first joint coordinate, initial values) per articulation
-        for name, key, cfg in articulations or []:
-            from raf.bodies.articulated import patched_urdf, link_hulls, resolve_urdf
-
-            n0, c0 = b.body_count, b.joint_coord_count
-            source = resolve_urdf(cfg.path, f"{key}.path")
-            rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
-            xform = _wp_transform(rot, np.asarray(cfg.transform.position, float))
-            b.default_shape_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction),
-                                                                  restitution=float(contact.restitution))
-            if source.suffix.lower() == ".xml":  # MJCF: its own free or fixed root joint decides floating
-                b.add_mjcf(str(source), xform=xform, parse_mujoco_options=False, enable_self_collisions=False)
-            else:
-                patched = patched_urdf(source)
-                try:
-                    b.add_urdf(patched, xform=xform, floating=bool(cfg.floating), enable_self_collisions=False)
-                finally:
-                    import os
-
-                    os.unlink(patched)
-            n_coords = b.joint_coord_count - c0
-            if cfg.joint_q and len(cfg.joint_q) != n_coords:
-                raise ConfigError(f"{key}.joint_q: {len(cfg.joint_q)} values; the URDF has {n_coords} joint coordinates")
-            joint_q0.append((c0, list(cfg.joint_q)))
-            for k, label, hull in link_hulls(b, range(n0, b.body_count)):
-                self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
-                self.index.append(k)
-                self.dynamic.append(True)
+        joint_q0 = self._add_articulations(b, articulations or [], contact)
         self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
         # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
@@ -216,6 +189,40 @@ class RigidBodies(Solver):
         self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
         self.qd_before = wp.zeros_like(self.state0.body_qd)
         self.contact_impulse = wp.zeros(self.model.body_count, dtype=wp.vec3d, device=device)  # N s, inferred
+
+    def _add_articulations(self, b, articulations: list, contact) -> list:
+        """Each articulation's URDF or MJCF into the builder, its links as RAF bodies (their hulls);
+        returns (first joint coordinate, initial values) per articulation."""
+        newton = self.newton
+        joint_q0 = []
+        for name, key, cfg in articulations:
+            from raf.bodies.articulated import patched_urdf, link_hulls, resolve_urdf
+
+            n0, c0 = b.body_count, b.joint_coord_count
+            source = resolve_urdf(cfg.path, f"{key}.path")
+            rot = euler_xyz_deg_to_matrix(cfg.transform.rotation_deg)
+            xform = _wp_transform(rot, np.asarray(cfg.transform.position, float))
+            b.default_shape_cfg = newton.ModelBuilder.ShapeConfig(mu=float(contact.friction),
+                                                                  restitution=float(contact.restitution))
+            if source.suffix.lower() == ".xml":  # MJCF: its own free or fixed root joint decides floating
+                b.add_mjcf(str(source), xform=xform, parse_mujoco_options=False, enable_self_collisions=False)
+            else:
+                patched = patched_urdf(source)
+                try:
+                    b.add_urdf(patched, xform=xform, floating=bool(cfg.floating), enable_self_collisions=False)
+                finally:
+                    import os
+
+                    os.unlink(patched)
+            n_coords = b.joint_coord_count - c0
+            if cfg.joint_q and len(cfg.joint_q) != n_coords:
+                raise ConfigError(f"{key}.joint_q: {len(cfg.joint_q)} values; the URDF has {n_coords} joint coordinates")
+            joint_q0.append((c0, list(cfg.joint_q)))
+            for k, label, hull in link_hulls(b, range(n0, b.body_count)):
+                self.bodies.append(ArticulatedLink(f"{name}/{label}", hull))
+                self.index.append(k)
+                self.dynamic.append(True)
+        return joint_q0
 
     def _closable_gap(self, cfl_scale: float) -> float:
         """Twice what two bodies can close in one substep. The substep lets every body, dynamic or

@@ -604,16 +604,7 @@ class SPHSolver(Solver):
         self.max_iterations = int(max_iterations)
         self.iterations = {"divergence": 0, "density": 0, "steps": 0}
         if variant == "dfsph":
-            self.alpha = wp.zeros(self.n, dtype=float, device=dev)
-            self.rate = wp.zeros(self.n, dtype=float, device=dev)
-            self.kappa = wp.zeros(self.n, dtype=float, device=dev)
-            self.err = wp.zeros(self.n, dtype=float, device=dev)
-            self.err_sum = wp.zeros(1, dtype=float, device=dev)
-            self.zero_p = wp.zeros(self.n, dtype=float, device=dev)
-            self.kappa_div = wp.zeros(self.n, dtype=float, device=dev)  # summed kappa of the last solves
-            self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
-            self.kappa_warm = wp.zeros(self.n, dtype=float, device=dev)
-            self.count = wp.zeros(self.n, dtype=int, device=dev)  # neighbours within h
+            self._allocate_dfsph()
         # memory order: ids[k] is the particle (of the initial order) in slot k; reorder() sorts the
         # active slots by hash cell so that neighbour reads are coalesced
         self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=int, device=dev)
@@ -646,6 +637,20 @@ class SPHSolver(Solver):
         self.nbr_count = wp.zeros(rows, dtype=int, device=dev)
         self.bnbr = wp.zeros((k_b, rows), dtype=int, device=dev)
         self.bnbr_count = wp.zeros(rows, dtype=int, device=dev)
+
+    def _allocate_dfsph(self) -> None:
+        """DFSPH's per-particle factors, solver state and warm start."""
+        dev = self.device
+        self.alpha = wp.zeros(self.n, dtype=float, device=dev)
+        self.rate = wp.zeros(self.n, dtype=float, device=dev)
+        self.kappa = wp.zeros(self.n, dtype=float, device=dev)
+        self.err = wp.zeros(self.n, dtype=float, device=dev)
+        self.err_sum = wp.zeros(1, dtype=float, device=dev)
+        self.zero_p = wp.zeros(self.n, dtype=float, device=dev)
+        self.kappa_div = wp.zeros(self.n, dtype=float, device=dev)  # summed kappa of the last solves
+        self.kappa_den = wp.zeros(self.n, dtype=float, device=dev)
+        self.kappa_warm = wp.zeros(self.n, dtype=float, device=dev)
+        self.count = wp.zeros(self.n, dtype=int, device=dev)  # neighbours within h
 
     def _set_boundary(self, xb: np.ndarray, body: np.ndarray) -> None:
         dev = self.device
