@@ -15,6 +15,7 @@ from typing import Dict, List, Optional
 from omegaconf import MISSING
 
 from raf.errors import ConfigError
+from raf.solvers.registry import SOLVER_CLASSES
 
 MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
@@ -27,7 +28,7 @@ FLUID_SHAPES = ("box", "sphere", "nozzle")
 SELECT_KINDS = ("box", "ellipsoid", "labels", "component")  # how an object is split out of a capture
 SYNTHETIC_ASSETS = ("donut", "sphere", "tabletop", "basket", "statue", "garden")  # raf/assets/synthetic.py's
 SOLVERS = ("mpm", "sph", "pbd")
-SOLVER_ORDER = ("rigid", "mpm", "sph", "pbd")  # every solver name the kernel knows, in the paper's order
+SOLVER_ORDER = tuple(SOLVER_CLASSES)  # every registered solver, in the paper's order (rigid, mpm, sph, pbd)
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS}
 
 

@@ -8,7 +8,8 @@ Each scene is built at ``accuracy=draft`` on the CPU in a fresh process and step
 (World.step only: no outputs, recoupling or scoring) are:
   launches      wp.launch / wp.launch_tiled calls, plus graph replays (wp.capture_launch),
                 each replay counted once
-  to host       wp.array.numpy() calls (on a GPU each is a device-to-host copy and a sync)
+  to host       wp.array.numpy() calls (on a GPU each is a device-to-host copy and a sync),
+                and the bytes they read
   to device     wp.array.assign() calls and arrays made from host data (wp.array(ndarray))
 All per frame. On the CPU a ``numpy()`` is a view, not a copy, but the count is what a CUDA
 device would copy: the code paths are the same.
@@ -42,7 +43,7 @@ wp.config.quiet = True
 cfg = compose([f"scene={scene}", "accuracy=draft", "device=cpu"])
 w = build_world(cfg, log=lambda *a: None)
 w.step()  # compiles, runs eagerly
-counts = {"launches": 0, "graph_replays": 0, "to_host": 0, "to_device": 0}
+counts = {"launches": 0, "graph_replays": 0, "to_host": 0, "bytes_to_host": 0, "to_device": 0}
 real = {"launch": wp.launch, "launch_tiled": wp.launch_tiled, "capture_launch": wp.capture_launch,
         "numpy": wp.array.numpy, "assign": wp.array.assign, "init": wp.array.__init__}
 def launch(*a, **k):
@@ -56,6 +57,7 @@ def capture_launch(*a, **k):
     return real["capture_launch"](*a, **k)
 def numpy_(self, *a, **k):
     counts["to_host"] += 1
+    counts["bytes_to_host"] += self.size * wp.types.type_size_in_bytes(self.dtype)
     return real["numpy"](self, *a, **k)
 def assign(self, *a, **k):
     counts["to_device"] += 1
@@ -89,11 +91,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, help="also write the table here")
     args = ap.parse_args(argv)
     names = [s for s in args.scenes.split(",") if s] or sorted(p.stem for p in (ROOT / "conf" / "scene").glob("*.yaml"))
-    rows = ["| scene | substeps | launches | graph replays | to host | to device |", "|---|---|---|---|---|---|"]
+    rows = ["| scene | substeps | launches | graph replays | to host | bytes to host | to device |",
+            "|---|---|---|---|---|---|---|"]
     for s in names:
         c = measure(args.tree.resolve(), s, args.frames)
         rows.append(f"| {s} | {c['substeps']:.1f} | {c['launches']:.0f} | {c['graph_replays']:.0f} | "
-                    f"{c['to_host']:.0f} | {c['to_device']:.0f} |")
+                    f"{c['to_host']:.0f} | {c['bytes_to_host']:.0f} | {c['to_device']:.0f} |")
         print(rows[-1], flush=True)
     if args.out:
         args.out.write_text("\n".join(rows) + "\n")

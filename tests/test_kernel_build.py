@@ -112,3 +112,16 @@ def test_turning_viscosity_off_removes_its_kernels(compose_cfg):
                        log=quiet).solvers["mpm"]
     assert not m_off.viscous and m_on.viscous and m_on.p2g is not m_off.p2g
     assert m_off.visc.shape == (1,)  # no per-particle viscosity array without viscosity
+
+
+def test_registries_and_config_name_the_same_solvers_and_materials():
+    """The config schema accepts exactly the registered solvers and MPM materials (the schema is
+    Warp-free, so it lists the material names itself)."""
+    from raf.config import MPM_MODELS, SOLVER_ORDER, SOLVERS
+    from raf.solvers.mpm_materials import MATERIALS
+    from raf.solvers.registry import SOLVER_CLASSES, solver_class
+
+    assert SOLVER_ORDER == tuple(SOLVER_CLASSES) and set(SOLVERS) < set(SOLVER_CLASSES)
+    assert set(MPM_MODELS) == set(MATERIALS) and len({m.id for m in MATERIALS.values()}) == len(MATERIALS)
+    for name in SOLVER_CLASSES:
+        assert solver_class(name).name == name

@@ -8,8 +8,9 @@ One substep of size dt:
   G2P   v_p = sum_i w_ip v_i,  C_p = (4/dx^2) sum_i w_ip v_i (x_i - x_p)^T,  x_p += dt v_p
         F_p <- (I + dt C_p) F_p, then the plastic return mapping (SVD).
 Elastic models: fixed-corotated, neo-Hookean; plastic: von Mises on Hencky strain (StVK-Hencky
-elasticity). Only the models present in a scene are compiled into its kernels (``wp.static``
-on closure flags), and the collider and plasticity paths exist only when used.
+elasticity); each is a class of raf/solvers/mpm_materials.py that owns its stress and return
+mapping. Only the models present in a scene are composed into its kernels (``wp.static``), and
+the collider and plasticity paths exist only when used.
 
 Collision (supplement S6.1, applied at grid nodes against a static collider, v_r = 0): with
 signed distance d and outward normal n cached per node once at start-up, a node moving
@@ -30,11 +31,11 @@ from raf.errors import SimulationBlowUp
 from raf.solvers.base import Solver
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.mpm_materials import MATERIALS, return_mapping_of, stress_of
 from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
-MODEL_IDS = {"fixed_corotated": 0, "neo_hookean": 1, "von_mises": 2}
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
 BLOCK = wp.constant(4)  # cells per spatial block edge of the tiled P2G
@@ -78,15 +79,6 @@ def _add_node_v4(grid: wp.array3d(dtype=wp.vec4), i: int, j: int, k: int, value:
 
 
 @wp.func
-def _polar_svd(f: wp.mat33):
-    u = wp.mat33()
-    s = wp.vec3()
-    v = wp.mat33()
-    wp.svd3(f, u, s, v)
-    return u, s, v
-
-
-@wp.func
 def _in_grid(base: wp.vec3i, nx: int, ny: int, nz: int) -> bool:
     # a particle whose state went non-finite (or flew off within a substep) has no valid stencil:
     # skip it rather than index out of the grid; the end-of-step check then reports the blow-up
@@ -115,32 +107,11 @@ def _cell_end(src_x: wp.array(dtype=wp.vec3), p: int, lim: int, cell: wp.vec3i, 
 
 
 def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
-    has_fc = "fixed_corotated" in models
-    has_nh = "neo_hookean" in models
-    has_vm = "von_mises" in models
-    single = len(models) == 1
-
-    @wp.func
-    def kirchhoff(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
-        tau = wp.mat33(0.0)
-        j = wp.determinant(f)
-        eye = wp.identity(n=3, dtype=float)
-        if wp.static(has_fc):
-            if wp.static(single) or model == 0:
-                u, s, v = _polar_svd(f)
-                r = u * wp.transpose(v)
-                tau = 2.0 * mu * (f - r) * wp.transpose(f) + lam * (j - 1.0) * j * eye
-        if wp.static(has_nh):
-            if wp.static(single) or model == 1:
-                tau = mu * (f * wp.transpose(f) - eye) + lam * wp.log(wp.max(j, 1.0e-6)) * eye
-        if wp.static(has_vm):
-            if wp.static(single) or model == 2:
-                u, s, v = _polar_svd(f)
-                e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
-                tr = e[0] + e[1] + e[2]
-                t = 2.0 * mu * e + lam * tr * wp.vec3(1.0)
-                tau = u * wp.diag(t) * wp.transpose(u)
-        return tau
+    materials = sorted((MATERIALS[name] for name in models), key=lambda m: m.id)
+    single = len(materials) == 1
+    plastic = any(m.plastic() for m in materials)
+    kirchhoff = stress_of(materials)
+    return_mapping = return_mapping_of(materials, single) if plastic else None
 
     @wp.func
     def add_node(grid: wp.array3d(dtype=wp.vec4), i: int, j: int, k: int, value: wp.vec4):
@@ -441,20 +412,9 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         x[p] = xc
         step = wp.identity(n=3, dtype=float) + dt * new_c
         fe = step * f[p]
-        if wp.static(has_vm):
+        if wp.static(plastic):
             f_total[p] = step * f_total[p]
-            if wp.static(single) or model[p] == 2:
-                # von Mises return mapping on the Hencky strain: project the deviatoric part
-                # back onto the yield surface |tau_dev| = yield (radial return, SVD frame)
-                u, s, vv = _polar_svd(fe)
-                e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
-                tr = (e[0] + e[1] + e[2]) / 3.0
-                dev = e - wp.vec3(tr)
-                dn = wp.length(dev)
-                dgamma = dn - yield_stress[p] / (2.0 * mu[p])
-                if dgamma > 0.0 and dn > 1.0e-12:
-                    e = e - (dgamma / dn) * dev
-                    fe = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
+            fe = wp.static(return_mapping)(fe, mu[p], yield_stress[p], model[p])
         f[p] = fe
 
     return p2g, p2g_tiled, p2g_sources, p2g_gather, p2g_runs, grid_update, g2p
@@ -554,14 +514,14 @@ class MPMSolver(Solver):
         n = len(x)
         self.n = n
         self.models = frozenset(m.model for m in materials)
-        self.plastic = "von_mises" in self.models
+        self.plastic = any(MATERIALS[name].plastic() for name in self.models)
         mi = np.asarray(material_index, np.int64)
         mu = np.array([m.mu for m in materials])[mi]
         lam = np.array([m.lam for m in materials])[mi]
         ys = np.array([m.yield_stress for m in materials])[mi]
         self.viscous = any(m.viscosity > 0 for m in materials)
         eta = np.array([m.viscosity for m in materials])[mi]
-        mid = np.array([MODEL_IDS[m.model] for m in materials], np.int32)[mi]
+        mid = np.array([MATERIALS[m.model].id for m in materials], np.int32)[mi]
         dev = device
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
         self.x = wp.array(f32(x), dtype=wp.vec3, device=dev)

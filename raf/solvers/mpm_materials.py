@@ -1,0 +1,155 @@
+"""MPM constitutive models: each one a class that owns its Kirchhoff stress (and, if plastic, its
+return mapping) as a ``wp.func``. The MPM kernel factory (raf/solvers/mpm.py) composes the models
+a scene uses into its kernels, so a scene with one model compiles no branch for the others.
+
+  fixed_corotated  tau = 2 mu (F - R) F^T + lam (J - 1) J I,  R = polar(F)   (Stomakhin et al. 2012)
+  neo_hookean      tau = mu (F F^T - I) + lam ln(J) I
+  von_mises        StVK-Hencky elasticity, tau = U diag(2 mu e + lam tr(e)) U^T with e = ln(Sigma)
+                   of F = U Sigma V^T, and a radial return of the Hencky strain's deviator onto
+                   |e_dev| = yield / (2 mu) after each G2P (Klar et al. 2016)
+
+Adding a model: a class here with a new ``id``, its name in raf/config.py (``MPM_MODELS``), its
+equations in docs/solvers/mpm.md and a test against an analytic stress or wave speed.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def polar_svd(f: wp.mat33):
+    u = wp.mat33()
+    s = wp.vec3()
+    v = wp.mat33()
+    wp.svd3(f, u, s, v)
+    return u, s, v
+
+
+@wp.func
+def _fixed_corotated(f: wp.mat33, mu: float, lam: float) -> wp.mat33:
+    j = wp.determinant(f)
+    u, s, v = polar_svd(f)
+    r = u * wp.transpose(v)
+    return 2.0 * mu * (f - r) * wp.transpose(f) + lam * (j - 1.0) * j * wp.identity(n=3, dtype=float)
+
+
+@wp.func
+def _neo_hookean(f: wp.mat33, mu: float, lam: float) -> wp.mat33:
+    j = wp.determinant(f)
+    eye = wp.identity(n=3, dtype=float)
+    return mu * (f * wp.transpose(f) - eye) + lam * wp.log(wp.max(j, 1.0e-6)) * eye
+
+
+@wp.func
+def _hencky(f: wp.mat33, mu: float, lam: float) -> wp.mat33:
+    u, s, v = polar_svd(f)
+    e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
+    tr = e[0] + e[1] + e[2]
+    t = 2.0 * mu * e + lam * tr * wp.vec3(1.0)
+    return u * wp.diag(t) * wp.transpose(u)
+
+
+@wp.func
+def _von_mises_return(fe: wp.mat33, mu: float, yield_stress: float) -> wp.mat33:
+    # project the Hencky strain's deviatoric part back onto the yield surface |tau_dev| = yield
+    # (radial return, in the SVD frame)
+    u, s, vv = polar_svd(fe)
+    e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
+    tr = (e[0] + e[1] + e[2]) / 3.0
+    dev = e - wp.vec3(tr)
+    dn = wp.length(dev)
+    dgamma = dn - yield_stress / (2.0 * mu)
+    out = fe
+    if dgamma > 0.0 and dn > 1.0e-12:
+        e = e - (dgamma / dn) * dev
+        out = u * wp.diag(wp.vec3(wp.exp(e[0]), wp.exp(e[1]), wp.exp(e[2]))) * wp.transpose(vv)
+    return out
+
+
+class MPMMaterial:
+    """One constitutive model: its name in configs, its id in the kernels' per-particle model
+    array, its stress tau(F, mu, lam) and, for a plastic model, its return mapping
+    F_e <- Z(F_e, mu, yield_stress) after G2P."""
+
+    name: ClassVar[str]
+    id: ClassVar[int]
+    stress: ClassVar = None
+    return_mapping: ClassVar = None
+
+    @classmethod
+    def plastic(cls) -> bool:
+        return cls.return_mapping is not None
+
+
+class FixedCorotated(MPMMaterial):
+    name, id, stress = "fixed_corotated", 0, _fixed_corotated
+
+
+class NeoHookean(MPMMaterial):
+    name, id, stress = "neo_hookean", 1, _neo_hookean
+
+
+class VonMises(MPMMaterial):
+    name, id, stress, return_mapping = "von_mises", 2, _hencky, _von_mises_return
+
+
+MATERIALS = {m.name: m for m in (FixedCorotated, NeoHookean, VonMises)}
+
+
+def stress_of(models: list):
+    """tau(F, mu, lam, model) over the given material classes: with one model, its stress and no
+    branch; with several, a branch on the particle's model id (composed at kernel build)."""
+    head = models[0]
+    if len(models) == 1:
+
+        @wp.func
+        def only(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
+            return wp.static(head.stress)(f, mu, lam)
+
+        return only
+    rest = stress_of(models[1:])
+
+    @wp.func
+    def either(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
+        tau = wp.mat33(0.0)
+        if model == wp.static(head.id):
+            tau = wp.static(head.stress)(f, mu, lam)
+        else:
+            tau = wp.static(rest)(f, mu, lam, model)
+        return tau
+
+    return either
+
+
+def return_mapping_of(models: list, single: bool):
+    """F_e <- Z(F_e, mu, yield_stress, model) over the plastic classes among ``models`` (at least
+    one); ``single``: the scene has one model in all, so no branch on the id."""
+    plastic = [m for m in models if m.plastic()]
+    head = plastic[0]
+    if len(plastic) == 1:
+
+        @wp.func
+        def last(fe: wp.mat33, mu: float, yield_stress: float, model: int) -> wp.mat33:
+            out = fe
+            if wp.static(single) or model == wp.static(head.id):
+                out = wp.static(head.return_mapping)(fe, mu, yield_stress)
+            return out
+
+        return last
+    rest = return_mapping_of(plastic[1:], False)
+
+    @wp.func
+    def either(fe: wp.mat33, mu: float, yield_stress: float, model: int) -> wp.mat33:
+        out = fe
+        if model == wp.static(head.id):
+            out = wp.static(head.return_mapping)(fe, mu, yield_stress)
+        else:
+            out = wp.static(rest)(fe, mu, yield_stress, model)
+        return out
+
+    return either
