@@ -212,3 +212,15 @@ def test_dfsph_thrown_into_a_corner_of_the_domain_box_gains_no_energy(walls):
         assert energy() < 0.5 * e0  # and it did dissipate: the block hit the walls and settled
     else:
         assert e_max > 1.5 * e0
+
+
+def test_taylor_green_vortex_decays_at_the_analytic_viscous_rate():
+    """A Taylor-Green vortex cell in a free-slip box (raf.validation.sph.taylor_green), 30 particles
+    across, 4 layers deep, Re = 1, stepped at the solver's own stable dt: its kinetic energy decays
+    as exp(-4 nu k^2 t) (the analytic Navier-Stokes solution). Measured +6.3 %; the tolerance of 10 %
+    fails a halved viscosity (about -50 %) and the viscous time-step bound on the support radius
+    instead of the smoothing length (the vortex blows up and its energy grows)."""
+    from raf.validation.sph import taylor_green
+
+    r = taylor_green(30, layers=4)
+    assert abs(r["rate"] / r["analytic"] - 1) < 0.10, (r["rate"], r["analytic"])

@@ -761,8 +761,11 @@ class SPHSolver(Solver):
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
         dt = cfl * self.h / (vmax + 1e-3) if self.variant == "dfsph" else cfl * self.h / (self.c + vmax)
-        if self.mu > 0:  # explicit viscosity: dt < 0.125 h^2 rho / mu
-            dt = min(dt, 0.125 * self.h**2 * self.rho0 / self.mu)
+        if self.mu > 0:
+            # explicit viscosity: dt < 0.125 l^2 rho / mu with l the smoothing length (Morris et al.
+            # 1997), half the support h here; with h itself a Taylor-Green vortex of 30 particles
+            # across blew up at the bound (tests/test_sph.py)
+            dt = min(dt, 0.125 * (0.5 * self.h) ** 2 * self.rho0 / self.mu)
         return dt
 
     def _solve(self, dt: float, density_solve: bool) -> int:

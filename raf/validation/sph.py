@@ -1,6 +1,6 @@
 """SPH cases: the hydrostatic column (analytic pressure), the Koshizuka & Oka (1996) dam break
-(published experiment, ../shared/validation) and the energy of a free-surface collapse (it can
-only fall)."""
+(published experiment, ../shared/validation), the energy of a free-surface collapse (it can
+only fall) and the viscous decay of a Taylor-Green vortex cell (analytic rate)."""
 
 from __future__ import annotations
 
@@ -74,6 +74,48 @@ def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float
             "z": x[interior, 2], "p": p[interior], "top": top}
 
 
+def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: float = 1.0, u0: float = 0.01,
+                 duration: float = 0.3) -> dict:
+    """One Taylor-Green vortex cell in a closed box of side L = 0.1 m with free-slip walls (dummy
+    boundary particles, which take no part in viscosity), a slab ``layers`` particles deep, no
+    gravity: u = U sin(kx) cos(kz), w = -U cos(kx) sin(kz), k = pi / L. Every wall is a streamline
+    without shear stress, so the cell is an exact Navier-Stokes solution whose kinetic energy
+    decays as exp(-4 nu k^2 t); at Re = U L / nu = 1 the flow is Stokes flow, and the fluid's
+    clamped pressure has nothing to hold. Stepped at the solver's own stable dt. Returns the
+    fitted decay rate (from t = 0.02 s) and the analytic one."""
+    from raf.abstraction.lattices import boundary_particles, fluid_block, lattice
+    from raf.geometry import StaticWorld
+    from raf.solvers.sph import SPHSolver
+
+    L = 0.1
+    s = L / n_across
+    wall = 3 * s
+    depth = layers * s
+    lo, hi = np.array([-wall, -wall, -wall]), np.array([L + wall, depth + wall, L + wall])
+    xb = boundary_particles(StaticWorld(open_box([L, depth, L], (0.0, 0.0), wall), "cpu"), lo, hi, s, 2 * s)
+    xb = np.concatenate([xb, lattice([-wall, -wall, L], [L + wall, depth + wall, L + 2 * s], s, lo)])  # the lid
+    x = fluid_block([0, 0, 0], [L, depth, L], s, lo)
+    k = np.pi / L
+    v = np.zeros_like(x)
+    v[:, 0] = u0 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 2])
+    v[:, 2] = -u0 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 2])
+    kw = {"variant": variant, "tolerance": 1e-4} if variant == "dfsph" else {}
+    sph = SPHSolver(x, v, s, RHO0, mu, 0.0, 100 * u0, xb, lo, hi, [0, 0, 0], "cpu", **kw)
+    dt = sph.stable_dt(0.4, u0)
+    times, energy = [], []
+    with Stopwatch() as sw:
+        for i in range(int(np.ceil(duration / dt))):
+            vv = sph.v.numpy().astype(np.float64)
+            times.append(i * dt)
+            energy.append(0.5 * sph.m * (vv ** 2).sum())
+            sph.substep(dt)
+    t_, e_ = np.array(times), np.array(energy)
+    fit = t_ > 0.02
+    rate = -np.polyfit(t_[fit], np.log(e_[fit]), 1)[0] if np.all(e_ > 0) else float("nan")
+    return {"rate": float(rate), "analytic": 4 * (mu / RHO0) * k * k, "t": t_, "energy": e_, "dt": dt,
+            "n": len(x), "wall_s": sw.s}
+
+
 def ko_data() -> np.ndarray | None:
     """Koshizuka & Oka's surge front: (T = t sqrt(2 g / L), Z = x / L), or None where absent."""
     if not KO_DATA.is_file():
@@ -89,7 +131,6 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
     m g z) after every step."""
     from raf.config import compose
     from raf.engine.build import build_world
-    from raf.engine.world import World
 
     s = KO_COLUMN / n_across
     cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
@@ -202,4 +243,25 @@ def dfsph_energy_case(size: str) -> list[Check]:
                          resolution=f"{n} across, tolerance {tol:g}, {duration} s", wall_s=r["wall_s"],
                          note=r["blow_up"] or ""))
     out[-1].curve = Curve("time (s)", "mechanical energy / initial - 1", series)
+    return out
+
+
+@case("sph_taylor_green")
+def taylor_green_case(size: str) -> list[Check]:
+    """The viscous term against the analytic decay of a Taylor-Green vortex cell (Stokes regime)."""
+    levels = [(20, 8)] if size == "ci" else [(20, 8), (30, 8), (40, 8)]
+    out, series = [], {}
+    for n, layers in levels:
+        r = taylor_green(n, layers)
+        err = r["rate"] / r["analytic"] - 1
+        series[f"{n} across"] = (r["t"].tolist(), (r["energy"] / r["energy"][0]).tolist())
+        out.append(Check("sph_taylor_green", "wcsph", "kinetic energy decay rate", "Taylor-Green: 4 nu k^2 (analytic)",
+                         r["rate"], r["analytic"], err, 0.10,
+                         resolution=f"{n} across, {layers} layers deep ({r['n']} particles), dt {r['dt']:.2e} s",
+                         wall_s=r["wall_s"], note="free-slip walls; Re = 1"))
+    t_end = max(max(x) for x, _ in series.values())
+    k2nu = out[0].expected
+    ts = np.linspace(0.0, t_end, 50)
+    out[-1].curve = Curve("t (s)", "kinetic energy / its start", series,
+                          reference=("exp(-4 nu k^2 t)", ts.tolist(), np.exp(-k2nu * ts).tolist()))
     return out
