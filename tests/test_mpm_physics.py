@@ -145,17 +145,14 @@ def test_viscosity_damps_vibration_not_free_flight(compose_cfg):
     assert np.allclose(mpm.v.numpy(), [0.3, 0.1, -0.2], atol=1e-5)
 
 
-@pytest.mark.parametrize("transfer,sort,planes,aligned", [
-    ("tiled", False, 1, False), ("gather", False, 1, False), ("runs", False, 1, False), ("runs", True, 1, False),
-    ("runs", True, 3, False), ("runs", True, 1, True), ("runs", True, 3, True), ("runs", False, 1, True)])
-def test_binned_p2g_matches_atomic_p2g(transfer, sort, planes, aligned):
-    """The other P2G variants (tiled in shared memory, a gather per node, or runs of same-cell
-    particles summed in registers) must give the plain atomic P2G's result: run them on CPU from
-    the same shuffled, spinning block for 20 substeps (with the ground contact) and compare.
-    ``sort``: both runs first sort their arrays by cell (MPMSolver.reorder), so that the runs
-    variant sums runs of several particles, not single ones; ``planes`` = 3 gives each node plane
-    of a run its own thread, ``aligned`` moves the threads' chunks to cell borders. They sum the same float32 terms in
-    a different order, so they agree to float32 rounding (a few 1e-6 relative), not bit for bit."""
+@pytest.mark.parametrize("sort", [False, True])
+def test_runs_p2g_matches_atomic_p2g(sort):
+    """The runs P2G (runs of same-cell particles summed in registers, each node plane on its own
+    thread) must give the plain atomic P2G's result: run both on CPU from the same shuffled,
+    spinning block for 20 substeps (with the ground contact) and compare. ``sort``: both first
+    sort their arrays by cell (MPMSolver.reorder), so that the runs hold several particles, not
+    single ones. They sum the same float32 terms in a different order, so they agree to float32
+    rounding (a few 1e-6 relative), not bit for bit."""
     import sys
     from pathlib import Path
 
@@ -163,9 +160,8 @@ def test_binned_p2g_matches_atomic_p2g(transfer, sort, planes, aligned):
     from bench_mpm import setup
 
     runs = []
-    for t in ("atomic", transfer):
-        s = setup(3000, "cpu", transfer=t, shuffle=True, planes=planes if t == "runs" else None,
-                  aligned=aligned if t == "runs" else None)
+    for t in ("atomic", "runs"):
+        s = setup(3000, "cpu", transfer=t, shuffle=True)
         x = s.x.numpy().astype(np.float64)
         v = np.cross([0.0, 0.0, 4.0], x - x.mean(0)) + [0.2, -0.1, -0.5]
         s.v.assign(v.astype(np.float32))

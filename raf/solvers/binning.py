@@ -1,10 +1,8 @@
 """Spatial binning of particles into blocks of grid cells (a counting sort).
 
-The tiled P2G launches one thread block per spatial block of ``block``^3 cells, so the threads
-of a block touch the same few hundred grid nodes and accumulate them in shared memory; the
-gather P2G bins by single cells and lets each node sum the particles of the 27 cells around it.
-Binning only lists particle indices block by block (``order``); it moves no particle data.
-``MPMSolver.reorder`` uses the same sort, with ``gather``, to move the arrays themselves.
+Binning lists particle indices block by block (``order``); it moves no particle data.
+``MPMSolver.reorder`` bins by single cells and moves the arrays themselves in that order
+(``permute_in_place``, through ``gather``).
 
 Counting sort: count per block (the atomic's return value is the particle's rank inside its
 block), exclusive scan of the counts, scatter into ``order``. Within a block the order

@@ -38,20 +38,17 @@ wp.set_module_options({"enable_backward": False})  # RAF never differentiates: n
 
 LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
-BLOCK = wp.constant(4)  # cells per spatial block edge of the tiled P2G
-TILE = wp.constant(7)  # shared-memory nodes per tile edge: base cells [o, o + BLOCK] plus the stencil's 2
-P2G_BLOCK_DIM = 128  # threads per spatial block
-# P2G variants: "atomic" (one global atomic per node and particle), "tiled" (per spatial block in
-# shared memory), "gather" (particles binned by cell, each node sums its 27 cells: no atomics),
-# "runs" (runs of consecutive particles in one cell summed in registers, one atomic per node and run)
-TRANSFERS = ("atomic", "tiled", "gather", "runs")
+# P2G variants: "atomic" (one global atomic per node and particle: the CPU's default) and "runs"
+# (runs of consecutive particles in one cell summed in registers, one atomic per node and run: the
+# GPU's). Tiled (shared-memory) and gather (per-node) variants, chunks aligned to cells and one
+# thread for all three node planes were measured slower on an H100 and removed
+# (results/performance/README.md, "MLS-MPM step"; the git history has them).
+TRANSFERS = ("atomic", "runs")
 RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200 (whole substep, 1M and 4M)
 # with the particle arrays sorted by cell once a step (MPMSolver.reorder_every), the runs P2G was the
-# fastest measured: 0.86 ms a substep at 1M particles on an H200 against 1.38 ms for the plain atomic
-# P2G (results/performance/README.md); tiled still beats atomic on unsorted arrays
+# fastest measured: 2.73e9 particle-substeps/s at 1M particles on an H100 (3 node planes per chunk,
+# each on its own thread)
 GPU_TRANSFER = "runs"
-PLANES = 3  # threads per chunk of the runs P2G: 1 (one thread, all three node planes) or 3 (one each)
-ALIGNED = False  # runs P2G chunks moved to cell borders (no cell split between two threads)
 # P2G adds a node's (m v, m) with one 16-byte vector reduction (red.global.add.v4.f32) where the
 # card has it (sm_90: H100, H200) instead of four float atomics; elsewhere it is Warp's atomic_add
 VECTOR_ATOMICS = True
@@ -158,148 +155,58 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                     add_node(grid, base[0] + i, base[1] + j, base[2] + k, term)
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
-    def p2g_tiled(
-        order: wp.array(dtype=int), start: wp.array(dtype=int), count: wp.array(dtype=int), nby: int, nbz: int,
-        x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
-        f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
-        mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
-        visc: wp.array(dtype=float),
-        origin: wp.vec3, inv_dx: float, dt: float, grid: wp.array3d(dtype=wp.vec4),
-    ):
-        """P2G of one spatial block per thread block: its particles accumulate into a shared
-        TILE^3 tile of nodes, which is added to the grid once. The particles were binned by their
-        base cell just before (BlockBins), so every stencil lies inside the tile: base - o is in
-        [1, BLOCK] (in [0, BLOCK] in the first block, which also takes base 0)."""
-        blk, lane = wp.tid()
-        cnt = count[blk]
-        if cnt == 0:
-            return
-        s0 = start[blk]
-        o = wp.vec3i((blk // (nby * nbz)) * BLOCK, ((blk // nbz) % nby) * BLOCK, (blk % nbz) * BLOCK)
-        tile = wp.tile_zeros(shape=(TILE, TILE, TILE), dtype=wp.vec4, storage="shared")
-        dx = 1.0 / inv_dx
-        nthreads = wp.block_dim()
-        for it in range((cnt + nthreads - 1) // nthreads):
-            t = it * nthreads + lane
-            p = order[s0 + wp.min(t, cnt - 1)]
-            base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin,
-                                                         inv_dx, dt)
-            ok = t < cnt and _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2])
-            loc = base - o
-            for i in range(3):
-                for j in range(3):
-                    for k in range(3):
-                        term = _node_term(mv, affine, m, stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
-                        wp.tile_scatter_add(tile, loc[0] + i, loc[1] + j, loc[2] + k, term, ok)
-        wp.tile_atomic_add(grid, tile, offset=(o[0], o[1], o[2]))
-
-    @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_sources(
-        order: wp.array(dtype=int),
         x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.mat33),
         f: wp.array(dtype=wp.mat33), mass: wp.array(dtype=float), vol: wp.array(dtype=float),
         mu: wp.array(dtype=float), lam: wp.array(dtype=float), model: wp.array(dtype=int),
         visc: wp.array(dtype=float), origin: wp.vec3, inv_dx: float, dt: float, shape: wp.vec3i,
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
-        indirect: int,
     ):
-        """First pass of the gather and runs P2G: what each particle scatters (position, m v and
-        m, the fused affine matrix), in ``order`` if ``indirect`` else in memory order. A particle
-        without a valid stencil scatters nothing (m = 0)."""
-        t = wp.tid()
-        p = t
-        if indirect != 0:
-            p = order[t]
+        """First pass of the runs P2G: what each particle scatters (position, m v and m, the fused
+        affine matrix), in memory order. A particle without a valid stencil scatters nothing (m = 0)."""
+        p = wp.tid()
         base, fx, w0, w1, w2, mv, affine, m = source(p, x, v, c, f, mass, vol, mu, lam, model, visc, origin, inv_dx, dt)
         if not _in_grid(base, shape[0], shape[1], shape[2]):
             m = 0.0
             mv = wp.vec3(0.0)
             affine = wp.mat33(0.0)
-        src_x[t] = x[p]
-        src_mv[t] = wp.vec4(mv[0], mv[1], mv[2], m)
-        src_affine[t] = affine
-
-    @wp.kernel(module="unique", module_options={"enable_backward": False})
-    def p2g_gather(
-        start: wp.array(dtype=int), count: wp.array(dtype=int),
-        src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
-        origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
-    ):
-        """The gather P2G's node pass: each node sums the particles whose base cell is one of the
-        27 cells [node - 2, node] per axis (the quadratic stencil's reach). No atomics, and the
-        sum's order is fixed, so the result is the same on every run."""
-        i, j, k = wp.tid()
-        ny = grid.shape[1]
-        nz = grid.shape[2]
-        dx = 1.0 / inv_dx
-        acc = wp.vec4(0.0)
-        for a in range(3):
-            for b in range(3):
-                for cc in range(3):
-                    bi = i - a
-                    bj = j - b
-                    bk = k - cc
-                    if bi >= 0 and bj >= 0 and bk >= 0:
-                        cell = (bi * ny + bj) * nz + bk
-                        s0 = start[cell]
-                        for t in range(s0, s0 + count[cell]):
-                            base, fx, w0, w1, w2 = bspline_stencil((src_x[t] - origin) * inv_dx)
-                            if base[0] == bi and base[1] == bj and base[2] == bk:  # not a clamped stray
-                                smv = src_mv[t]
-                                acc += _node_term(wp.vec3(smv[0], smv[1], smv[2]), src_affine[t], smv[3],
-                                                  stencil_weight(w0, w1, w2, a, b, cc), fx, a, b, cc, dx)
-        grid[i, j, k] = acc
+        src_x[p] = x[p]
+        src_mv[p] = wp.vec4(mv[0], mv[1], mv[2], m)
+        src_affine[p] = affine
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
     def p2g_runs(
         src_x: wp.array(dtype=wp.vec3), src_mv: wp.array(dtype=wp.vec4), src_affine: wp.array(dtype=wp.mat33),
-        n: int, run: int, planes: int, aligned: int, origin: wp.vec3, inv_dx: float,
-        grid: wp.array3d(dtype=wp.vec4),
+        n: int, run: int, origin: wp.vec3, inv_dx: float, grid: wp.array3d(dtype=wp.vec4),
     ):
-        """The runs P2G's scatter: thread t takes particles [t run, (t+1) run) in memory order,
+        """The runs P2G's scatter: thread (t, i) takes particles [t run, (t+1) run) in memory order,
         splits them into runs of consecutive particles with the same base cell, and adds each
-        run's sum to its 27 nodes with one atomic per node. With the arrays sorted by cell
-        (MPMSolver.reorder) a run holds about a cell's particles, so the global atomics drop by
-        that factor; unsorted arrays give runs of one particle (the atomic P2G's count). The sums
-        of one node plane (9 nodes) are held in registers while the run is read, once per plane.
-        ``planes`` = 3 gives each of a chunk's three node planes its own thread (launch dim
-        (chunks, 3), adjacent lanes reading the same particles): three times the threads for the
-        same atomics; 1 has one thread do all three. ``aligned`` = 1 moves the chunk borders to
-        cell borders: a thread skips the particles of a cell that began in the chunk before and
-        finishes its own last cell past its chunk's end, so that no cell is split between two
-        threads (one set of 27 atomics per cell, not one per piece)."""
-        t, g = wp.tid()
-        i0 = g
-        i1 = g + 1
-        if planes == 1:
-            i1 = 3
+        run's sum to its stencil's node plane i (9 nodes, summed in registers while the run is
+        read) with one atomic per node. With the arrays sorted by cell (MPMSolver.reorder) a run
+        holds about a cell's particles, so the global atomics drop by that factor; unsorted arrays
+        give runs of one particle (the atomic P2G's count). The three planes of a chunk are three
+        adjacent threads reading the same particles."""
+        t, i = wp.tid()
         p = int(t * run)
         end = wp.min(p + run, n)
-        reach = end  # how far the last run may extend
-        if aligned != 0:
-            reach = n
-            if p > 0 and p < end:
-                prev, f_, u0, u1, u2 = bspline_stencil((src_x[p - 1] - origin) * inv_dx)
-                p = _cell_end(src_x, p, end, prev, origin, inv_dx)
         dx = 1.0 / inv_dx
         while p < end:
             base, fx0, w00, w10, w20 = bspline_stencil((src_x[p] - origin) * inv_dx)
-            q = _cell_end(src_x, p + 1, reach, base, origin, inv_dx)
+            q = _cell_end(src_x, p + 1, end, base, origin, inv_dx)
             if _in_grid(base, grid.shape[0], grid.shape[1], grid.shape[2]):
-                for i in range(i0, i1):
-                    acc = _Plane()
-                    for r in range(p, q):
-                        b, fx, w0, w1, w2 = bspline_stencil((src_x[r] - origin) * inv_dx)
-                        smv = src_mv[r]
-                        mv = wp.vec3(smv[0], smv[1], smv[2])
-                        aff = src_affine[r]
-                        for j in range(3):
-                            for k in range(3):
-                                acc[j * 3 + k] = acc[j * 3 + k] + _node_term(
-                                    mv, aff, smv[3], stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                acc = _Plane()
+                for r in range(p, q):
+                    b, fx, w0, w1, w2 = bspline_stencil((src_x[r] - origin) * inv_dx)
+                    smv = src_mv[r]
+                    mv = wp.vec3(smv[0], smv[1], smv[2])
+                    aff = src_affine[r]
                     for j in range(3):
                         for k in range(3):
-                            add_node(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
+                            acc[j * 3 + k] = acc[j * 3 + k] + _node_term(
+                                mv, aff, smv[3], stencil_weight(w0, w1, w2, i, j, k), fx, i, j, k, dx)
+                for j in range(3):
+                    for k in range(3):
+                        add_node(grid, base[0] + i, base[1] + j, base[2] + k, acc[j * 3 + k])
             p = q
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
@@ -417,7 +324,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
             fe = wp.static(return_mapping)(fe, mu[p], yield_stress[p], model[p])
         f[p] = fe
 
-    return p2g, p2g_tiled, p2g_sources, p2g_gather, p2g_runs, grid_update, g2p
+    return p2g, p2g_sources, p2g_runs, grid_update, g2p
 
 
 _KERNELS: dict = {}
@@ -498,11 +405,10 @@ class MPMSolver(Solver):
 
     def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
                  gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
-                 run: int = RUN, planes: int = PLANES, aligned: bool = ALIGNED,
-                 vector_atomics: bool = VECTOR_ATOMICS):
+                 run: int = RUN, vector_atomics: bool = VECTOR_ATOMICS):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
         ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
-        on the CPU, which runs a tile's block on one lane."""
+        on the CPU. ``run``: particles per thread of the runs P2G."""
         self.device = device
         self.dx = float(dx)
         self.inv_dx = 1.0 / self.dx
@@ -550,24 +456,14 @@ class MPMSolver(Solver):
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        (self.p2g, self.p2g_tiled, self.p2g_sources, self.p2g_gather, self.p2g_runs, self.grid_update,
-         self.g2p) = mpm_kernels(self.models, collider is not None, self.viscous, bool(vector_atomics))
+        self.p2g, self.p2g_sources, self.p2g_runs, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous, bool(vector_atomics))
         if transfer is None:
             transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
         if transfer not in TRANSFERS:
             raise ValueError(f"MPM transfer '{transfer}'; expected one of {TRANSFERS}")
         self.transfer = transfer if n else "atomic"
         self.run = max(1, int(run))
-        if planes not in (1, 3):
-            raise ValueError(f"MPM runs P2G planes per thread: {planes}; expected 1 or 3")
-        self.planes = int(planes)
-        self.aligned = bool(aligned)
-        self.bins = None
-        if self.transfer == "tiled":
-            self.bins = BlockBins(n, self.shape, BLOCK, dev)
-        if self.transfer == "gather":
-            self.bins = BlockBins(n, self.shape, 1, dev, first=0)  # one bin per base cell
-        if self.transfer in ("gather", "runs"):
+        if self.transfer == "runs":
             self.src_x = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.src_mv = wp.zeros(n, dtype=wp.vec4, device=dev)
             self.src_affine = wp.zeros(n, dtype=wp.mat33, device=dev)
@@ -648,33 +544,19 @@ class MPMSolver(Solver):
         wp.launch(fold_ledger, dim=len(LEDGER_SLOTS), inputs=[self.ledger, self.ledger_total], device=self.device)
 
     # the three phases of a substep, apart so that benchmarks can time each (scripts/bench_mpm.py)
-    def transfer_to_grid(self, dt: float, rebin: bool = True) -> None:
-        """P2G with the chosen variant (TRANSFERS); ``rebin=False`` reuses the last binning."""
+    def transfer_to_grid(self, dt: float) -> None:
+        """P2G with the chosen variant (TRANSFERS)."""
         dev = self.device
         o = wp.vec3(*self.origin.astype(np.float32))
         particles = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model, self.visc,
                      o, self.inv_dx, dt]
-        bins = self.bins
-        if bins is not None and rebin:
-            bins.update(self.x, o, self.inv_dx)
-        if self.transfer == "gather":  # writes every node: no clear
-            wp.launch(self.p2g_sources, dim=self.n, inputs=[bins.order] + particles + [
-                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 1], device=dev)
-            wp.launch(self.p2g_gather, dim=self.shape, inputs=[bins.start, bins.count, self.src_x, self.src_mv,
-                                                               self.src_affine, o, self.inv_dx, self.grid], device=dev)
-        elif self.transfer == "runs":
+        if self.transfer == "runs":
             self.grid.zero_()
-            # memory order (indirect = 0): ids only fills the unused order argument
-            wp.launch(self.p2g_sources, dim=self.n, inputs=[self.ids] + particles + [
-                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine, 0], device=dev)
-            wp.launch(self.p2g_runs, dim=((self.n + self.run - 1) // self.run, self.planes),
-                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, self.planes,
-                              int(self.aligned), o, self.inv_dx, self.grid], device=dev)
-        elif self.transfer == "tiled":
-            self.grid.zero_()
-            wp.launch_tiled(self.p2g_tiled, dim=[bins.n_blocks], inputs=[bins.order, bins.start, bins.count,
-                                                                         bins.nb[1], bins.nb[2]] + particles + [self.grid],
-                            block_dim=P2G_BLOCK_DIM, device=dev)
+            wp.launch(self.p2g_sources, dim=self.n, inputs=particles + [
+                wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine], device=dev)
+            wp.launch(self.p2g_runs, dim=((self.n + self.run - 1) // self.run, 3),
+                      inputs=[self.src_x, self.src_mv, self.src_affine, self.n, self.run, o, self.inv_dx, self.grid],
+                      device=dev)
         else:
             self.grid.zero_()
             if self.n:
@@ -707,8 +589,8 @@ class MPMSolver(Solver):
         if self.n == 0:
             return
         dev = self.device
-        if self._sorter is None:  # one bin per base cell: the gather P2G's binning, when it has one
-            self._sorter = self.bins if self.transfer == "gather" else BlockBins(self.n, self.shape, 1, dev, first=0)
+        if self._sorter is None:  # one bin per base cell
+            self._sorter = BlockBins(self.n, self.shape, 1, dev, first=0)
         s = self._sorter
         s.update(self.x, wp.vec3(*self.origin.astype(np.float32)), self.inv_dx)
         arrays = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model,
