@@ -54,12 +54,13 @@ def digest(run_dir: Path) -> dict:
     return out
 
 
-def run(scene: str, tmp: Path) -> tuple[dict, float]:
+def run(scene: str, tmp: Path, tree: Path = ROOT, overrides: tuple = ()) -> tuple[dict, float]:
     d = tmp / scene
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "raf.app", f"scene={scene}", "accuracy=draft", "device=cpu",
-                    "output.rerun=false", "output.usd=false", f"hydra.run.dir={d}"],
-                   check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+                    "output.rerun=false", "output.usd=false", *overrides, f"hydra.run.dir={d}"],
+                   check=True, cwd=tree, stdout=subprocess.DEVNULL,
+                   env={**__import__("os").environ, "PYTHONPATH": str(tree)})
     return digest(d), time.perf_counter() - t0
 
 
@@ -68,13 +69,16 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default="", help="comma-separated scene names (default: every conf/scene/*.yaml)")
     ap.add_argument("--out", type=Path, help="write the fingerprints here (JSON)")
     ap.add_argument("--compare", type=Path, help="compare with fingerprints written earlier")
+    ap.add_argument("--tree", type=Path, default=ROOT, help="the source tree to run (default: this one)")
+    ap.add_argument("--overrides", default="", help="extra config overrides for every scene, space-separated "
+                    "(say accuracy.sph_variant=dfsph)")
     args = ap.parse_args(argv)
     names = [s for s in args.scenes.split(",") if s] or scenes()
     ref = json.loads(args.compare.read_text())["scenes"] if args.compare else {}
     result, differ = {}, []
     with tempfile.TemporaryDirectory() as tmp:
         for s in names:
-            fp, wall = run(s, Path(tmp))
+            fp, wall = run(s, Path(tmp), args.tree.resolve(), tuple(args.overrides.split()))
             result[s] = fp
             same = "" if s not in ref else (" same" if ref[s] == fp else " DIFFERS: " + ", ".join(
                 k for k in fp if ref[s].get(k) != fp[k]))
@@ -86,6 +90,7 @@ def main(argv=None) -> int:
                                 text=True).stdout.strip()
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"commit": commit, "accuracy": "draft", "device": "cpu",
+                                        "overrides": args.overrides,
                                         "command": "python scripts/behaviour_hashes.py --out " + str(args.out),
                                         "scenes": result}, indent=1) + "\n")
     return 1 if differ else 0

@@ -38,6 +38,7 @@ h and need no square root.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -105,6 +106,105 @@ def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> i
     return c
 
 
+def neighbour_sum(fluid_task, boundary_task):
+    """The one neighbour loop of every SPH pass after the density pass (Genesis's
+    ``for_all_neighbors(..., task)``): a ``wp.func`` that folds particle i's fluid neighbours
+    within h (itself left out) and then its boundary neighbours within h into an accumulator,
+    ``acc = fluid_task(acc, j, x_ij, r, args)`` and ``acc = boundary_task(acc, b, x_ib, r, args)``,
+    with ``args`` the pass's fields (a ``wp.struct``). The neighbours come from the density pass's
+    lists where they hold them all (``listed``), else from the hash grids; both visit them in the
+    same order, so they give the same float sums."""
+
+    @wp.func
+    def loop(i: int, xi: wp.vec3, x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
+             bgrid: wp.uint64, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+             bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), acc: Any, args: Any):
+        c = _listed(listed, nbr_count, i, nbr.shape[0])
+        if c >= 0:
+            for k in range(c):
+                j = nbr[k, i]
+                xij = xi - x[j]
+                acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(wp.length_sq(xij)), args)
+        else:
+            for j in wp.hash_grid_query(fgrid, xi, h):
+                if j != i:
+                    xij = xi - x[j]
+                    r2 = wp.length_sq(xij)
+                    if r2 < h * h:
+                        acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(r2), args)
+        cb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+        if cb >= 0:
+            for k in range(cb):
+                b = bnbr[k, i]
+                xib = xi - xb[b]
+                acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(wp.length_sq(xib)), args)
+        else:
+            for b in wp.hash_grid_query(bgrid, xi, h):
+                xib = xi - xb[b]
+                r2 = wp.length_sq(xib)
+                if r2 < h * h:
+                    acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
+        return acc
+
+    return loop
+
+
+@wp.struct
+class _Bodies:
+    """The moving bodies' boundary particles as the passes see them: which body each belongs to
+    (-1: static), and where the reaction on each body is summed."""
+
+    bbody: wp.array(dtype=int)
+    pos: wp.array(dtype=wp.vec3)
+    impulse: wp.array(dtype=wp.vec3)
+    moment: wp.array(dtype=wp.vec3)
+
+
+@wp.func
+def _bodies(bbody: wp.array(dtype=int), pos: wp.array(dtype=wp.vec3), impulse: wp.array(dtype=wp.vec3),
+            moment: wp.array(dtype=wp.vec3)) -> _Bodies:
+    s = _Bodies()
+    s.bbody = bbody
+    s.pos = pos
+    s.impulse = impulse
+    s.moment = moment
+    return s
+
+
+@wp.func
+def _react(bd: _Bodies, b: int, xb: wp.vec3, j: wp.vec3):
+    """The impulse ``j`` a moving body's boundary particle b (at xb) gave the fluid: its reaction,
+    and the moment about the body's origin, go to the body."""
+    k = bd.bbody[b]
+    if k >= 0:
+        wp.atomic_add(bd.impulse, k, j)
+        wp.atomic_add(bd.moment, k, wp.cross(xb - bd.pos[k], j))
+
+
+@wp.struct
+class _ForceArgs:
+    v: wp.array(dtype=wp.vec3)
+    rho: wp.array(dtype=float)
+    p: wp.array(dtype=float)
+    psi: wp.array(dtype=float)
+    xb: wp.array(dtype=wp.vec3)
+    m: float
+    h: float
+    mu: float
+    tension: float
+    dt: float
+    bodies: _Bodies
+
+
+@wp.struct
+class _ForceAcc:
+    a: wp.vec3  # a_i
+    ab: wp.vec3  # its part from the static boundary (the ledger's)
+    vi: wp.vec3
+    ri: float
+    pi_: float  # p_i / rho_i^2
+
+
 def _make_kernels(viscous: bool, cohesive: bool):
     @wp.func
     def fluid_term(xij: wp.vec3, r: float, vi: wp.vec3, vj: wp.vec3, ri: float, rj: float, pi_: float, pj: float,
@@ -119,20 +219,22 @@ def _make_kernels(viscous: bool, cohesive: bool):
         return a
 
     @wp.func
-    def boundary_term(xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), pi_: float,
-                      m: float, h: float, dt: float, bbody: wp.array(dtype=int), body_pos: wp.array(dtype=wp.vec3),
-                      body_impulse: wp.array(dtype=wp.vec3), body_moment: wp.array(dtype=wp.vec3)) -> wp.vec3:
-        """Boundary particle b's pressure force on particle i (0 beyond h); a moving body's boundary
-        particle also adds the reaction impulse and moment to its body."""
-        xib = xi - xb[b]
-        r2 = wp.length_sq(xib)
-        f = wp.vec3(0.0)
-        if r2 < h * h:
-            f = -psi[b] * pi_ * cubic_grad(xib, wp.sqrt(r2), h)
-            if bbody[b] >= 0:  # its impulse on the fluid, and the moment
-                wp.atomic_add(body_impulse, bbody[b], m * dt * f)
-                wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dt * f))
-        return f
+    def force_fluid(acc: _ForceAcc, j: int, xij: wp.vec3, r: float, fa: _ForceArgs) -> _ForceAcc:
+        acc.a = acc.a + fluid_term(xij, r, acc.vi, fa.v[j], acc.ri, fa.rho[j], acc.pi_, fa.p[j], fa.m, fa.h, fa.mu,
+                                   fa.tension)
+        return acc
+
+    @wp.func
+    def force_boundary(acc: _ForceAcc, b: int, xib: wp.vec3, r: float, fa: _ForceArgs) -> _ForceAcc:
+        """Boundary particle b's pressure force on particle i; a moving body's takes the reaction."""
+        f = -fa.psi[b] * acc.pi_ * cubic_grad(xib, r, fa.h)
+        _react(fa.bodies, b, fa.xb[b], fa.m * fa.dt * f)
+        if fa.bodies.bbody[b] < 0:
+            acc.ab = acc.ab + f
+        acc.a = acc.a + f
+        return acc
+
+    force_sum = neighbour_sum(force_fluid, force_boundary)
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
     def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
@@ -187,42 +289,28 @@ def _make_kernels(viscous: bool, cohesive: bool):
         (``listed``, where they hold every neighbour) or the hash grids. Both visit the neighbours
         in the same order, so they give the same float sums."""
         i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in density
-        xi = x[i]
-        vi = v[i]
-        ri = rho[i]
-        pi_ = p[i] / (ri * ri)
-        a = gravity
-        c = _listed(listed, nbr_count, i, nbr.shape[0])
-        if c >= 0:
-            for k in range(c):
-                j = nbr[k, i]
-                xij = xi - x[j]
-                a += fluid_term(xij, wp.sqrt(wp.length_sq(xij)), vi, v[j], ri, rho[j], pi_, p[j], m, h, mu, tension)
-        else:
-            for j in wp.hash_grid_query(fgrid, xi, h):
-                if j != i:
-                    xij = xi - x[j]
-                    r2 = wp.length_sq(xij)
-                    if r2 < h * h:
-                        a += fluid_term(xij, wp.sqrt(r2), vi, v[j], ri, rho[j], pi_, p[j], m, h, mu, tension)
-        ab = wp.vec3(0.0)  # from the static boundary (the ledger's)
-        cb = _listed(listed, bnbr_count, i, bnbr.shape[0])
-        if cb >= 0:
-            for k in range(cb):
-                b = bnbr[k, i]
-                f = boundary_term(xi, b, xb, psi, pi_, m, h, dt, bbody, body_pos, body_impulse, body_moment)
-                if bbody[b] < 0:
-                    ab += f
-                a += f
-        else:
-            for b in wp.hash_grid_query(bgrid, xi, h):
-                f = boundary_term(xi, b, xb, psi, pi_, m, h, dt, bbody, body_pos, body_impulse, body_moment)
-                if bbody[b] < 0:
-                    ab += f
-                a += f
-        a_out[i] = a
-        if wp.length_sq(ab) > 0.0:  # one shared address: an unconditional add serialises every thread
-            wp.atomic_add(ledger, 0, m * dt * ab)
+        acc = _ForceAcc()
+        acc.vi = v[i]
+        acc.ri = rho[i]
+        acc.pi_ = p[i] / (acc.ri * acc.ri)
+        acc.a = gravity
+        acc.ab = wp.vec3(0.0)
+        fa = _ForceArgs()
+        fa.v = v
+        fa.rho = rho
+        fa.p = p
+        fa.psi = psi
+        fa.xb = xb
+        fa.m = m
+        fa.h = h
+        fa.mu = mu
+        fa.tension = tension
+        fa.dt = dt
+        fa.bodies = _bodies(bbody, body_pos, body_impulse, body_moment)
+        acc = force_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, fa)
+        a_out[i] = acc.a
+        if wp.length_sq(acc.ab) > 0.0:  # one shared address: an unconditional add serialises every thread
+            wp.atomic_add(ledger, 0, m * dt * acc.ab)
 
     return density, forces
 
@@ -281,6 +369,92 @@ _INTEGRATE: dict = {}
 # same lists instead of querying the grids again; a particle whose list overflowed queries them.
 # Lists and queries visit the neighbours in the same order: the sums are the same floats.
 
+@wp.struct
+class _DfArgs:
+    """The fields DFSPH's passes read per neighbour."""
+
+    v: wp.array(dtype=wp.vec3)
+    vb: wp.array(dtype=wp.vec3)
+    rho: wp.array(dtype=float)
+    kappa: wp.array(dtype=float)
+    psi: wp.array(dtype=float)
+    xb: wp.array(dtype=wp.vec3)
+    m: float
+    h: float
+    dt: float
+    bodies: _Bodies
+
+
+@wp.struct
+class _AlphaAcc:
+    g: wp.vec3  # sum_j m grad W_ij + sum_b psi grad W_ib
+    s2: float  # sum_j |m grad W_ij|^2
+    c: int  # neighbours within h
+
+
+@wp.func
+def _alpha_fluid(acc: _AlphaAcc, j: int, xij: wp.vec3, r: float, da: _DfArgs) -> _AlphaAcc:
+    gw = da.m * cubic_grad(xij, r, da.h)
+    acc.g = acc.g + gw
+    acc.s2 = acc.s2 + wp.dot(gw, gw)
+    acc.c = acc.c + 1
+    return acc
+
+
+@wp.func
+def _alpha_boundary(acc: _AlphaAcc, b: int, xib: wp.vec3, r: float, da: _DfArgs) -> _AlphaAcc:
+    acc.g = acc.g + da.psi[b] * cubic_grad(xib, r, da.h)
+    acc.c = acc.c + 1
+    return acc
+
+
+@wp.struct
+class _RateAcc:
+    d: float  # D rho / Dt
+    vi: wp.vec3
+
+
+@wp.func
+def _rate_fluid(acc: _RateAcc, j: int, xij: wp.vec3, r: float, da: _DfArgs) -> _RateAcc:
+    acc.d = acc.d + da.m * wp.dot(acc.vi - da.v[j], cubic_grad(xij, r, da.h))
+    return acc
+
+
+@wp.func
+def _rate_boundary(acc: _RateAcc, b: int, xib: wp.vec3, r: float, da: _DfArgs) -> _RateAcc:
+    acc.d = acc.d + da.psi[b] * wp.dot(acc.vi - da.vb[b], cubic_grad(xib, r, da.h))
+    return acc
+
+
+@wp.struct
+class _ApplyAcc:
+    dv: wp.vec3
+    db: wp.vec3  # its part from the static boundary (the ledger's)
+    ki: float  # kappa_i / rho_i
+
+
+@wp.func
+def _apply_fluid(acc: _ApplyAcc, j: int, xij: wp.vec3, r: float, da: _DfArgs) -> _ApplyAcc:
+    acc.dv = acc.dv - da.dt * da.m * (acc.ki + da.kappa[j] / da.rho[j]) * cubic_grad(xij, r, da.h)
+    return acc
+
+
+@wp.func
+def _apply_boundary(acc: _ApplyAcc, b: int, xib: wp.vec3, r: float, da: _DfArgs) -> _ApplyAcc:
+    """Boundary particle b's pressure velocity change on particle i; a moving body's takes the reaction."""
+    dvb = -da.dt * da.psi[b] * acc.ki * cubic_grad(xib, r, da.h)
+    _react(da.bodies, b, da.xb[b], da.m * dvb)
+    if da.bodies.bbody[b] < 0:
+        acc.db = acc.db + dvb
+    acc.dv = acc.dv + dvb
+    return acc
+
+
+_alpha_sum = neighbour_sum(_alpha_fluid, _alpha_boundary)
+_rate_sum = neighbour_sum(_rate_fluid, _rate_boundary)
+_apply_sum = neighbour_sum(_apply_fluid, _apply_boundary)
+
+
 @wp.kernel
 def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
               psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
@@ -289,44 +463,17 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
     # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2);
     # count_i: fluid and boundary neighbours within h (the divergence solve skips sparse particles)
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in the kernels above
-    xi = x[i]
-    g = wp.vec3(0.0)
-    s2 = float(0.0)
-    c = int(0)
-    nf = _listed(listed, nbr_count, i, nbr.shape[0])
-    if nf >= 0:
-        for k in range(nf):
-            xij = xi - x[nbr[k, i]]
-            gw = m * cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h)
-            g += gw
-            s2 += wp.dot(gw, gw)
-        c = nf
-    else:
-        for j in wp.hash_grid_query(fgrid, xi, h):
-            if j != i:
-                xij = xi - x[j]
-                r2 = wp.length_sq(xij)
-                if r2 < h * h:
-                    gw = m * cubic_grad(xij, wp.sqrt(r2), h)
-                    g += gw
-                    s2 += wp.dot(gw, gw)
-                    c += 1
-    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
-    if nb >= 0:
-        for k in range(nb):
-            b = bnbr[k, i]
-            xib = xi - xb[b]
-            g += psi[b] * cubic_grad(xib, wp.sqrt(wp.length_sq(xib)), h)
-        c += nb
-    else:
-        for b in wp.hash_grid_query(bgrid, xi, h):
-            xib = xi - xb[b]
-            r2 = wp.length_sq(xib)
-            if r2 < h * h:
-                g += psi[b] * cubic_grad(xib, wp.sqrt(r2), h)
-                c += 1
-    count[i] = c
-    d = wp.dot(g, g) + s2
+    acc = _AlphaAcc()
+    acc.g = wp.vec3(0.0)
+    acc.s2 = float(0.0)
+    acc.c = int(0)
+    da = _DfArgs()
+    da.psi = psi
+    da.m = m
+    da.h = h
+    acc = _alpha_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    count[i] = acc.c
+    d = wp.dot(acc.g, acc.g) + acc.s2
     alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
 
 
@@ -337,35 +484,17 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
              bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi (v_i - v_b) . grad W_ib
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order
-    xi = x[i]
-    vi = v[i]
-    d = float(0.0)
-    nf = _listed(listed, nbr_count, i, nbr.shape[0])
-    if nf >= 0:
-        for k in range(nf):
-            j = nbr[k, i]
-            xij = xi - x[j]
-            d += m * wp.dot(vi - v[j], cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h))
-    else:
-        for j in wp.hash_grid_query(fgrid, xi, h):
-            if j != i:
-                xij = xi - x[j]
-                r2 = wp.length_sq(xij)
-                if r2 < h * h:
-                    d += m * wp.dot(vi - v[j], cubic_grad(xij, wp.sqrt(r2), h))
-    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
-    if nb >= 0:
-        for k in range(nb):
-            b = bnbr[k, i]
-            xib = xi - xb[b]
-            d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, wp.sqrt(wp.length_sq(xib)), h))
-    else:
-        for b in wp.hash_grid_query(bgrid, xi, h):
-            xib = xi - xb[b]
-            r2 = wp.length_sq(xib)
-            if r2 < h * h:
-                d += psi[b] * wp.dot(vi - vb[b], cubic_grad(xib, wp.sqrt(r2), h))
-    out[i] = d
+    acc = _RateAcc()
+    acc.d = float(0.0)
+    acc.vi = v[i]
+    da = _DfArgs()
+    da.v = v
+    da.vb = vb
+    da.psi = psi
+    da.m = m
+    da.h = h
+    acc = _rate_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    out[i] = acc.d
 
 
 @wp.kernel
@@ -385,23 +514,6 @@ def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp
         err[i] = e * dt / rho0
 
 
-@wp.func
-def _df_boundary_dv(xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), ki: float,
-                    m: float, h: float, dt: float, bbody: wp.array(dtype=int), body_pos: wp.array(dtype=wp.vec3),
-                    body_impulse: wp.array(dtype=wp.vec3), body_moment: wp.array(dtype=wp.vec3)) -> wp.vec3:
-    """Boundary particle b's pressure velocity change on particle i (0 beyond h); a moving body's
-    boundary particle takes the reaction impulse and moment."""
-    xib = xi - xb[b]
-    r2 = wp.length_sq(xib)
-    dvb = wp.vec3(0.0)
-    if r2 < h * h:
-        dvb = -dt * psi[b] * ki * cubic_grad(xib, wp.sqrt(r2), h)
-        if bbody[b] >= 0:
-            wp.atomic_add(body_impulse, bbody[b], m * dvb)
-            wp.atomic_add(body_moment, bbody[b], wp.cross(xb[b] - body_pos[bbody[b]], m * dvb))
-    return dvb
-
-
 @wp.kernel
 def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
               bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
@@ -412,40 +524,23 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
     # threads in the hash grid's cell order: a warp's particles are neighbours and share
     # their neighbours' cache lines (the arrays themselves stay in particle order)
     i = wp.hash_grid_point_id(fgrid, wp.tid())
-    xi = x[i]
-    ki = kappa[i] / rho[i]
-    dv = wp.vec3(0.0)
-    nf = _listed(listed, nbr_count, i, nbr.shape[0])
-    if nf >= 0:
-        for k in range(nf):
-            j = nbr[k, i]
-            xij = xi - x[j]
-            dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, wp.sqrt(wp.length_sq(xij)), h)
-    else:
-        for j in wp.hash_grid_query(fgrid, xi, h):
-            if j != i:
-                xij = xi - x[j]
-                r2 = wp.length_sq(xij)
-                if r2 < h * h:
-                    dv -= dt * m * (ki + kappa[j] / rho[j]) * cubic_grad(xij, wp.sqrt(r2), h)
-    db = wp.vec3(0.0)  # from the static boundary (the ledger's)
-    nb = _listed(listed, bnbr_count, i, bnbr.shape[0])
-    if nb >= 0:
-        for k in range(nb):
-            b = bnbr[k, i]
-            dvb = _df_boundary_dv(xi, b, xb, psi, ki, m, h, dt, bbody, body_pos, body_impulse, body_moment)
-            if bbody[b] < 0:
-                db += dvb
-            dv += dvb
-    else:
-        for b in wp.hash_grid_query(bgrid, xi, h):
-            dvb = _df_boundary_dv(xi, b, xb, psi, ki, m, h, dt, bbody, body_pos, body_impulse, body_moment)
-            if bbody[b] < 0:
-                db += dvb
-            dv += dvb
-    v[i] = v[i] + dv
-    if wp.length_sq(db) > 0.0:
-        wp.atomic_add(ledger, 0, m * db)
+    acc = _ApplyAcc()
+    acc.dv = wp.vec3(0.0)
+    acc.db = wp.vec3(0.0)
+    acc.ki = kappa[i] / rho[i]
+    da = _DfArgs()
+    da.rho = rho
+    da.kappa = kappa
+    da.psi = psi
+    da.xb = xb
+    da.m = m
+    da.h = h
+    da.dt = dt
+    da.bodies = _bodies(bbody, body_pos, body_impulse, body_moment)
+    acc = _apply_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    v[i] = v[i] + acc.dv
+    if wp.length_sq(acc.db) > 0.0:
+        wp.atomic_add(ledger, 0, m * acc.db)
 
 
 @wp.kernel
