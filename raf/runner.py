@@ -122,7 +122,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
 
     def emit(step: int) -> None:  # frame ``step``: recorded here, written by the sinks' threads
         f = frames.make(step)
-        traj.record(f.time, f.x, f.v, f.ledger, f.shown_cov, f.poses, f.shown_x)
+        traj.record(f.time, f.x, f.v, f.ledger, f.shown_cov, f.poses, f.shown_x, f.stored)
         fanout.submit(f, scalars(f))
 
     def save_checkpoint() -> None:  # once every output of the frames so far is on disk
@@ -175,6 +175,7 @@ def _meta(cfg, world: World, prov: dict) -> dict:
         "solvers": world.solver_names, "couplings": world.couplings, "effects": world.effects,
         "gravity": list(map(float, cfg.scene.gravity)), "dx": world.dx, "fps": float(cfg.scene.fps),
         "impulse_sources": list(world.ledger().keys()), "coupling_net": 0.0,
+        "stored_energy_solvers": world.solver_names,
         "bodies": [b.name for b in (world.bodies.bodies if world.bodies is not None else [])],
         "assets": [{"name": a.name, "kind": a.kind, "solver": a.solver, "particles": a.count, "spacing_m": a.spacing,
                     "model": a.material.model} for a in ps.assets],

@@ -336,3 +336,23 @@ def test_elastic_energy_of_a_simple_shear_is_mu_gamma_squared_over_two(compose_c
     lost = k0 - apic_kinetic_energy(mpm, dx)
     want = mu * gamma**2 * dt**2 * n * (n - 1) / 2 * float(mpm.vol.numpy().sum())
     assert lost == pytest.approx(want, rel=0.04), (lost, want)
+
+
+def test_free_bar_trades_kinetic_for_elastic_energy():
+    """The free bar of raf.validation.mpm.bar_mode (dx = 20 mm), started in its first axial mode
+    with only kinetic energy E0: at a quarter period the continuum holds it all as elastic energy
+    (MPMSolver.stored_energy, sum V_p psi(F_p)) and the free oscillation can only lose energy. The
+    measured elastic peak is 0.975 E0 at 0.26 T; APIC's kinetic energy (with the affine part) plus
+    the elastic energy oscillates by about 1 % about a slow decay (+1.06 % at most, 0.80 E0 after
+    2.5 periods), so the bounds are: peak within 5 % of E0 between 0.2 and 0.3 T, never more than
+    1.5 % above E0, and below E0 at the end."""
+    from raf.validation.mpm import bar_mode
+
+    r = bar_mode(0.3, 0.06, 0.02)
+    e0 = r["kinetic"][0] + r["elastic"][0]
+    assert r["elastic"][0] < 1e-6 * e0  # undeformed at the start (float32 round-off of psi(I))
+    first = r["t"] < 0.5 * r["expected"]
+    k = int(np.argmax(r["elastic"][first]))
+    assert 0.95 < r["elastic"][k] / e0 < 1.02 and 0.2 < r["t"][k] / r["expected"] < 0.3
+    total = (r["kinetic"] + r["elastic"]) / e0
+    assert total.max() < 1.015 and total[-1] < 1.0

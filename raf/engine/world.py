@@ -212,6 +212,10 @@ class World:
             out["kinematic_bodies"] = sum(b["impulse"] for b in self.bodies.impulses().values())
         return out
 
+    def stored_energy(self) -> dict:
+        """Per solver, the potential energy its state stores besides gravity's (J)."""
+        return {name: s.stored_energy() for name, s in self.solvers.items()}
+
     def report(self) -> dict:
         """What the solvers and couplings add to the trajectory's meta at the end of a run."""
         out = {}

@@ -7,7 +7,9 @@ positions and velocities, the cumulative external impulses by source; and, for u
 centre and covariance, whether a viewer draws them (opacity above the asset's threshold), and
 per frame the centre and covariance actually displayed at their place (the covariance made in
 float64 from the exported scales and rotation);
-and every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``).
+every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``); and per
+frame the potential energy each solver's state stores besides gravity's (MPM's elastic energy),
+in the order of ``meta["stored_energy_solvers"]``.
 """
 
 from __future__ import annotations
@@ -44,8 +46,10 @@ class Trajectory:
     eval_x: list = field(default_factory=list)  # per frame (E,3): the displayed centres
     body_rot: list = field(default_factory=list)  # per frame (B,3,3), order = meta["bodies"]
     body_pos: list = field(default_factory=list)  # per frame (B,3)
+    stored: list = field(default_factory=list)  # per frame (S,) J, order = meta["stored_energy_solvers"]
 
-    def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None, eval_x=None) -> None:
+    def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None, eval_x=None,
+               stored: dict | None = None) -> None:
         src = self.meta["impulse_sources"]
         self.times.append(float(t))
         self.x.append(np.asarray(x, np.float32))
@@ -58,10 +62,12 @@ class Trajectory:
         if body_poses is not None:
             self.body_rot.append(np.asarray(body_poses[0], np.float64))
             self.body_pos.append(np.asarray(body_poses[1], np.float64))
+        if stored is not None:
+            self.stored.append(np.array([stored[s] for s in self.meta.get("stored_energy_solvers", [])], np.float64))
 
     def resume_from(self, earlier: "Trajectory") -> None:
         """Take the frames ``earlier`` (a checkpoint's trajectory of the same run) recorded."""
-        for name in ("times", "x", "v", "impulses", "eval_cov", "eval_x", "body_rot", "body_pos"):
+        for name in ("times", "x", "v", "impulses", "eval_cov", "eval_x", "body_rot", "body_pos", "stored"):
             setattr(self, name, list(getattr(earlier, name)))
 
     def save(self, run_dir: Path) -> None:
@@ -77,7 +83,8 @@ class Trajectory:
                     eval_visible=self.eval_visible,
                     eval_x=np.array(self.eval_x) if self.eval_x else np.zeros((len(self.times), 0, 3), np.float32),
                     body_rot=np.array(self.body_rot) if self.body_rot else np.zeros((len(self.times), 0, 3, 3)),
-                    body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)))
+                    body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)),
+                    stored_energy=np.array(self.stored) if self.stored else np.zeros((len(self.times), 0)))
 
     @classmethod
     def load(cls, run_dir: Path) -> "Trajectory":
@@ -94,5 +101,5 @@ class Trajectory:
                 list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
                 d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], frames("eval_cov"),
                 d["eval_visible"] if "eval_visible" in d else np.zeros(0, bool), frames("eval_x"),
-                frames("body_rot"), frames("body_pos"))
+                frames("body_rot"), frames("body_pos"), frames("stored_energy") if "stored_energy" in d else [])
         return t

@@ -23,7 +23,7 @@ Definitions (docs/metrics.md has them in full):
   collider, wall, body and emitter impulses (without gravity: / (M x 1 m/s); a scene without
   particles scores 0); ``relative_error`` is the max over frames with t > 0.
   ``coupling_net``: max per-step |sum of coupling impulses| (0 when no coupling exists).
-- energy: kinetic and gravitational energy of the particles per frame, in all and per solver,
+- energy: kinetic, gravitational and stored (MPM elastic) energy per frame, in all and per solver,
   and the most the mechanical energy rose above its start (absolute and over the run's energy
   scale).
 - covariance: per evaluated Gaussian, relative Frobenius error between the displayed
@@ -175,28 +175,35 @@ def momentum(traj: Trajectory) -> dict:
 
 
 def energy(traj: Trajectory) -> dict:
-    """Kinetic and gravitational energy of the particles per frame (J), all of them and per
-    solver; the potential is -sum m g.x measured from frame 0, so the mechanical energy starts at
-    the kinetic. ``max_rise_J``: the most it ever rose above its start (a passive scene can only
-    lose energy: a rise is energy a solver made, or work a moving body or a nozzle did);
-    ``max_rise_fraction``: that rise over the energy scale of the run (the largest of the
-    kinetic energy and of the potential energy released)."""
+    """Kinetic, gravitational and stored (MPM's elastic) energy per frame (J), all of them and per
+    solver; the potential is -sum m g.x measured from frame 0, so the mechanical energy (their sum)
+    starts at the kinetic plus the stored. ``max_rise_J``: the most it ever rose above its start (a
+    passive scene can only lose energy: a rise is energy a solver made, or work a moving body or a
+    nozzle did); ``max_rise_fraction``: that rise over the energy scale of the run (the largest of
+    the kinetic energy, of the stored energy and of the potential energy released)."""
     g = np.asarray(traj.meta["gravity"], np.float64)
     solver_of = [a.get("solver", "?") for a in traj.meta["assets"]]
     groups = {"all": np.ones(len(traj.mass), bool)}
     for s in sorted(set(solver_of)):
         groups[s] = np.isin(traj.asset_id, [i for i, si in enumerate(solver_of) if si == s])
+    stored_names = traj.meta.get("stored_energy_solvers", [])
+    stored = np.array(traj.stored, np.float64).reshape(len(traj.stored), len(stored_names)) if traj.stored else None
     m = traj.mass.astype(np.float64)
     out = {}
     for name, sel in groups.items():
         ke = np.array([0.5 * float((m[sel] * (v[sel].astype(np.float64) ** 2).sum(1)).sum()) for v in traj.v])
         pe = np.array([-float((m[sel] * (x[sel].astype(np.float64) @ g)).sum()) for x in traj.x])
         pe = pe - pe[0] if len(pe) else pe
-        e = ke + pe
+        el = np.zeros(len(ke))
+        if stored is not None and len(stored) == len(ke):
+            cols = range(len(stored_names)) if name == "all" else [i for i, s in enumerate(stored_names) if s == name]
+            el = stored[:, list(cols)].sum(1) if len(cols) else el
+        e = ke + pe + el
         rise = float((e - e[0]).max()) if len(e) else 0.0
-        scale = max(float(ke.max()) if len(ke) else 0.0, float(-pe.min()) if len(pe) else 0.0, 1e-30)
-        out[name] = {"kinetic_J": ke.tolist(), "potential_J": pe.tolist(), "max_rise_J": rise,
-                     "max_rise_fraction": rise / scale}
+        scale = max(float(ke.max()) if len(ke) else 0.0, float(el.max()) if len(el) else 0.0,
+                    float(-pe.min()) if len(pe) else 0.0, 1e-30)
+        out[name] = {"kinetic_J": ke.tolist(), "potential_J": pe.tolist(), "elastic_J": el.tolist(),
+                     "max_rise_J": rise, "max_rise_fraction": rise / scale}
     return {**out.pop("all"), "by_solver": out}
 
 

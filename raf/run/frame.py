@@ -59,6 +59,7 @@ class Frame:
     ledger: dict
     shown_cov: np.ndarray | None  # of the evaluated Gaussians, as displayed (float64)
     shown_x: np.ndarray | None
+    stored: dict  # per solver, the potential energy its state stores besides gravity's (J)
 
 
 class FrameMaker:
@@ -101,13 +102,15 @@ class FrameMaker:
                     meshes[a.name] = (sk.skin(x[a.slice]).astype(np.float32), sk.faces)
         return Frame(step, w.time, x, v, w.shown(), displays, meshes,
                      w.bodies.poses() if w.bodies is not None else None, w.ledger(),
-                     np.concatenate(shown_cov) if shown_cov else None, np.concatenate(shown_x) if shown_x else None)
+                     np.concatenate(shown_cov) if shown_cov else None, np.concatenate(shown_x) if shown_x else None,
+                     w.stored_energy())
 
 
 class FrameScalars:
-    """What the recording plots per frame: kinetic and mechanical energy (from frame 0's potential
-    energy), the momentum balance error against the ledger, the deepest particle in M_static, the
-    step's substeps. Its reference values (frame 0's) travel in a checkpoint."""
+    """What the recording plots per frame: kinetic, stored (elastic) and mechanical energy (kinetic +
+    gravitational + stored, from frame 0's potential energy), the momentum balance error against
+    the ledger, the deepest particle in M_static, the step's substeps. Its reference values (frame
+    0's) travel in a checkpoint."""
 
     def __init__(self, world, restored: dict | None = None):
         self.world = world
@@ -135,6 +138,7 @@ class FrameScalars:
         ke = 0.5 * float((m * (v.astype(np.float64) ** 2).sum(1)).sum())
         pe = -float((m * (x.astype(np.float64) @ w.gravity)).sum())
         self.pe0 = pe if self.pe0 is None else self.pe0
-        return {"kinetic_energy_J": ke, "mechanical_energy_J": ke + pe - self.pe0,
+        stored = float(sum(f.stored.values()))
+        return {"kinetic_energy_J": ke, "elastic_energy_J": stored, "mechanical_energy_J": ke + pe - self.pe0 + stored,
                 "momentum_error": float(np.linalg.norm(pm - self.p0 - (jsum - self.j0))) / mg if f.step and mg > 0 else 0.0,
                 "max_penetration_m": pen, "substeps": w.last_substeps}

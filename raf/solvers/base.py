@@ -168,6 +168,11 @@ class Solver(ABC):
         """External impulses applied so far (N s) by source."""
         return {}
 
+    def stored_energy(self) -> float:
+        """Potential energy the solver's own state stores besides gravity's (J): MPM's elastic
+        energy; 0 for a solver that reports none (a fluid's compression, XPBD's constraints)."""
+        return 0.0
+
     def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
         """How far each moving body may go in one substep, over cfl, for this solver to see it."""
         return np.full_like(half_thickness, np.inf)

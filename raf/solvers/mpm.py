@@ -31,7 +31,7 @@ from raf.errors import SimulationBlowUp
 from raf.solvers.base import Solver
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
-from raf.solvers.mpm_materials import MATERIALS, return_mapping_of, stress_of
+from raf.solvers.mpm_materials import MATERIALS, energy_of, return_mapping_of, stress_of
 from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -330,6 +330,24 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
 _KERNELS: dict = {}
 
 
+_ENERGY: dict = {}
+
+
+def elastic_energy_kernel(models: frozenset):
+    """A kernel adding sum_p V_p psi(F_p) (J, float64) over the particles, for the given models."""
+    if models not in _ENERGY:
+        psi = energy_of(sorted((MATERIALS[name] for name in models), key=lambda m: m.id))
+
+        @wp.kernel(module="unique", module_options={"enable_backward": False})
+        def total(f: wp.array(dtype=wp.mat33), vol: wp.array(dtype=float), mu: wp.array(dtype=float),
+                  lam: wp.array(dtype=float), model: wp.array(dtype=int), out: wp.array(dtype=wp.float64)):
+            p = wp.tid()
+            wp.atomic_add(out, 0, wp.float64(vol[p] * wp.static(psi)(f[p], mu[p], lam[p], model[p])))
+
+        _ENERGY[models] = total
+    return _ENERGY[models]
+
+
 def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
     key = (models, collider, viscous, vector_atomics)
     if key not in _KERNELS:
@@ -517,6 +535,14 @@ class MPMSolver(Solver):
         and G2P (moving colliders at the nodes, exchanges with other solvers), ``after_g2p``."""
         self.substep(dt, after_grid=lambda: phases.after_grid(self), after_g2p=lambda: phases.after_g2p(self))
         phases.after_solver(self, dt, t0)
+
+    def stored_energy(self) -> float:
+        """Elastic energy sum_p V_p psi(F_p) (J) of the elastic part of F, reduced on the device."""
+        out = self._scalar_f64()
+        if self.n:
+            wp.launch(elastic_energy_kernel(self.models), dim=self.n,
+                      inputs=[self.F, self.vol, self.mu, self.lam, self.model, out], device=self.device)
+        return float(out.numpy()[0])
 
     def check_state(self, step: int, time: float) -> None:
         if self.n == 0:

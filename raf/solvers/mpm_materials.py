@@ -2,11 +2,15 @@
 return mapping) as a ``wp.func``. The MPM kernel factory (raf/solvers/mpm.py) composes the models
 a scene uses into its kernels, so a scene with one model compiles no branch for the others.
 
-  fixed_corotated  tau = 2 mu (F - R) F^T + lam (J - 1) J I,  R = polar(F)   (Stomakhin et al. 2012)
-  neo_hookean      tau = mu (F F^T - I) + lam ln(J) I
-  von_mises        StVK-Hencky elasticity, tau = U diag(2 mu e + lam tr(e)) U^T with e = ln(Sigma)
-                   of F = U Sigma V^T, and a radial return of the Hencky strain's deviator onto
-                   |e_dev| = yield / (2 mu) after each G2P (Klar et al. 2016)
+  fixed_corotated  psi = mu |F - R|^2 + lam/2 (J - 1)^2,        R = polar(F)  (Stomakhin et al. 2012)
+                   tau = 2 mu (F - R) F^T + lam (J - 1) J I
+  neo_hookean      psi = mu/2 (tr(F^T F) - 3) - mu ln J + lam/2 (ln J)^2
+                   tau = mu (F F^T - I) + lam ln(J) I
+  von_mises        StVK-Hencky elasticity on e = ln(Sigma) of F = U Sigma V^T,
+                   psi = mu |e|^2 + lam/2 tr(e)^2,  tau = U diag(2 mu e + lam tr(e)) U^T,
+                   and a radial return of the Hencky strain's deviator onto |e_dev| = yield / (2 mu)
+                   after each G2P (Klar et al. 2016)
+psi is the stored energy per unit rest volume (J/m^3), tau = (d psi / dF) F^T the Kirchhoff stress.
 
 Adding a model: a class here with a new ``id``, its name in raf/config.py (``MPM_MODELS``), its
 equations in docs/solvers/mpm.md and a test against an analytic stress or wave speed.
@@ -71,6 +75,28 @@ def _von_mises_return(fe: wp.mat33, mu: float, yield_stress: float) -> wp.mat33:
     return out
 
 
+@wp.func
+def _fixed_corotated_energy(f: wp.mat33, mu: float, lam: float) -> float:
+    u, s, v = polar_svd(f)
+    d = f - u * wp.transpose(v)
+    j = wp.determinant(f)
+    return mu * wp.ddot(d, d) + 0.5 * lam * (j - 1.0) * (j - 1.0)
+
+
+@wp.func
+def _neo_hookean_energy(f: wp.mat33, mu: float, lam: float) -> float:
+    lj = wp.log(wp.max(wp.determinant(f), 1.0e-6))
+    return 0.5 * mu * (wp.ddot(f, f) - 3.0) - mu * lj + 0.5 * lam * lj * lj
+
+
+@wp.func
+def _hencky_energy(f: wp.mat33, mu: float, lam: float) -> float:
+    u, s, v = polar_svd(f)
+    e = wp.vec3(wp.log(wp.max(s[0], 1.0e-6)), wp.log(wp.max(s[1], 1.0e-6)), wp.log(wp.max(s[2], 1.0e-6)))
+    tr = e[0] + e[1] + e[2]
+    return mu * wp.dot(e, e) + 0.5 * lam * tr * tr
+
+
 class MPMMaterial:
     """One constitutive model: its name in configs, its id in the kernels' per-particle model
     array, its stress tau(F, mu, lam) and, for a plastic model, its return mapping
@@ -79,6 +105,7 @@ class MPMMaterial:
     name: ClassVar[str]
     id: ClassVar[int]
     stress: ClassVar = None
+    energy: ClassVar = None  # psi(F, mu, lam), J per m^3 of rest volume
     return_mapping: ClassVar = None
 
     @classmethod
@@ -87,15 +114,15 @@ class MPMMaterial:
 
 
 class FixedCorotated(MPMMaterial):
-    name, id, stress = "fixed_corotated", 0, _fixed_corotated
+    name, id, stress, energy = "fixed_corotated", 0, _fixed_corotated, _fixed_corotated_energy
 
 
 class NeoHookean(MPMMaterial):
-    name, id, stress = "neo_hookean", 1, _neo_hookean
+    name, id, stress, energy = "neo_hookean", 1, _neo_hookean, _neo_hookean_energy
 
 
 class VonMises(MPMMaterial):
-    name, id, stress, return_mapping = "von_mises", 2, _hencky, _von_mises_return
+    name, id, stress, energy, return_mapping = "von_mises", 2, _hencky, _hencky_energy, _von_mises_return
 
 
 MATERIALS = {m.name: m for m in (FixedCorotated, NeoHookean, VonMises)}
@@ -122,6 +149,30 @@ def stress_of(models: list):
         else:
             tau = wp.static(rest)(f, mu, lam, model)
         return tau
+
+    return either
+
+
+def energy_of(models: list):
+    """psi(F, mu, lam, model) over the given material classes, composed as ``stress_of`` is."""
+    head = models[0]
+    if len(models) == 1:
+
+        @wp.func
+        def only(f: wp.mat33, mu: float, lam: float, model: int) -> float:
+            return wp.static(head.energy)(f, mu, lam)
+
+        return only
+    rest = energy_of(models[1:])
+
+    @wp.func
+    def either(f: wp.mat33, mu: float, lam: float, model: int) -> float:
+        e = float(0.0)
+        if model == wp.static(head.id):
+            e = wp.static(head.energy)(f, mu, lam)
+        else:
+            e = wp.static(rest)(f, mu, lam, model)
+        return e
 
     return either
 

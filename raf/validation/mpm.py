@@ -1,6 +1,7 @@
 """MPM cases: the first longitudinal mode of a free-free elastic bar, whose period is 2 L / c
 with the bar wave speed c = sqrt(E / rho) (Poisson's ratio 0, so that no lateral inertia
-corrects it: exact for the continuum), in zero gravity with nothing to touch."""
+corrects it: exact for the continuum), in zero gravity with nothing to touch; and its energy,
+kinetic plus elastic, which the free oscillation can only lose."""
 
 from __future__ import annotations
 
@@ -20,8 +21,6 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
 
     from raf.config import compose
     from raf.engine.build import build_world
-    from raf.engine.world import World
-
     c = np.sqrt(youngs / density)
     period = 2 * length / c
     cfg = compose(["scene=block_drop", "~scene.static.slab", "scene.gravity=[0,0,0]", f"scene.fps={fps}",
@@ -40,13 +39,24 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     v = np.zeros_like(x0)
     v[:, 0] = amplitude * shape
     mpm.v.assign(wp.array(v.astype(np.float32), dtype=wp.vec3, device=mpm.x.device))
-    q, t = [0.0], [0.0]
+    m = mpm.mass.numpy().astype(np.float64)
+
+    def kinetic():
+        """APIC's kinetic energy: sum_p m_p (|v_p|^2 + tr(C_p D C_p^T)) / 2 with D = dx^2 / 4 I for
+        the quadratic B-spline (Jiang et al. 2015); the affine part holds what C carries."""
+        v = mpm.v.numpy().astype(np.float64)
+        c = mpm.C.numpy().astype(np.float64)
+        return 0.5 * float((m * ((v ** 2).sum(1) + 0.25 * dx * dx * (c ** 2).sum((1, 2)))).sum())
+
+    q, t, ke, el = [0.0], [0.0], [kinetic()], [mpm.stored_energy()]
     with Stopwatch() as sw:
         for _ in range(w.n_steps):
             w.step()
             u = mpm.x.numpy()[:, 0].astype(np.float64) - x0[:, 0]
             q.append(float((u * shape).sum() / (shape**2).sum()))
             t.append(w.time)
+            ke.append(kinetic())
+            el.append(mpm.stored_energy())
     q, t = np.array(q), np.array(t)
     # the displacement starts at 0 rising (velocity ~ shape), so the zero crossings after t = 0
     # fall at T/2, T, 3T/2 ...
@@ -55,7 +65,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     crossings = np.array([t[i] - q[i] * (t[i + 1] - t[i]) / (q[i + 1] - q[i]) for i in k])
     measured = 2 * float(np.mean(np.diff(np.concatenate([[0.0], crossings])))) if len(crossings) else float("nan")
     return {"t": t, "q": q, "period": measured, "expected": 2 * L / c, "length": L, "wall_s": sw.s,
-            "particles": len(x0)}
+            "particles": len(x0), "kinetic": np.array(ke), "elastic": np.array(el)}
 
 
 @case("mpm_bar_wave")
@@ -65,7 +75,13 @@ def bar_case(size: str) -> list[Check]:
     curve = Curve("time (s)", "modal displacement (m)", {f"MPM, dx = {dx * 1e3:.0f} mm": (r["t"].tolist(), r["q"].tolist())},
                   reference=("(v0 T / 2 pi) sin(2 pi t / T), T = 2 L / sqrt(E / rho)", r["t"].tolist(),
                              (0.05 * r["expected"] / (2 * np.pi) * np.sin(2 * np.pi * r["t"] / r["expected"])).tolist()))
+    e0 = r["kinetic"][0] + r["elastic"][0]
+    total = (r["kinetic"] + r["elastic"]) / e0
+    res = f"dx = {dx * 1e3:.0f} mm, {r['particles']} particles"
     return [Check("mpm_bar_wave", "mpm", "first axial period of a free bar", "elasticity: T = 2 L / sqrt(E / rho)",
                   r["period"], r["expected"], r["period"] / r["expected"] - 1, 0.05,
-                  resolution=f"dx = {dx * 1e3:.0f} mm, {r['particles']} particles", wall_s=r["wall_s"],
-                  note="fixed corotated, E = 100 kPa, nu = 0, rho = 1000 kg/m^3", curve=curve)]
+                  resolution=res, wall_s=r["wall_s"],
+                  note="fixed corotated, E = 100 kPa, nu = 0, rho = 1000 kg/m^3", curve=curve),
+            Check("mpm_bar_wave", "mpm", "largest rise of kinetic + elastic energy", "energy: a free oscillation only loses energy",
+                  float(total.max() - 1), 0.0, float(total.max() - 1), 0.015, resolution=res, wall_s=r["wall_s"],
+                  note=f"APIC kinetic energy with its affine part; {total[-1]:.3f} E0 after {r['t'][-1] / r['expected']:.1f} periods")]
