@@ -5,8 +5,8 @@ run of the same code there), and its frames, trajectory and metrics are hashed.
     python scripts/behaviour_hashes.py --out results/behaviour/draft_cpu.json
     python scripts/behaviour_hashes.py --compare results/behaviour/draft_cpu.json
 
-Hashed per scene: every frame file's bytes (frames/), every array of trajectory.npz, and
-metrics.json without what depends on the clock or the machine (timing, provenance). The
+Hashed per scene: every frame file's bytes (frames/), each array of trajectory.npz, and each
+key of metrics.json but those that depend on the clock or the machine (timing, provenance). The
 Rerun recording and the USD stage carry wall times and are left out. ``--compare`` reruns and
 prints each scene whose fingerprint differs (exit status 1 if any does).
 """
@@ -32,25 +32,28 @@ def scenes() -> list[str]:
     return sorted(p.stem for p in (ROOT / "conf" / "scene").glob("*.yaml"))
 
 
+def _h(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
 def digest(run_dir: Path) -> dict:
+    """Per scene: one hash of all frame files, one per trajectory array and one per top-level
+    key of metrics.json, so that a comparison names what changed."""
     out = {}
     h = hashlib.sha256()
     for f in sorted((run_dir / "frames").glob("*")):
         h.update(f.name.encode())
         h.update(f.read_bytes())
-    out["frames"] = h.hexdigest()
-    h = hashlib.sha256()
+    out["frames"] = h.hexdigest()[:16]
     with np.load(run_dir / "trajectory.npz", allow_pickle=False) as z:
         for k in sorted(z.files):
             if k == "meta":  # the run's config and provenance (paths, clock); its physics is in the arrays
                 continue
-            h.update(k.encode())
-            h.update(np.ascontiguousarray(z[k]).tobytes())
-    out["trajectory"] = h.hexdigest()
+            out[f"trajectory.{k}"] = _h(np.ascontiguousarray(z[k]).tobytes())
     m = json.loads((run_dir / "metrics.json").read_text())
-    for k in CLOCK_KEYS:
-        m.pop(k, None)
-    out["metrics"] = hashlib.sha256(json.dumps(m, sort_keys=True).encode()).hexdigest()
+    for k in sorted(m):
+        if k not in CLOCK_KEYS:
+            out[f"metrics.{k}"] = _h(json.dumps(m[k], sort_keys=True).encode())
     return out
 
 
@@ -81,7 +84,7 @@ def main(argv=None) -> int:
             fp, wall = run(s, Path(tmp), args.tree.resolve(), tuple(args.overrides.split()))
             result[s] = fp
             same = "" if s not in ref else (" same" if ref[s] == fp else " DIFFERS: " + ", ".join(
-                k for k in fp if ref[s].get(k) != fp[k]))
+                sorted(k for k in set(fp) | set(ref[s]) if ref[s].get(k) != fp.get(k))))
             if s in ref and ref[s] != fp:
                 differ.append(s)
             print(f"{s}: {wall:.1f} s{same}", flush=True)
