@@ -44,3 +44,16 @@ def test_no_private_names_across_packages():
             if n.module.rsplit(".", 1)[0] != pkg:
                 bad += [f"{m} imports {n.module}.{a.name}" for a in n.names if a.name.startswith("_")]
     assert not bad, bad
+
+
+def test_the_world_and_the_frame_loop_name_no_solver():
+    """The World steps registered solvers and couplings through their contracts: its module, the
+    builder and the frame loop name no solver (a new solver is a module and its registration)."""
+    import re
+
+    from raf.solvers.registry import SOLVER_CLASSES
+
+    for rel in ("engine/world.py", "engine/build.py", "runner.py", "run/frame.py", "run/fanout.py"):
+        text = (RAF / rel).read_text()
+        named = [s for s in SOLVER_CLASSES if re.search(rf"['\"]{s}['\"]", text)]
+        assert not named, f"raf/{rel} names {named}"
