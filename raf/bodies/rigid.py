@@ -263,7 +263,7 @@ class RigidBodies(Solver):
         return rot, pos, vel, ang
 
     def max_speed(self, t: float, t_next: float) -> float:
-        return float(self.colliders.surface_speeds(t, t_next, self).max())
+        return float(self.colliders.surface_speeds(t, t_next).max())
 
     def prepare(self, t: float, dt: float, first: bool) -> None:
         if not first:  # the particle solvers before it see the bodies where they are; first, its stage sets them

@@ -147,11 +147,13 @@ def half_thickness(mesh, wp_mesh: wp.Mesh, device: str, n_max: int = 4096) -> fl
 
 class BodyColliders:
     """The bodies of a scene as the particle solvers see them: meshes, poses and velocities on the
-    device, updated by the kernel each substep, and the impulses the particles took from each."""
+    device, updated by the kernel each substep, and the impulses the particles took from each.
+    ``driver``: the solver that moves the dynamic ones (Newton's), None when every body is keyframed."""
 
-    def __init__(self, bodies, device: str):
+    def __init__(self, bodies, device: str, driver=None):
         self.bodies = list(bodies)
         self.device = device
+        self.driver = driver
         dev = device
         self.n = len(self.bodies)
         self.meshes = [wp.Mesh(points=wp.array(np.asarray(b.mesh.vertices, np.float32), dtype=wp.vec3, device=dev),
@@ -254,10 +256,10 @@ class BodyColliders:
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         return self.rot.numpy().astype(np.float64), self.pos.numpy().astype(np.float64)
 
-    def surface_speeds(self, t: float, t_next: float, driver=None) -> np.ndarray:
+    def surface_speeds(self, t: float, t_next: float) -> np.ndarray:
         """Per body, its fastest surface point (m/s): a keyframed one's over [t, t_next], from its
-        keyframes, a dynamic one's now, from ``driver`` (the solver that moves it)."""
-        speeds = driver.surface_speeds() if driver is not None else np.zeros(self.n)
+        keyframes, a dynamic one's now, from the driver (the solver that moves it)."""
+        speeds = self.driver.surface_speeds() if self.driver is not None else np.zeros(self.n)
         for i, b in enumerate(self.bodies):
             if hasattr(b, "surface_speed"):  # keyframed (KinematicBody)
                 speeds[i] = b.surface_speed(t, t_next)
@@ -280,9 +282,8 @@ class BodyContact(Coupling):
 
     @classmethod
     def from_solvers(cls, solvers: dict, scene) -> "BodyContact":
-        driver = next((s for s in solvers.values() if s.dynamic_body_masses() is not None), None)
         particle_solvers = [s for s in solvers.values() if len(s.scene_index)]
-        return cls(scene.colliders, driver, scene.cfg.scene.contact, scene.cfg.accuracy.max_substeps_per_step,
+        return cls(scene.colliders, scene.colliders.driver, scene.cfg.scene.contact, scene.cfg.accuracy.max_substeps_per_step,
                    [s.body_coupling for s in particle_solvers if s.body_coupling])
 
     def __init__(self, colliders: BodyColliders, driver, contact, capacity: int, labels: list[str]):

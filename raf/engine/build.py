@@ -45,7 +45,8 @@ def _build_colliders(scene: Scene, solvers: dict, log) -> None:
         bodies = s.scene_bodies(bodies)
     if not bodies:
         return
-    scene.colliders = colliders = BodyColliders(bodies, scene.device)
+    driver = next((s for s in solvers.values() if s.dynamic_body_masses() is not None), None)
+    scene.colliders = colliders = BodyColliders(bodies, scene.device, driver)
     for b in bodies:
         if isinstance(b, RobotLink):
             continue
@@ -56,7 +57,7 @@ def _build_colliders(scene: Scene, solvers: dict, log) -> None:
             log(f"[abstraction] body {b.name}: articulated link, {len(b.mesh.faces)} hull triangles")
         else:
             log(f"[abstraction] body {b.name}: rigid, {len(b.mesh.faces)} triangles, density {b.density:g} kg/m^3")
-    masses = next((m for s in solvers.values() if (m := s.dynamic_body_masses()) is not None), np.zeros(len(bodies)))
+    masses = driver.dynamic_body_masses() if driver is not None else np.zeros(len(bodies))
     for s in solvers.values():
         line = s.attach_bodies(colliders, masses)
         if line:

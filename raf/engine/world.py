@@ -52,6 +52,9 @@ class World:
         self.effects = effects
         self.order = [name for name in sc.solver_order if name in solvers]
         self._cfl = float(cfg.accuracy.cfl)
+        # fixed at build: whether every solver and coupling allows a substep to be replayed as a graph
+        self._graph_safe = all(s.graph_safe for s in solvers.values()) and all(
+            c.graph_safe for c in couplings.values())
         self.step_index = 0
         self.time = 0.0
         self.substeps = 0
@@ -115,8 +118,7 @@ class World:
         gravity_dv = float(np.linalg.norm(self.gravity)) * self.frame_dt
         body_speed = np.zeros(0)
         if self.bodies is not None:
-            driver = next((s for s in self.solvers.values() if s.dynamic_body_masses() is not None), None)
-            body_speed = self.bodies.surface_speeds(t0, t1, driver) + gravity_dv
+            body_speed = self.bodies.surface_speeds(t0, t1) + gravity_dv
         dts = {}
         for name, s in self.solvers.items():
             dts[name] = s.stable_dt(self._cfl, s.max_speed(t0, t1) + gravity_dv)
@@ -144,10 +146,7 @@ class World:
         are launched one by one. Graphs are kept per substep count, which fixes dt, and per number
         of active particles; the first step (of a run, or after a resume: ``eager_until``) always
         runs eagerly, so every kernel is loaded before any capture."""
-        if not self.substep_graphs or self.step_index <= self.eager_until:
-            return None
-        if not all(s.graph_safe for s in self.solvers.values()) or not all(
-                c.graph_safe for c in self.coupling_objects.values()):
+        if not self.substep_graphs or self.step_index <= self.eager_until or not self._graph_safe:
             return None
         key = (n_sub,) + tuple(s.n_active for s in self.solvers.values())
         if key not in self._graphs:
