@@ -70,3 +70,13 @@ class GroundPlane:
         closest = p.copy()
         closest[:, 2] = self.z0
         return p[:, 2] - self.z0, np.tile(np.float32([0.0, 0.0, 1.0]), (len(p), 1)), closest
+
+
+def collider_kwargs(collider) -> dict:
+    """How a particle solver's SDF impulse takes the scene's collider: ``mesh_id`` of M_static's
+    wp.Mesh, ``plane_z`` of the ablation's ground plane, or nothing without a collider."""
+    if isinstance(collider, StaticWorld):
+        return {"mesh_id": collider.wp_mesh.id}
+    if isinstance(collider, GroundPlane):
+        return {"plane_z": collider.z0}
+    return {}

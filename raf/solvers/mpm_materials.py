@@ -128,53 +128,37 @@ class VonMises(MPMMaterial):
 MATERIALS = {m.name: m for m in (FixedCorotated, NeoHookean, VonMises)}
 
 
-def stress_of(models: list):
-    """tau(F, mu, lam, model) over the given material classes: with one model, its stress and no
-    branch; with several, a branch on the particle's model id (composed at kernel build)."""
+def _by_model(models: list, law):
+    """``law(material)`` (a wp.func of (F, mu, lam)) dispatched on the particle's model id over the
+    given material classes: with one model its law and no branch; with several, a branch on the
+    id, composed at kernel build. Either way the function takes (F, mu, lam, model)."""
     head = models[0]
     if len(models) == 1:
 
         @wp.func
-        def only(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
-            return wp.static(head.stress)(f, mu, lam)
+        def only(f: wp.mat33, mu: float, lam: float, model: int):
+            return wp.static(law(head))(f, mu, lam)
 
         return only
-    rest = stress_of(models[1:])
+    rest = _by_model(models[1:], law)
 
     @wp.func
-    def either(f: wp.mat33, mu: float, lam: float, model: int) -> wp.mat33:
-        tau = wp.mat33(0.0)
+    def either(f: wp.mat33, mu: float, lam: float, model: int):
         if model == wp.static(head.id):
-            tau = wp.static(head.stress)(f, mu, lam)
-        else:
-            tau = wp.static(rest)(f, mu, lam, model)
-        return tau
+            return wp.static(law(head))(f, mu, lam)
+        return wp.static(rest)(f, mu, lam, model)
 
     return either
+
+
+def stress_of(models: list):
+    """tau(F, mu, lam, model) over the given material classes."""
+    return _by_model(models, lambda m: m.stress)
 
 
 def energy_of(models: list):
-    """psi(F, mu, lam, model) over the given material classes, composed as ``stress_of`` is."""
-    head = models[0]
-    if len(models) == 1:
-
-        @wp.func
-        def only(f: wp.mat33, mu: float, lam: float, model: int) -> float:
-            return wp.static(head.energy)(f, mu, lam)
-
-        return only
-    rest = energy_of(models[1:])
-
-    @wp.func
-    def either(f: wp.mat33, mu: float, lam: float, model: int) -> float:
-        e = float(0.0)
-        if model == wp.static(head.id):
-            e = wp.static(head.energy)(f, mu, lam)
-        else:
-            e = wp.static(rest)(f, mu, lam, model)
-        return e
-
-    return either
+    """psi(F, mu, lam, model) over the given material classes."""
+    return _by_model(models, lambda m: m.energy)
 
 
 def return_mapping_of(models: list, single: bool):

@@ -36,6 +36,8 @@ import numpy as np
 import trimesh
 import warp as wp
 
+from raf.errors import ConfigError
+from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
 
@@ -263,9 +265,6 @@ class PBDCloth(Solver):
     def from_scene(cls, scene) -> "PBDCloth | None":
         """Every cloth of the scene: their sheets' edges and bending pairs, pinned vertices, and
         the static collider; one material for all."""
-        from raf.geometry import GroundPlane, StaticWorld
-        from raf.errors import ConfigError
-
         cfg, ps = scene.cfg, scene.particles
         sc = cfg.scene
         idx = ps.by_solver(cls.name)
@@ -284,11 +283,7 @@ class PBDCloth(Solver):
                 pinned[start:start + a.count] |= np.linalg.norm(xa - np.asarray(pt, float), axis=1) <= ac.pin_radius
             start += a.count
         m = sc.dynamic[cloths[0].name].material
-        coll = {}
-        if isinstance(scene.collider_world, StaticWorld):
-            coll = {"mesh_id": scene.collider_world.wp_mesh.id}
-        elif isinstance(scene.collider_world, GroundPlane):
-            coll = {"plane_z": scene.collider_world.z0}
+        coll = collider_kwargs(scene.collider_world)
         sp = cfg.accuracy.cloth_spacing_dx * scene.dx
         pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, m.stretch_compliance,
                   m.bend_compliance, 0.5 * sp, cfg.accuracy.pbd_iterations, scene.gravity, sc.domain_lower,

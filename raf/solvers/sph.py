@@ -43,7 +43,10 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from raf.abstraction.emitters import schedule
 from raf.abstraction.lattices import boundary_particles, domain_wall_particles
+from raf.errors import ConfigError
+from raf.geometry import StaticWorld, collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.binning import permute_in_place
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
@@ -596,10 +599,6 @@ class SPHSolver(Solver):
         """Every fluid particle of the scene (those of nozzles last, in emission order), the dummy
         boundary particles of the collider (and of the domain box for DFSPH) on the fluid's lattice,
         the collider's SDF impulse and the accuracy preset's variant."""
-        from raf.abstraction.emitters import schedule
-        from raf.geometry import GroundPlane, StaticWorld
-        from raf.errors import ConfigError
-
         cfg, ps = scene.cfg, scene.particles
         sc, acc = cfg.scene, cfg.accuracy
         idx = ps.by_solver(cls.name)
@@ -628,11 +627,7 @@ class SPHSolver(Solver):
                      + [float(np.linalg.norm(ps.v[idx], axis=1).max())]
                      + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
         c = mat.speed_of_sound or 10.0 * v_fast
-        coll = {}
-        if isinstance(scene.collider_world, StaticWorld):
-            coll = {"mesh_id": scene.collider_world.wp_mesh.id}
-        elif isinstance(scene.collider_world, GroundPlane):
-            coll = {"plane_z": scene.collider_world.z0}
+        coll = collider_kwargs(scene.collider_world)
         sph = cls(ps.x[idx], ps.v[idx], sp, mat.density, mat.viscosity, mat.surface_tension, c, xb, lo, hi,
                   scene.gravity, scene.device, contact=sc.contact, variant=acc.sph_variant, tolerance=acc.sph_tolerance,
                   emission=emission if poured else None, softness=sc.contact.fluid_softness_dx * scene.dx, **coll)
@@ -767,8 +762,6 @@ class SPHSolver(Solver):
         lattice of the fluid spacing to 2 s deep: they join the static ones, move with their body
         every substep, and what they exert on the fluid is summed into the body's impulse and
         moment instead of the static ledger."""
-        from raf.geometry import StaticWorld
-
         local = []
         for b in bodies.bodies:
             lo_b, hi_b = b.mesh.bounds[0] - self.s, b.mesh.bounds[1] + self.s
