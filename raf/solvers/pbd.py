@@ -20,12 +20,8 @@ Constraints:
   (c0k the cotangents of the angles at x0, c03/c04 at x1, between the edge e0 = x1 - x0 and the
   edges to x2, x3);
   grad_i C = sum_j Q_ij p_j; zero for the flat rest state, compliance alpha_b.
-Bodies (kinematic and rigid) are position constraints inside the iterations: a vertex closer than
-r to a body is pushed out by w_i / (w_i + w_b) of the penetration and the body moves back by
-w_b / (w_i + w_b) of it (summed over the vertices touching it, normalised by the sum of those
-fractions where it exceeds one); the body's total move this
-substep, as -m_b dx_b / dt, is the impulse it gave the cloth, and the body takes the reaction
-(Newton's third law) in the next rigid step.
+Bodies (kinematic and rigid) are position constraints inside the iterations, and M_static a
+projection after them (raf/solvers/pbd_particles.py).
 Each velocity change of a collision, m_i (v_i - (p_i - x_i)/dt before it), is added to the ledger
 (static collider; the domain box's clamp under domain_walls, together with it).
 """
@@ -39,25 +35,13 @@ import warp as wp
 from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.common import collider_distance, fold_ledger, mesh_distance
+from raf.solvers.common import fold_ledger
+from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
 PBD_LEDGER = {"static_collider": 0}
 REACH_RADII = 16  # M_static is searched within this many collision radii of a vertex (PBDCloth.reach)
-
-
-@wp.kernel
-def _predict(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), g: wp.vec3, dt: float,
-             p: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    vi = v[i]
-    if w[i] > 0.0:
-        vi = vi + dt * g
-    else:
-        vi = wp.vec3(0.0)
-    v[i] = vi
-    p[i] = x[i] + dt * vi
 
 
 @wp.kernel
@@ -111,107 +95,6 @@ def _bending(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), quads: wp.arr
     p[v[1]] = p[v[1]] + w[v[1]] * dl * g1
     p[v[2]] = p[v[2]] + w[v[2]] * dl * g2
     p[v[3]] = p[v[3]] + w[v[3]] * dl * g3
-
-
-@wp.kernel
-def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes: wp.array(dtype=wp.uint64),
-                   rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), centre: wp.array(dtype=wp.vec3),
-                   radius_b: wp.array(dtype=float), inv_mass: wp.array(dtype=float), n_bodies: int, radius: float,
-                   offset_in: wp.array(dtype=wp.vec3), offset_out: wp.array(dtype=wp.vec3),
-                   share: wp.array(dtype=float), moment: wp.array(dtype=wp.vec3)):
-    # vertex-body penetration as a position constraint inside the XPBD iterations, split by inverse
-    # mass (vertex w, body 1/m_b; 0 for kinematic bodies): the body's share accumulates as a
-    # translation of it for this substep (offset), which the kernel turns into its reaction impulse
-    i = wp.tid()
-    wi = w[i]
-    if wi == 0.0:
-        return
-    for b in range(n_bodies):
-        pb = pos[b] + offset_in[b]
-        c = rot[b] * centre[b] + pb
-        pi = p[i]
-        if wp.length(pi - c) > radius_b[b] + radius:
-            continue
-        d, nl, cl = mesh_distance(meshes[b], wp.transpose(rot[b]) * (pi - pb), radius_b[b] * 2.0 + radius)
-        if d < radius:
-            n = rot[b] * nl
-            lam = (radius - d) / (wi + inv_mass[b])
-            p[i] = pi + wi * lam * n
-            wb = inv_mass[b]
-            if wb > 0.0:
-                wp.atomic_add(offset_out, b, -wb * lam * n)
-                wp.atomic_add(share, b, wb / (wi + wb))
-                wp.atomic_add(moment, b, wp.cross(pi - pb, -lam * n))  # angular impulse x dt, about p_b
-
-
-@wp.kernel
-def _apply_offsets(offset_out: wp.array(dtype=wp.vec3), share: wp.array(dtype=float), offset: wp.array(dtype=wp.vec3)):
-    # Jacobi over the vertices touching one body: their corrections add up, normalised by the sum of
-    # the body's shares w_b / (w_i + w_b) once that exceeds one (many contacts that each would move
-    # it the whole way must not move it many times over; light vertices on a heavy body add up)
-    b = wp.tid()
-    offset[b] = offset[b] + offset_out[b] / wp.max(share[b], 1.0)
-    offset_out[b] = wp.vec3(0.0)
-    share[b] = 0.0
-
-
-@wp.kernel
-def _offsets_to_impulse(offset: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float), moment_acc: wp.array(dtype=wp.vec3),
-                        inv_dt: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
-    # the impulse the body gave the cloth is minus what moved it: -m_b offset / dt
-    b = wp.tid()
-    j = -mass[b] * offset[b] * inv_dt
-    impulse[b] = impulse[b] + j
-    moment[b] = moment[b] - moment_acc[b] * inv_dt
-    offset[b] = wp.vec3(0.0)
-    moment_acc[b] = wp.vec3(0.0)
-
-
-def _make_collide(collider: int):
-    """collider: 0 none, 1 M_static (wp.Mesh), 2 the ideal plane z = plane_z."""
-
-    @wp.kernel(module="unique", module_options={"enable_backward": False})
-    def collide(x: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                w: wp.array(dtype=float), m: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
-                friction: float, dt: float, lo: wp.vec3, hi: wp.vec3, reach: float, ledger: wp.array(dtype=wp.vec3)):
-        i = wp.tid()
-        if w[i] == 0.0:
-            v[i] = wp.vec3(0.0)
-            p[i] = x[i]
-            return
-        pi = p[i]
-        v_pred = (pi - x[i]) / dt  # what the constraints left it
-        contact_n = wp.vec3(0.0)
-        if wp.static(collider > 0):
-            d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi, reach)
-            if d < radius:
-                pen = radius - d
-                pi = pi + pen * n
-                # position-based Coulomb friction on this substep's tangential motion: all of it
-                # taken back (static) while it is shorter than mu x the penetration, else that much
-                dx = pi - x[i]
-                dt_ = dx - wp.dot(dx, n) * n
-                lt = wp.length(dt_)
-                if lt > 1.0e-12:
-                    pi = pi - dt_ * wp.min(friction * pen / lt, 1.0)
-                contact_n = n
-        pi = wp.min(wp.max(pi, lo), hi)
-        vi = (pi - x[i]) / dt
-        if wp.length_sq(contact_n) > 0.0:
-            # the projection puts it back on the surface but gives it no outward speed (a vertex that
-            # a constraint pulled deep into a thin feature would otherwise be shot off): inelastic
-            vn = wp.dot(vi, contact_n)
-            vi = vi - (vn - wp.max(wp.dot(v_pred, contact_n), 0.0)) * contact_n
-        if wp.length_sq(vi - v_pred) > 0.0:  # one shared address: add only what a contact changed
-            wp.atomic_add(ledger, 0, m[i] * (vi - v_pred))
-        v[i] = vi
-        x[i] = pi
-        p[i] = pi
-
-    return collide
-
-
-_COLLIDE: dict = {}
 
 
 def _cot(a: np.ndarray, b: np.ndarray) -> float:
@@ -338,9 +221,7 @@ class PBDCloth(Solver):
         self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
-        if self.collider not in _COLLIDE:
-            _COLLIDE[self.collider] = _make_collide(self.collider)
-        self.k_collide = _COLLIDE[self.collider]
+        self.k_collide = collide_kernel(self.collider)
         self.ledger = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3d, device=dev)
         self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
@@ -349,16 +230,7 @@ class PBDCloth(Solver):
     def attach_bodies(self, bodies, mass: np.ndarray) -> None:
         """Bodies (BodyColliders) that the cloth meets inside its iterations, with their masses
         (0: kinematic, it does not give way)."""
-        dev = self.device
-        self.bodies = bodies
-        m = np.asarray(mass, np.float64)
-        self.body_mass = wp.array(m.astype(np.float32), dtype=float, device=dev)
-        self.body_inv_mass = wp.array(np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0).astype(np.float32), dtype=float,
-                                      device=dev)
-        self.body_offset = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
-        self.body_offset_new = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
-        self.body_share = wp.zeros(bodies.n, dtype=float, device=dev)
-        self.body_moment = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
+        self.bodies = BodyCorrection(bodies, mass, self.device)
 
     @property
     def n_active(self) -> int:
@@ -380,7 +252,7 @@ class PBDCloth(Solver):
 
     def substep(self, dt: float) -> None:
         dev = self.device
-        wp.launch(_predict, dim=self.n, inputs=[self.x, self.v, self.w, wp.vec3(*self.gravity.astype(np.float32)), dt,
+        wp.launch(predict, dim=self.n, inputs=[self.x, self.v, self.w, wp.vec3(*self.gravity.astype(np.float32)), dt,
                                                 self.p], device=dev)
         self.lam_d.zero_()
         self.lam_b.zero_()
@@ -392,16 +264,9 @@ class PBDCloth(Solver):
             for c in self.b_colours:
                 wp.launch(_bending, dim=len(c), inputs=[self.p, self.w, self.quads, self.q, self.lam_b, a_b, c], device=dev)
             if bc is not None:
-                wp.launch(_body_contacts, dim=self.n,
-                          inputs=[self.p, self.w, bc.mesh_ids, bc.rot, bc.pos, bc.centre, bc.radius, self.body_inv_mass,
-                                  bc.n, self.radius, self.body_offset, self.body_offset_new, self.body_share,
-                                  self.body_moment], device=dev)
-                wp.launch(_apply_offsets, dim=bc.n, inputs=[self.body_offset_new, self.body_share, self.body_offset],
-                          device=dev)
+                bc.iterate(self.p, self.w, self.n, self.radius)
         if bc is not None:
-            m_b = self.body_mass
-            wp.launch(_offsets_to_impulse, dim=bc.n, inputs=[self.body_offset, m_b, self.body_moment, 1.0 / dt,
-                                                               bc.impulse, bc.moment], device=dev)
+            bc.finish(dt)
         wp.launch(self.k_collide, dim=self.n,
                   inputs=[self.x, self.p, self.v, self.w, self.mass, self.mesh_id, self.plane_z, self.radius, self.friction,
                           dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.reach,

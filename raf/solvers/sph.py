@@ -38,17 +38,17 @@ h and need no square root.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import warp as wp
 
-from raf.abstraction.emitters import schedule
-from raf.abstraction.lattices import boundary_particles, domain_wall_particles
-from raf.errors import ConfigError
+from raf.abstraction.lattices import boundary_particles
 from raf.geometry import StaticWorld, collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.binning import permute_in_place
+from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, neighbour_sum
+from raf.solvers.smoothing import cubic_grad, cubic_w, morris_viscosity
+from raf.solvers.fluids import Emitting, fluid_inputs
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -58,98 +58,6 @@ SPH_LEDGER = {"static_collider": 0, "domain_walls": 1}
 # about 33 in the bulk at h = 2 s): their alpha is 1e4 times the bulk's, and two droplets closing in
 # 18 mm apart were thrown back at full speed. SPlisHSPlasH's rule and number for 3D
 DF_MIN_NEIGHBOURS = 20
-
-
-@wp.func
-def cubic_w(r: float, h: float) -> float:
-    q = r / h
-    k = 8.0 / (wp.pi * h * h * h)
-    w = float(0.0)
-    if q <= 0.5:
-        w = k * (6.0 * q * q * q - 6.0 * q * q + 1.0)
-    elif q <= 1.0:
-        t = 1.0 - q
-        w = k * 2.0 * t * t * t
-    return w
-
-
-@wp.func
-def cubic_grad(x: wp.vec3, r: float, h: float) -> wp.vec3:
-    q = r / h
-    l = 48.0 / (wp.pi * h * h * h)
-    g = wp.vec3(0.0)
-    if r > 1.0e-9 and q <= 1.0:
-        gq = x / (r * h)
-        if q <= 0.5:
-            g = l * q * (3.0 * q - 2.0) * gq
-        else:
-            t = 1.0 - q
-            g = -l * t * t * gq
-    return g
-
-
-# WCSPH keeps each particle's neighbours within h (found by the density pass's hash-grid query)
-# for the force pass, which then reads about 33 neighbours instead of the ~216 candidates of 27
-# cells. A particle with more than a list holds (a compressed corner) is flagged by its count and
-# queries the hash grid again, so no neighbour is ever dropped. Sizes: 33 fluid neighbours in the
-# bulk at h = 2 s, up to ~25 boundary particles next to a flat wall.
-FLUID_LIST = 48
-BOUNDARY_LIST = 32
-
-
-@wp.func
-def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> int:
-    """How many neighbours of particle i its list holds, or -1 where the grid must be queried
-    (no lists, or more neighbours than the list holds)."""
-    c = int(-1)
-    if listed != 0:
-        c = count[i]
-        if c > capacity:
-            c = -1
-    return c
-
-
-def neighbour_sum(fluid_task, boundary_task):
-    """The one neighbour loop of every SPH pass after the density pass (Genesis's
-    ``for_all_neighbors(..., task)``): a ``wp.func`` that folds particle i's fluid neighbours
-    within h (itself left out) and then its boundary neighbours within h into an accumulator,
-    ``acc = fluid_task(acc, j, x_ij, r, args)`` and ``acc = boundary_task(acc, b, x_ib, r, args)``,
-    with ``args`` the pass's fields (a ``wp.struct``). The neighbours come from the density pass's
-    lists where they hold them all (``listed``), else from the hash grids; both visit them in the
-    same order, so they give the same float sums."""
-
-    @wp.func
-    def loop(i: int, xi: wp.vec3, x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-             bgrid: wp.uint64, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
-             bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), acc: Any, args: Any):
-        c = _listed(listed, nbr_count, i, nbr.shape[0])
-        if c >= 0:
-            for k in range(c):
-                j = nbr[k, i]
-                xij = xi - x[j]
-                acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(wp.length_sq(xij)), args)
-        else:
-            for j in wp.hash_grid_query(fgrid, xi, h):
-                if j != i:
-                    xij = xi - x[j]
-                    r2 = wp.length_sq(xij)
-                    if r2 < h * h:
-                        acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(r2), args)
-        cb = _listed(listed, bnbr_count, i, bnbr.shape[0])
-        if cb >= 0:
-            for k in range(cb):
-                b = bnbr[k, i]
-                xib = xi - xb[b]
-                acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(wp.length_sq(xib)), args)
-        else:
-            for b in wp.hash_grid_query(bgrid, xi, h):
-                xib = xi - xb[b]
-                r2 = wp.length_sq(xib)
-                if r2 < h * h:
-                    acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
-        return acc
-
-    return loop
 
 
 @wp.struct
@@ -216,7 +124,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
         gw = cubic_grad(xij, r, h)
         a = -m * (pi_ + pj / (rj * rj)) * gw
         if wp.static(viscous):
-            a += (10.0 * mu * m / (ri * rj)) * wp.dot(vi - vj, xij) / (r * r + 0.01 * h * h) * gw
+            a += morris_viscosity(xij, r, vi - vj, ri, rj, m, h, mu, gw)
         if wp.static(cohesive):
             a -= tension * xij * cubic_w(r, h)  # F_i/m_i = -(gamma/m_i) sum m_j x_ij W_ij, equal masses
         return a
@@ -587,7 +495,7 @@ def _kick(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
     a[i] = wp.vec3(0.0)
 
 
-class SPHSolver(Solver):
+class SPHSolver(Emitting, Solver):
     """Owns the fluid particles of a scene (one fluid material) on one device."""
 
     name = "sph"
@@ -599,41 +507,22 @@ class SPHSolver(Solver):
         """Every fluid particle of the scene (those of nozzles last, in emission order), the dummy
         boundary particles of the collider (and of the domain box for DFSPH) on the fluid's lattice,
         the collider's SDF impulse and the accuracy preset's variant."""
-        cfg, ps = scene.cfg, scene.particles
+        cfg = scene.cfg
         sc, acc = cfg.scene, cfg.accuracy
-        idx = ps.by_solver(cls.name)
-        if not len(idx):
+        # DFSPH needs the box's walls as a boundary too
+        f = fluid_inputs(scene, cls.name, acc.sph_spacing_dx * scene.dx, domain_walls=acc.sph_variant == "dfsph")
+        if f is None:
             return None
-        # slots: fluids present at t = 0 first, then the nozzles' particles in emission order
-        poured = [(scene.nozzles[a.name], np.arange(a.start, a.start + a.count)) for a in ps.assets
-                  if a.name in scene.nozzles]
-        emission, emitted_idx = schedule(poured)
-        if poured:
-            idx = np.concatenate([np.setdiff1d(idx, emitted_idx), emitted_idx])
-        fluids = [a for a in ps.assets if a.solver == cls.name]
-        if len({(a.material.density, a.material.viscosity, a.material.surface_tension) for a in fluids}) > 1:
-            raise ConfigError("scene.dynamic: all fluid assets of a scene share one fluid material for now")
-        mat = fluids[0].material
-        sp = acc.sph_spacing_dx * scene.dx
-        lo = np.asarray(sc.domain_lower, float)
-        hi = np.asarray(sc.domain_upper, float)
-        xb = boundary_particles(scene.collider_world, lo, hi, sp, 2 * sp)
-        if acc.sph_variant == "dfsph":  # DFSPH needs the box's walls as a boundary too
-            xb = np.concatenate([xb, domain_wall_particles(scene.collider_world, lo, hi, sp, 2 * sp)])
-        # 10x the fastest expected flow: free fall over the domain height, a nozzle's jet, what
-        # moves at the start (fluids, rigid bodies), and at least 1 m/s (a still, weightless fluid)
-        v_fast = max([1.0, float(np.sqrt(2 * np.linalg.norm(scene.gravity) * (hi[2] - lo[2])))]
-                     + [float(np.linalg.norm(nz.velocity)) for nz in scene.nozzles.values()]
-                     + [float(np.linalg.norm(ps.v[idx], axis=1).max())]
-                     + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
-        c = mat.speed_of_sound or 10.0 * v_fast
+        idx = f.idx
+        mat = f.material
+        c = mat.speed_of_sound or 10.0 * f.v_fast
         coll = collider_kwargs(scene.collider_world)
-        sph = cls(ps.x[idx], ps.v[idx], sp, mat.density, mat.viscosity, mat.surface_tension, c, xb, lo, hi,
+        sph = cls(f.x, f.v, f.spacing, mat.density, mat.viscosity, mat.surface_tension, c, f.boundary, f.lo, f.hi,
                   scene.gravity, scene.device, contact=sc.contact, variant=acc.sph_variant, tolerance=acc.sph_tolerance,
-                  emission=emission if poured else None, softness=sc.contact.fluid_softness_dx * scene.dx, **coll)
+                  emission=f.emission, softness=sc.contact.fluid_softness_dx * scene.dx, **coll)
         sph.scene_index = idx
         sph.reorder_every = 1 if wp.get_device(scene.device).is_cuda else 0  # sorted by hash cell, as MPM
-        scene.log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {sp * 1e3:.2f} mm, "
+        scene.log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {f.spacing * 1e3:.2f} mm, "
                   f"h = {sph.h * 1e3:.2f} mm, c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
         return sph
 
@@ -651,10 +540,6 @@ class SPHSolver(Solver):
         it found instead of querying the grids again."""
         self.device = device
         self.n = len(x)  # capacity: every particle this solver will ever simulate
-        self.emission = emission
-        self.n_active = self.n - (emission.total if emission is not None else 0)
-        self._next_event = 0
-        self.inflow = np.zeros(3)  # momentum brought in by emitted particles, N s (float64, host)
         self.s = float(spacing)
         self.h = 2.0 * self.s
         # M_static is searched within 2 h of a particle (the SDF impulse's reach): a particle moves
@@ -662,6 +547,7 @@ class SPHSolver(Solver):
         self.reach = 2.0 * self.h
         self.rho0 = float(rho0)
         self.m = self.rho0 * self.s**3
+        self._init_emission(emission)
         self.mass = wp.full(self.n, self.m, dtype=float, device=device)  # per particle, for the couplings
         self.mu = float(viscosity)
         self.tension = float(surface_tension)
@@ -794,47 +680,6 @@ class SPHSolver(Solver):
         self.bgrid.build(self.xb, self.h)
 
     @property
-    def total_mass(self) -> float:
-        """Mass of the active particles, kg."""
-        return self.m * self.n_active
-
-    @property
-    def emitting(self) -> bool:
-        """Whether a nozzle still has particles to emit."""
-        return self.emission is not None and self._next_event < len(self.emission.times)
-
-    @property
-    def inflow_speed(self) -> float:
-        """Fastest emission speed still to come (the CFL bound must cover it)."""
-        if not self.emitting:
-            return 0.0
-        return float(np.linalg.norm(self.emission.velocity, axis=1).max())
-
-    def prepare(self, t: float, dt: float, first: bool) -> None:
-        if self.emission is not None:
-            self.emit(t)  # on the host, between substeps: a new particle count picks another graph
-
-    def emit(self, t: float) -> int:
-        """Activate every layer due by time ``t``; returns how many particles entered."""
-        em = self.emission
-        if not self.emitting or em.times[self._next_event] > t + 1e-12:
-            return 0
-        k1 = int(np.searchsorted(em.times, t + 1e-12, side="right"))
-        off = np.concatenate([[0], np.cumsum(em.counts)])
-        a, b = off[self._next_event], off[k1]
-        lag = np.repeat(t - em.times[self._next_event:k1], em.counts[self._next_event:k1])[:, None]
-        xs = em.base[a:b] + em.velocity[a:b] * lag
-        vs = em.velocity[a:b]
-        s0 = self.n - em.total + a
-        wp.copy(self.x, wp.array(xs.astype(np.float32), dtype=wp.vec3, device=self.device), dest_offset=s0)
-        wp.copy(self.v, wp.array(vs.astype(np.float32), dtype=wp.vec3, device=self.device), dest_offset=s0)
-        # the momentum of what entered, as float32 values the solver holds
-        self.inflow += self.m * vs.astype(np.float32).astype(np.float64).sum(0)
-        self.n_active = s0 + (b - a)
-        self._next_event = k1
-        return b - a
-
-    @property
     def effects(self) -> list[str]:
         return [e for e, on in (("viscosity", self.mu > 0), ("surface_tension", self.tension > 0),
                                 ("boundary_particles", self.n_boundary > 0), ("sdf_impulse", self.collider > 0),
@@ -958,7 +803,4 @@ class SPHSolver(Solver):
 
     def ledger_numpy(self) -> dict:
         led = self.ledger_total.numpy().astype(np.float64)
-        out = {k: led[i] for k, i in SPH_LEDGER.items()}
-        if self.emission is not None:
-            out["emitter"] = self.inflow.copy()
-        return out
+        return {k: led[i] for k, i in SPH_LEDGER.items()} | self.emission_ledger()

@@ -1,0 +1,100 @@
+"""The neighbour search of the particle fluids (SPH and PBF): wp.HashGrid queries within the
+support radius h, optional per-particle neighbour lists, and the one neighbour loop every pass
+after the list-building pass runs (``neighbour_sum``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
+
+
+# Each particle's neighbours within h are kept in lists (by SPH's density pass, by PBF's
+# find_neighbours) for the passes after it, which then read about 33 neighbours instead of the
+# ~216 candidates of 27 cells. A particle with more than a list holds (a compressed corner) is flagged by its count and
+# queries the hash grid again, so no neighbour is ever dropped. Sizes: 33 fluid neighbours in the
+# bulk at h = 2 s, up to ~25 boundary particles next to a flat wall.
+FLUID_LIST = 48
+BOUNDARY_LIST = 32
+
+
+@wp.func
+def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> int:
+    """How many neighbours of particle i its list holds, or -1 where the grid must be queried
+    (no lists, or more neighbours than the list holds)."""
+    c = int(-1)
+    if listed != 0:
+        c = count[i]
+        if c > capacity:
+            c = -1
+    return c
+
+
+def neighbour_sum(fluid_task, boundary_task):
+    """The one neighbour loop of every SPH pass after the density pass (Genesis's
+    ``for_all_neighbors(..., task)``): a ``wp.func`` that folds particle i's fluid neighbours
+    within h (itself left out) and then its boundary neighbours within h into an accumulator,
+    ``acc = fluid_task(acc, j, x_ij, r, args)`` and ``acc = boundary_task(acc, b, x_ib, r, args)``,
+    with ``args`` the pass's fields (a ``wp.struct``). The neighbours come from the density pass's
+    lists where they hold them all (``listed``), else from the hash grids; both visit them in the
+    same order, so they give the same float sums."""
+
+    @wp.func
+    def loop(i: int, xi: wp.vec3, x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
+             bgrid: wp.uint64, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+             bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), acc: Any, args: Any):
+        c = _listed(listed, nbr_count, i, nbr.shape[0])
+        if c >= 0:
+            for k in range(c):
+                j = nbr[k, i]
+                xij = xi - x[j]
+                acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(wp.length_sq(xij)), args)
+        else:
+            for j in wp.hash_grid_query(fgrid, xi, h):
+                if j != i:
+                    xij = xi - x[j]
+                    r2 = wp.length_sq(xij)
+                    if r2 < h * h:
+                        acc = wp.static(fluid_task)(acc, j, xij, wp.sqrt(r2), args)
+        cb = _listed(listed, bnbr_count, i, bnbr.shape[0])
+        if cb >= 0:
+            for k in range(cb):
+                b = bnbr[k, i]
+                xib = xi - xb[b]
+                acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(wp.length_sq(xib)), args)
+        else:
+            for b in wp.hash_grid_query(bgrid, xi, h):
+                xib = xi - xb[b]
+                r2 = wp.length_sq(xib)
+                if r2 < h * h:
+                    acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
+        return acc
+
+    return loop
+
+
+@wp.kernel
+def find_neighbours(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+                    h: float, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+                    bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
+    """Each particle's fluid neighbours within h (itself left out) and boundary neighbours within
+    h, in the hash grid's order, into the lists (past their size: the count only, and
+    ``neighbour_sum`` queries the grids for that particle)."""
+    i = wp.hash_grid_point_id(fgrid, wp.tid())
+    xi = x[i]
+    c = int(0)
+    for j in wp.hash_grid_query(fgrid, xi, h):
+        if j != i and wp.length_sq(xi - x[j]) < h * h:
+            if c < nbr.shape[0]:
+                nbr[c, i] = j
+            c += 1
+    cb = int(0)
+    for b in wp.hash_grid_query(bgrid, xi, h):
+        if wp.length_sq(xi - xb[b]) < h * h:
+            if cb < bnbr.shape[0]:
+                bnbr[cb, i] = b
+            cb += 1
+    nbr_count[i] = c
+    bnbr_count[i] = cb
