@@ -27,9 +27,10 @@ BODY_SHAPES = ("box", "sphere", "mesh")
 FLUID_SHAPES = ("box", "sphere", "nozzle")
 SELECT_KINDS = ("box", "ellipsoid", "labels", "component")  # how an object is split out of a capture
 SYNTHETIC_ASSETS = ("donut", "sphere", "tabletop", "basket", "statue", "garden")  # raf/assets/synthetic.py's
-SOLVERS = ("mpm", "sph", "pbd")
-SOLVER_ORDER = tuple(SOLVER_CLASSES)  # every registered solver, in the paper's order (rigid, mpm, sph, pbd)
-MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS}
+SOLVERS = ("mpm", "sph", "pbd", "pbf")
+SOLVER_ORDER = tuple(SOLVER_CLASSES)  # every registered solver, in the paper's order (rigid, mpm, sph, pbd, pbf)
+SOLVERS_OF_KIND = {"fluid": ("sph", "pbf"), "cloth": ("pbd",)}  # every other kind: mpm
+MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS, "pbf": SPH_MODELS}
 
 
 def _v3(x=0.0, y=0.0, z=0.0):
@@ -46,6 +47,9 @@ class MaterialConfig:
     viscosity: float = 0.0  # Pa s: Kelvin-Voigt damping (mpm) or dynamic viscosity (sph); 0: not compiled in
     surface_tension: float = 0.0  # sph: pairwise cohesion coefficient (1/s^2); 0: not compiled in
     speed_of_sound: float = 0.0  # sph: m/s; 0 picks 10x the free-fall speed over the domain height
+    xsph: float = 0.01  # pbf: XSPH velocity smoothing c (dimensionless; Macklin and Mueller 2013's value)
+    vorticity_confinement: float = 0.0  # pbf: eps_w, m/s; 0: off (it adds energy by design)
+    scorr_k: float = 0.0  # pbf: tensile-instability correction k (Macklin and Mueller 2013 use 0.1); 0: off
     areal_density: float = 0.2  # pbd cloth: kg/m^2
     stretch_compliance: float = 1.0e-7  # pbd cloth: XPBD compliance of the distance constraints, m/N
     bend_compliance: float = 1.0e5  # pbd cloth: XPBD compliance of the isometric bending constraints, 1/(N m)
@@ -222,6 +226,7 @@ class AccuracyConfig:
     coupling_iterations: int = 1  # passes of each two-way coupling per substep (inter-solver iterations)
     pbd_iterations: int = 10  # XPBD constraint iterations a substep (cloth)
     pbd_max_dt: float = 1.0e-3  # s: the largest cloth substep (XPBD's stretch error grows with dt^2)
+    pbf_iterations: int = 4  # PBF density-constraint iterations a substep (Jacobi)
     cloth_spacing_dx: float = 1.0  # cloth vertex spacing in grid cells (its collision radius is half of it)
     rigid_max_dt: float = 2.0e-3  # s: the largest substep Newton's rigid contact solver takes
     rigid_iterations: int = 10  # Newton XPBD iterations a substep
@@ -332,6 +337,9 @@ def _check_run(cfg) -> None:
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
     if cfg.accuracy.sph_variant not in ("wcsph", "dfsph"):
         raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected 'wcsph' or 'dfsph'")
+    if cfg.accuracy.pbd_iterations < 1 or cfg.accuracy.pbf_iterations < 1:
+        raise ConfigError(f"accuracy.pbd_iterations / pbf_iterations: {cfg.accuracy.pbd_iterations} / "
+                          f"{cfg.accuracy.pbf_iterations}; need at least 1 each")
     if cfg.output.checkpoint_every < 0:
         raise ConfigError(f"output.checkpoint_every: {cfg.output.checkpoint_every}; need >= 0 (frames, 0 = none)")
     if cfg.scene.overlap_tolerance < 0:
@@ -372,9 +380,9 @@ def _check_dynamic(sc, name: str, a) -> None:
         raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
     if a.solver not in SOLVERS:
         raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
-    if {"fluid": "sph", "cloth": "pbd"}.get(a.kind, "mpm") != a.solver:
-        raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph', cloth "
-                          "solver 'pbd', solids (gaussians, box) solver 'mpm'")
+    if a.solver not in SOLVERS_OF_KIND.get(a.kind, ("mpm",)):
+        raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph' or 'pbf', "
+                          "cloth solver 'pbd', solids (gaussians, box, mesh) solver 'mpm'")
     if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
         raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
     m = a.material
@@ -387,6 +395,11 @@ def _check_dynamic(sc, name: str, a) -> None:
                           "surface_tension >= 0, speed_of_sound >= 0")
     if m.viscosity < 0:
         raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
+    if a.solver == "pbf" and m.surface_tension > 0:
+        raise ConfigError(f"{key}.material.surface_tension: {m.surface_tension}; solver pbf has no cohesion term "
+                          "(set it to 0, or use solver sph)")
+    if a.solver == "pbf" and (m.xsph < 0 or m.xsph > 1 or m.vorticity_confinement < 0 or m.scorr_k < 0):
+        raise ConfigError(f"{key}.material: pbf needs 0 <= xsph <= 1, vorticity_confinement >= 0 (m/s), scorr_k >= 0")
     if m.model == "von_mises" and m.yield_stress <= 0:
         raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
     if a.kind == "gaussians" and a.source.startswith("capture:"):

@@ -73,16 +73,16 @@ def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg
         assert v / 0.6 == pytest.approx(G * (np.sin(th) - mu * np.cos(th)), rel=0.1)
 
 
-@pytest.mark.parametrize("solver", ["mpm", "sph"])
+@pytest.mark.parametrize("solver", ["mpm", "sph", "pbf"])
 def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
-    """A rigid ball thrown at a free elastic block (MPM) or a free blob of water (SPH), no gravity,
-    nothing else in the scene: what the particles gain the ball loses (Newton's third law through
-    the SDF impulse and the reaction wrench). The reaction acts one substep later, so the impulse
-    still pending at the end is counted with the ball."""
+    """A rigid ball thrown at a free elastic block (MPM) or a free blob of water (SPH, PBF), no
+    gravity, nothing else in the scene: what the particles gain the ball loses (Newton's third law
+    through the SDF impulse, PBF's position constraints and the reaction wrench). The reaction acts
+    one substep later, so the impulse still pending at the end is counted with the ball."""
     extra = ["~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]", "scene.duration=0.25", "scene.fps=40",
              "scene.dynamic.block.transform.position=[0.0,0.0,0.15]"]
-    if solver == "sph":
-        extra += ["scene.dynamic.block.kind=fluid", "scene.dynamic.block.solver=sph",
+    if solver in ("sph", "pbf"):
+        extra += ["scene.dynamic.block.kind=fluid", f"scene.dynamic.block.solver={solver}",
                   "scene.dynamic.block.material.model=newtonian", "scene.dynamic.block.material.viscosity=0.05"]
     cfg = compose_cfg(["scene=block_drop", "accuracy=draft"] + extra)
     with open_dict(cfg):
@@ -90,7 +90,8 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
             kind="rigid", shape="sphere", radius=0.025, density=1500.0,
             transform={"position": [-0.1, 0, 0.15]}, velocity=[1.0, 0, 0]))}
     w = build_world(cfg, log=quiet)
-    assert w.order == ["rigid", solver] and f"body_sdf_impulse_{solver}" in w.couplings
+    label = "body_position_correction_pbf" if solver == "pbf" else f"body_sdf_impulse_{solver}"
+    assert w.order == ["rigid", solver] and label in w.couplings
 
     def total():
         x, v = w.particle_state()
@@ -104,7 +105,8 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
     pp, pb = total()
     ball0 = w.solvers["rigid"].mass[w.solvers["rigid"].index[0]] * 1.0
     assert np.linalg.norm(pp) > 0.2 * ball0  # they collided: the particles took a good part of it
-    walls = w.ledger()["domain_walls"]  # the pushed block may reach the domain's wall band
+    led = w.ledger()  # the pushed block may reach the domain's walls (PBF lists them with the collider)
+    walls = led.get("domain_walls", np.zeros(3)) + led.get("static_collider", np.zeros(3))
     # float32 state and impulses over ~1e3 substeps: 1e-4 of the ball's momentum
     assert np.linalg.norm(pp + pb - p0 - walls) < 1e-4 * ball0
 

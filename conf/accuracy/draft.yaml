@@ -7,6 +7,7 @@ max_substeps_per_step: 2000
 coupling_iterations: 1
 pbd_iterations: 8
 pbd_max_dt: 0.002
+pbf_iterations: 2
 sph_spacing_dx: 0.5
 sph_variant: wcsph
 sph_tolerance: 0.001

@@ -6,6 +6,7 @@ max_substeps_per_step: 5000
 coupling_iterations: 2
 pbd_iterations: 15
 pbd_max_dt: 0.0005
+pbf_iterations: 8
 sph_spacing_dx: 0.5
 sph_variant: dfsph
 sph_tolerance: 0.0002

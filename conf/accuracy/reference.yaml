@@ -7,6 +7,7 @@ max_substeps_per_step: 20000
 coupling_iterations: 4
 pbd_iterations: 20
 pbd_max_dt: 0.00025
+pbf_iterations: 16
 sph_spacing_dx: 0.5
 sph_variant: dfsph
 sph_tolerance: 0.0001

@@ -27,7 +27,7 @@ def build_world(cfg, log=print) -> World:
     with timer("abstraction"):
         scene = Scene.build(cfg, log)
         solvers = {}
-        for name in SOLVER_CLASSES:  # the registry's order: rigid, mpm, sph, pbd
+        for name in SOLVER_CLASSES:  # the registry's order: rigid, mpm, sph, pbd, pbf
             solver = solver_class(name).from_scene(scene)
             if solver is not None:
                 solvers[name] = solver

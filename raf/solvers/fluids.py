@@ -18,13 +18,16 @@ class FluidInputs:
     """A fluid solver's share of the scene: ``idx`` its ParticleSet indices in slot order (those
     present at t = 0 first, then the nozzles' in emission order), ``x``/``v`` their start,
     ``boundary`` the dummy particles of the collider (and of the domain box, if asked for) on the
-    fluid's lattice two spacings deep, ``v_fast`` the fastest flow to expect (m/s)."""
+    fluid's lattice two spacings deep, ``v_fast`` the fastest flow to expect (m/s); ``material`` is
+    the abstraction's, ``settings`` the config's (scene.dynamic.<asset>.material, with the
+    solver-specific keys)."""
 
     idx: np.ndarray
     x: np.ndarray
     v: np.ndarray
     emission: object
     material: object
+    settings: object
     spacing: float
     lo: np.ndarray
     hi: np.ndarray
@@ -58,7 +61,8 @@ def fluid_inputs(scene, solver: str, spacing: float, domain_walls: bool) -> Flui
                  + [float(np.linalg.norm(nz.velocity)) for nz in scene.nozzles.values()]
                  + [float(np.linalg.norm(ps.v[idx], axis=1).max())]
                  + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
-    return FluidInputs(idx, ps.x[idx], ps.v[idx], emission if poured else None, fluids[0].material, float(spacing),
+    return FluidInputs(idx, ps.x[idx], ps.v[idx], emission if poured else None, fluids[0].material,
+                       sc.dynamic[fluids[0].name].material, float(spacing),
                        lo, hi, xb, v_fast)
 
 

@@ -1,6 +1,6 @@
 """Which solvers RAF has: name -> class, imported only when a scene uses it (Newton is heavy, and
 raf.config, which reads the names, must stay free of Warp). The order is the paper's default
-substep order (rigid/articulated -> MPM -> SPH -> PBD) and the order solvers are built in.
+substep order (rigid/articulated -> MPM -> SPH -> PBD, PBF) and the order solvers are built in.
 
 Adding a solver: a module with a :class:`raf.solvers.base.Solver` subclass, one line here, and its
 name in the config schema's asset kinds (raf/config.py); docs/extending.md has the steps.
@@ -15,6 +15,7 @@ SOLVER_CLASSES = {
     "mpm": "raf.solvers.mpm:MPMSolver",
     "sph": "raf.solvers.sph:SPHSolver",
     "pbd": "raf.solvers.pbd:PBDCloth",
+    "pbf": "raf.solvers.pbf:PBFSolver",  # position-based fluids, the PBD family's liquid
 }
 
 

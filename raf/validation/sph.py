@@ -126,17 +126,19 @@ def ko_data() -> np.ndarray | None:
 def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: float = 0.3,
               extra: tuple = ()) -> dict:
     """The shipped dam_break scene at ``n_across`` particles across the column, run through World
-    at 240 steps a second. Returns the times, the surge front x_front / L (the third-farthest
-    particle's x plus s/2: robust to a lone droplet) and the mechanical energy (kinetic plus
-    m g z) after every step."""
+    at 240 steps a second with ``variant`` wcsph, dfsph (solver sph) or pbf (solver pbf). Returns
+    the times, the surge front x_front / L (the third-farthest particle's x plus s/2: robust to a
+    lone droplet) and the mechanical energy (kinetic plus m g z) after every step."""
     from raf.config import compose
     from raf.engine.build import build_world
 
     s = KO_COLUMN / n_across
+    solver = "pbf" if variant == "pbf" else "sph"
+    chosen = ["scene.dynamic.water.solver=pbf"] if solver == "pbf" else [f"accuracy.sph_variant={variant}"]
     cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
-                   f"accuracy.sph_variant={variant}", f"accuracy.sph_tolerance={tolerance}", *extra])
+                   f"accuracy.sph_tolerance={tolerance}", *chosen, *extra])
     w = build_world(cfg, log=quiet)
-    sph = w.solvers["sph"]
+    sph = w.solvers[solver]
 
     def energy():
         x = sph.x.numpy()[:sph.n_active].astype(np.float64)
@@ -160,7 +162,7 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
         except SimulationBlowUp as exc:  # reported in the check's row, not hidden
             blow_up = str(exc)
     return {"t": np.array(times), "front": np.array(fronts), "energy": np.array(energies), "wall_s": sw.s,
-            "n": sph.n, "s": s, "iterations": dict(sph.iterations), "blow_up": blow_up}
+            "n": sph.n, "s": s, "iterations": sph.iterations, "blow_up": blow_up}
 
 
 def front_error(run: dict, data: np.ndarray) -> np.ndarray:
