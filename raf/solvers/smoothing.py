@@ -68,5 +68,3 @@ def morris_viscosity(xij: wp.vec3, r: float, vij: wp.vec3, ri: float, rj: float,
     """What neighbour j adds to a_i through the viscosity mu (Pa s), with gw the kernel gradient
     grad W_ij; written symmetrically in i and j, so the pair's forces cancel."""
     return (10.0 * mu * m / (ri * rj)) * wp.dot(vij, xij) / (r * r + 0.01 * h * h) * gw
-
-
