@@ -88,9 +88,10 @@ def rest_case(size: str) -> list[Check]:
                      r["density"] / RHO0 - 1, 0.0, r["density"] / RHO0 - 1, 0.01, resolution=res, wall_s=sw.s,
                      note="the solver's Poly6 estimate"))
     out.append(Check("pbf_rest", "pbf", "mass / volume / rho_0 - 1", "incompressibility",
-                     r["volume_density"] / RHO0 - 1, 0.0, r["volume_density"] / RHO0 - 1, 0.05, resolution=res,
-                     wall_s=sw.s, note="volume from the particles' mean height; a settled, disordered packing reads "
-                                       "denser than the lattice the kernel sum is normalised on"))
+                     r["volume_density"] / RHO0 - 1, 0.0, r["volume_density"] / RHO0 - 1, 0.01, resolution=res,
+                     wall_s=sw.s, note="volume from the particles' mean height; the settled, disordered packing "
+                                       "sums the kernel differently from the lattice K is normalised on "
+                                       "(docs/solvers/pbf.md)"))
     out.append(Check("pbf_rest", "pbf", "floor load / weight", "statics: the floor carries the weight",
                      r["load_over_weight"], 1.0, r["load_over_weight"] - 1, 0.01, resolution=res, wall_s=sw.s))
     return out
