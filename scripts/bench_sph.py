@@ -1,11 +1,14 @@
 #!/usr/bin/env python3
-"""Benchmark one WCSPH step (neighbour grid + density + forces + integration) against Warp's own
-SPH example (warp/examples/core/example_sph.py, shipped in warp-lang) at the same particle count.
+"""Benchmark one WCSPH step (neighbour grid + density + forces + integration), a DFSPH step and a
+PBF step (neighbour lists + the density constraint's iterations + projection + XSPH) against
+Warp's own SPH example (warp/examples/core/example_sph.py, shipped in warp-lang) at the same
+particle count.
 
     python scripts/bench_sph.py --device cpu --counts 4096 32768
     python scripts/bench_sph.py --device cuda:0 --counts 65536 262144 1048576
     python scripts/bench_sph.py --device cuda:0 --counts 1048576 --codes wcsph --order lattice shuffled sorted
     python scripts/bench_sph.py --device cuda:0 --counts 1048576 --codes wcsph --lists 0 1
+    python scripts/bench_sph.py --device cpu --counts 4096 32768 --codes wcsph pbf
 
 RAF: a resting block of water (spacing s, support h = 2s, ~33 neighbours) on a ground plane with
 dummy boundary particles and the SDF impulse on. Warp example: its kernels and step loop, with its
@@ -61,6 +64,26 @@ def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"
     return sph.n, ms, 33.5, dt, iters, mem
 
 
+def bench_pbf(n_target: int, device: str, seconds: float, iterations: int = 4):
+    """The same resting block and ground as bench_raf, as PBF at its own substep rule."""
+    from raf.solvers.pbf import PBFSolver
+
+    s = 0.01
+    side = max(4, int(round(n_target ** (1 / 3))))
+    lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
+    hi = np.array([side * s + 8 * s, side * s + 8 * s, side * s * 1.5])
+    x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
+    pts = lattice(lo, hi, s, lo)
+    xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
+    before = device_memory_used(device)
+    pbf = PBFSolver(x, np.zeros_like(x), s, 1000.0, xb, lo, hi, [0, 0, -9.81], device, iterations=iterations,
+                    plane_z=0.0)
+    mem = None if before is None else (device_memory_used(device) - before) / pbf.n
+    dt = pbf.stable_dt(0.4, 1.0)
+    ms = ms_per_call(lambda: pbf.substep(dt), device, seconds)
+    return pbf.n, ms, 33.5, dt, f" ({iterations} iterations)", mem
+
+
 def bench_warp_example(n_target: int, device: str, seconds: float):
     path = Path(wp.__file__).parent / "examples" / "core" / "example_sph.py"
     spec = importlib.util.spec_from_file_location("warp_example_sph", path)
@@ -106,7 +129,8 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--counts", type=int, nargs="+", default=[4096, 32768])
     ap.add_argument("--seconds", type=float, default=2.0)
-    ap.add_argument("--codes", nargs="+", default=["wcsph", "dfsph", "warp"], choices=["wcsph", "dfsph", "warp"])
+    ap.add_argument("--codes", nargs="+", default=["wcsph", "dfsph", "pbf", "warp"],
+                    choices=["wcsph", "dfsph", "pbf", "warp"])
     ap.add_argument("--order", nargs="+", default=["sorted"], choices=["lattice", "shuffled", "sorted"],
                     help="memory order of RAF's particles: the lattice's, random, or sorted by hash cell "
                          "(SPHSolver.reorder, what the World does on CUDA once a step)")
@@ -123,6 +147,8 @@ def main():
     codes = [(f"RAF {v.upper()} ({o}{'' if li else ', no lists'})",
               lambda n, d, t, v=v, o=o, li=li: bench_raf(n, d, t, v, o, bool(li)))
              for v in ("wcsph", "dfsph") if v in args.codes for o in args.order for li in args.lists]
+    if "pbf" in args.codes:
+        codes.append(("RAF PBF", bench_pbf))
     if "warp" in args.codes:
         codes.append(("warp example_sph", bench_warp_example))
     for n in args.counts:
