@@ -19,7 +19,8 @@ from raf.solvers.registry import SOLVER_CLASSES
 
 MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
 SPH_MODELS = ("newtonian",)
-PBD_MODELS = ("xpbd_cloth",)
+PBD_MODELS = ("xpbd_cloth", "xpbd_soft")
+PBD_MODEL_OF_KIND = {"cloth": "xpbd_cloth", "mesh": "xpbd_soft"}
 DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth", "mesh")
 STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
 BODY_KINDS = ("kinematic", "rigid", "robot", "articulated")
@@ -29,7 +30,7 @@ SELECT_KINDS = ("box", "ellipsoid", "labels", "component")  # how an object is s
 SYNTHETIC_ASSETS = ("donut", "sphere", "tabletop", "basket", "statue", "garden")  # raf/assets/synthetic.py's
 SOLVERS = ("mpm", "sph", "pbd", "pbf")
 SOLVER_ORDER = tuple(SOLVER_CLASSES)  # every registered solver, in the paper's order (rigid, mpm, sph, pbd, pbf)
-SOLVERS_OF_KIND = {"fluid": ("sph", "pbf"), "cloth": ("pbd",)}  # every other kind: mpm
+SOLVERS_OF_KIND = {"fluid": ("sph", "pbf"), "cloth": ("pbd",), "mesh": ("mpm", "pbd")}  # every other kind: mpm
 MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS, "pbf": SPH_MODELS}
 
 
@@ -382,10 +383,14 @@ def _check_dynamic(sc, name: str, a) -> None:
         raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
     if a.solver not in SOLVERS_OF_KIND.get(a.kind, ("mpm",)):
         raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph' or 'pbf', "
-                          "cloth solver 'pbd', solids (gaussians, box, mesh) solver 'mpm'")
+                          "cloth solver 'pbd', meshes solver 'mpm' or 'pbd' (a soft body), gaussians and boxes "
+                          "solver 'mpm'")
     if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
         raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
     m = a.material
+    if a.solver == "pbd" and m.model != PBD_MODEL_OF_KIND[a.kind]:
+        raise ConfigError(f"{key}.material.model: '{m.model}'; a {a.kind} with solver pbd has model "
+                          f"'{PBD_MODEL_OF_KIND[a.kind]}'")
     if m.model not in MODELS_OF[a.solver]:
         raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "
                           f"expected one of {list(MODELS_OF[a.solver])}")

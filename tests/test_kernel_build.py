@@ -80,13 +80,13 @@ def test_mpm_only_scene_allocates_no_other_solver(compose_cfg):
     from raf.bodies.rigid import RigidBodies
     from raf.coupling.body_contact import BodyColliders
     from raf.coupling.grid_exchange import GridExchange
-    from raf.solvers.pbd import PBDCloth
+    from raf.solvers.pbd import PBDSolver
     from raf.solvers.sph import SPHSolver
 
     w = build_world(compose_cfg(["scene=block_drop", "accuracy=draft"]), log=quiet)
     w.step()
     assert w.solver_names == ["mpm"] and w.couplings == []
-    kinds = (SPHSolver, PBDCloth, RigidBodies, BodyColliders, GridExchange, wp.HashGrid)
+    kinds = (SPHSolver, PBDSolver, RigidBodies, BodyColliders, GridExchange, wp.HashGrid)
     found = [type(o).__name__ for o in _reachable(w) if isinstance(o, kinds)]
     assert found == []
     # while the same check sees a fluid scene's solver and hash grids (the check can fail)

@@ -21,6 +21,7 @@ from raf.abstraction.overlap import check_initial_overlap
 from raf.abstraction.particles import (Material, ParticleSet, bind_gaussians, particles_from_gaussians,
                                        particles_in_box)
 from raf.abstraction.segmentation import split_capture
+from raf.abstraction.tetrahedra import bind_to_tets, tetrahedralise
 from raf.abstraction.static_world import compose_static_mesh, load_capture
 from raf.geometry import GroundPlane, StaticWorld
 from raf.assets.gaussians import euler_xyz_deg_to_matrix, transform_gaussians
@@ -47,6 +48,7 @@ class Scene:
         self.nozzles: dict = {}
         self.cloth_faces: dict = {}  # cloth asset -> (F,3) faces over its own vertices
         self.skins: dict = {}  # mesh soft body -> SkinBinding (template vertices from its particles)
+        self.soft_tets: dict = {}  # PBD soft body -> (T,4) tetrahedra over its own particles
         self.static_mesh: trimesh.Trimesh | None = None  # the scene's real M_static (metrics use it)
         self.static_world: StaticWorld | None = None
         self.collider_world = None  # what the solvers collide with: M_static or the ablation's plane
@@ -136,9 +138,15 @@ class Scene:
                 template = read_mesh(resolve_path(a.source))
                 template.apply_scale(a.transform.scale)
                 template.apply_transform(np.block([[rot, pos[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
-                x, vtot = particles_in_mesh(template, acc.dx, r_min, cfg.seed + i, self.device,
-                                            f"scene.dynamic.{name}.source ({a.source})")
-                self.skins[name] = bind_skin(template, x, a.binding_neighbors)
+                where = f"scene.dynamic.{name}.source ({a.source})"
+                if a.solver == "pbd":  # XPBD tetrahedra; the render mesh by barycentric coordinates
+                    x, tets = tetrahedralise(template, acc.cloth_spacing_dx * acc.dx, self.device, where)
+                    vtot = float(template.volume)
+                    self.soft_tets[name] = tets
+                    self.skins[name] = bind_to_tets(template, x, tets)
+                else:
+                    x, vtot = particles_in_mesh(template, acc.dx, r_min, cfg.seed + i, self.device, where)
+                    self.skins[name] = bind_skin(template, x, a.binding_neighbors)
                 cache_fn = None
             elif a.kind == "cloth":  # its vertices are its particles; the mesh rides along for output
                 sp = acc.cloth_spacing_dx * acc.dx

@@ -1,4 +1,4 @@
-"""XPBD cloth (Macklin et al. 2016; small steps, Macklin et al. 2019) in Warp.
+"""XPBD cloth and soft bodies (Macklin et al. 2016; small steps, Macklin et al. 2019) in Warp.
 
 A cloth is a triangle mesh whose vertices are particles (mass m_i, inverse mass w_i, 0 when
 pinned). Per substep of size dt:
@@ -20,8 +20,9 @@ Constraints:
   (c0k the cotangents of the angles at x0, c03/c04 at x1, between the edge e0 = x1 - x0 and the
   edges to x2, x3);
   grad_i C = sum_j Q_ij p_j; zero for the flat rest state, compliance alpha_b.
-Bodies (kinematic and rigid) are position constraints inside the iterations, and M_static a
-projection after them (raf/solvers/pbd_particles.py).
+Soft bodies (kind mesh, solver pbd) add their tetrahedra's volume and edge constraints to the
+same iterations (raf/solvers/pbd_soft.py). Bodies (kinematic and rigid) are position constraints
+inside the iterations, and M_static a projection after them (raf/solvers/pbd_particles.py).
 Each velocity change of a collision, m_i (v_i - (p_i - x_i)/dt before it), is added to the ledger
 (static collider; the domain box's clamp under domain_walls, together with it).
 """
@@ -36,12 +37,13 @@ from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import fold_ledger
-from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
+from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict, push_out_kernel
+from raf.solvers.pbd_soft import SoftTets
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
 PBD_LEDGER = {"static_collider": 0}
-REACH_RADII = 16  # M_static is searched within this many collision radii of a vertex (PBDCloth.reach)
+REACH_RADII = 16  # M_static is searched within this many collision radii of a vertex (PBDSolver.reach)
 
 
 @wp.kernel
@@ -137,15 +139,15 @@ def colour(constraints: np.ndarray, n_vertices: int) -> list[np.ndarray]:
     return [np.array(c, np.int32) for c in colours]
 
 
-class PBDCloth(Solver):
-    """The cloths of a scene (one material) as one XPBD particle system on one device."""
+class PBDSolver(Solver):
+    """The cloths (one material) and soft bodies of a scene as one XPBD particle system on one device."""
 
     name = "pbd"
     body_coupling = "body_position_correction_pbd"
     exchanges_on_grid = True
 
     @classmethod
-    def from_scene(cls, scene) -> "PBDCloth | None":
+    def from_scene(cls, scene) -> "PBDSolver | None":
         """Every cloth of the scene: their sheets' edges and bending pairs, pinned vertices, and
         the static collider; one material for all."""
         cfg, ps = scene.cfg, scene.particles
@@ -153,33 +155,47 @@ class PBDCloth(Solver):
         idx = ps.by_solver(cls.name)
         if not len(idx):
             return None
-        cloths = [a for a in ps.assets if a.solver == cls.name]
+        mine = [a for a in ps.assets if a.solver == cls.name]
+        cloths = [a for a in mine if a.kind == "cloth"]
         if len({(a.material.density, sc.dynamic[a.name].material.stretch_compliance,
                  sc.dynamic[a.name].material.bend_compliance) for a in cloths}) > 1:
             raise ConfigError("scene.dynamic: all cloth assets of a scene share one cloth material for now")
-        faces, pinned, start = [], np.zeros(len(idx), bool), 0
-        for a in cloths:
-            faces.append(scene.cloth_faces[a.name] + start)
+        faces, tets, youngs, poisson = [np.zeros((0, 3), np.int32)], [np.zeros((0, 4), np.int32)], [], []
+        pinned, start = np.zeros(len(idx), bool), 0
+        for a in mine:
             ac = sc.dynamic[a.name]
-            xa = ps.x[a.slice]
-            for pt in ac.pin_points:
-                pinned[start:start + a.count] |= np.linalg.norm(xa - np.asarray(pt, float), axis=1) <= ac.pin_radius
+            if a.kind == "cloth":
+                faces.append(scene.cloth_faces[a.name] + start)
+                xa = ps.x[a.slice]
+                for pt in ac.pin_points:
+                    pinned[start:start + a.count] |= np.linalg.norm(xa - np.asarray(pt, float), axis=1) <= ac.pin_radius
+            else:  # a soft body's tetrahedra
+                t = scene.soft_tets[a.name]
+                tets.append(t + start)
+                youngs.append(np.full(len(t), ac.material.youngs_modulus))
+                poisson.append(np.full(len(t), ac.material.poisson_ratio))
             start += a.count
-        m = sc.dynamic[cloths[0].name].material
+        m = sc.dynamic[cloths[0].name].material if cloths else None
         coll = collider_kwargs(scene.collider_world)
         sp = cfg.accuracy.cloth_spacing_dx * scene.dx
-        pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, m.stretch_compliance,
-                  m.bend_compliance, 0.5 * sp, cfg.accuracy.pbd_iterations, scene.gravity, sc.domain_lower,
-                  sc.domain_upper, scene.device, sc.contact.friction, max_dt=cfg.accuracy.pbd_max_dt, **coll)
+        soft = (np.concatenate(tets), np.concatenate(youngs), np.concatenate(poisson)) if youngs else None
+        pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, m.stretch_compliance if m else 0.0,
+                  m.bend_compliance if m else 0.0, 0.5 * sp, cfg.accuracy.pbd_iterations, scene.gravity,
+                  sc.domain_lower, sc.domain_upper, scene.device, sc.contact.friction, max_dt=cfg.accuracy.pbd_max_dt,
+                  soft=soft, **coll)
         pbd.scene_index = idx
-        scene.log(f"[kernel] pbd (XPBD cloth): {pbd.n} vertices ({int(pinned.sum())} pinned), {len(pbd.edges_np)} "
-                  f"distance and {pbd.n_bend} bending constraints, {cfg.accuracy.pbd_iterations} iterations, "
-                  f"collision radius {pbd.radius * 1e3:.1f} mm")
+        scene.log(f"[kernel] pbd (XPBD): {pbd.n} particles ({int(pinned.sum())} pinned), {len(pbd.edges_np)} "
+                  f"distance and {pbd.n_bend} bending constraints of cloth"
+                  + (f", {len(pbd.soft.tets_np)} tetrahedra and {len(pbd.soft.edges_np)} edges of soft bodies"
+                     if pbd.soft else "")
+                  + f", {cfg.accuracy.pbd_iterations} iterations, collision radius {pbd.radius * 1e3:.1f} mm")
         return pbd
 
     def __init__(self, x, v, mass, faces, pinned, stretch_compliance: float, bend_compliance: float, radius: float,
                  iterations: int, gravity, domain_lower, domain_upper, device: str, friction: float,
-                 mesh_id: int | None = None, plane_z: float | None = None, max_dt: float = 1.0e-3):
+                 mesh_id: int | None = None, plane_z: float | None = None, max_dt: float = 1.0e-3, soft=None):
+        """``soft``: (tets (T,4) into x, Young's modulus and Poisson ratio per tetrahedron) of the
+        soft bodies, or None."""
         dev = device
         self.device = dev
         self.n = len(x)
@@ -222,9 +238,11 @@ class PBDCloth(Solver):
         self.mesh_id = wp.uint64(mesh_id or 0)
         self.plane_z = float(plane_z or 0.0)
         self.k_collide = collide_kernel(self.collider)
+        self.k_push_out = push_out_kernel(self.collider) if self.collider else None
         self.ledger = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3d, device=dev)
         self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
+        self.soft = SoftTets(x, *soft, dev, colour) if soft is not None else None
         self.bodies = None
 
     def attach_bodies(self, bodies, mass: np.ndarray) -> None:
@@ -238,7 +256,11 @@ class PBDCloth(Solver):
 
     @property
     def effects(self) -> list[str]:
-        return ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else [])
+        cloth = ["cloth_stretch", "cloth_bending"] + (["cloth_collision"] if self.collider else []) \
+            if len(self.edges_np) else []
+        soft = ["soft_volume", "soft_distance"] + (["soft_body_collision"] if self.collider else []) \
+            if self.soft is not None else []
+        return cloth + soft
 
     def body_reach(self, half_thickness: np.ndarray) -> np.ndarray:
         """How far each moving body may go in one substep, over cfl: the collision radius plus half
@@ -256,6 +278,8 @@ class PBDCloth(Solver):
                                                 self.p], device=dev)
         self.lam_d.zero_()
         self.lam_b.zero_()
+        if self.soft is not None:
+            self.soft.begin()
         a_s, a_b = self.alpha_s / (dt * dt), self.alpha_b / (dt * dt)
         bc = self.bodies
         for _ in range(self.iterations):
@@ -263,6 +287,11 @@ class PBDCloth(Solver):
                 wp.launch(_distance, dim=len(c), inputs=[self.p, self.w, self.edges, self.rest, self.lam_d, a_s, c], device=dev)
             for c in self.b_colours:
                 wp.launch(_bending, dim=len(c), inputs=[self.p, self.w, self.quads, self.q, self.lam_b, a_b, c], device=dev)
+            if self.soft is not None:
+                self.soft.project(self.p, self.w, dt)
+                if self.collider:  # the floor among the soft body's constraints, not after them
+                    wp.launch(self.k_push_out, dim=self.n, inputs=[self.p, self.w, self.mesh_id, self.plane_z,
+                                                                  self.radius, self.reach], device=dev)
             if bc is not None:
                 bc.iterate(self.p, self.w, self.n, self.radius)
         if bc is not None:

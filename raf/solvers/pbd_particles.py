@@ -136,7 +136,32 @@ def _make_collide(collider: int):
     return collide
 
 
+def _make_push_out(collider: int):
+    @wp.kernel(module="unique", module_options={"enable_backward": False})
+    def push_out(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
+                 reach: float):
+        """Inside the iterations: a predicted position closer than the radius to the collider goes
+        out to it (positions only; the projection after the iterations sets the velocity and friction)."""
+        i = wp.tid()
+        if w[i] == 0.0:
+            return
+        pi = p[i]
+        d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi, reach)
+        if d < radius:
+            p[i] = pi + (radius - d) * n
+
+    return push_out
+
+
 _COLLIDE: dict = {}
+_PUSH_OUT: dict = {}
+
+
+def push_out_kernel(collider: int):
+    """The in-iteration contact kernel for collider kind 1 (M_static) or 2 (the plane)."""
+    if collider not in _PUSH_OUT:
+        _PUSH_OUT[collider] = _make_push_out(collider)
+    return _PUSH_OUT[collider]
 
 
 def collide_kernel(collider: int):

@@ -14,7 +14,7 @@ SOLVER_CLASSES = {
     "rigid": "raf.bodies.rigid:RigidBodies",  # Newton's rigid bodies and articulations
     "mpm": "raf.solvers.mpm:MPMSolver",
     "sph": "raf.solvers.sph:SPHSolver",
-    "pbd": "raf.solvers.pbd:PBDCloth",
+    "pbd": "raf.solvers.pbd:PBDSolver",  # XPBD cloth and soft bodies
     "pbf": "raf.solvers.pbf:PBFSolver",  # position-based fluids, the PBD family's liquid
 }
 
