@@ -88,9 +88,8 @@ def test_a_soft_block_keeps_its_volume_through_an_impact_and_gains_no_energy():
 
 
 def test_a_squashed_block_returns_to_its_rest_shape():
-    """Squashed to 80 % of its height and let go in zero gravity, the cube springs back: after 1 s
-    its shape, aligned rigidly, is within 1 % of the squash's 3.5 mm RMS of its rest shape
-    (measured 1e-7 m: the iterations' damping has taken the oscillation out)."""
+    """Squashed to 80 % of its height and let go in zero gravity, the cube springs back: its shape, aligned rigidly, is within 1 % of the squash's 3.5 mm RMS of its rest shape
+    after 0.5 s (the iterations' damping takes the oscillation out: 1e-7 m after 1 s)."""
     rest, tets = tetrahedralise(_cube(), 0.01, "cpu", "cube")
     c = rest.mean(0)
     squashed = c + (rest - c) * np.array([1.0, 1.0, 0.8])
@@ -100,7 +99,7 @@ def test_a_squashed_block_returns_to_its_rest_shape():
 
     pbd.soft = SoftTets(rest, tets, np.full(len(tets), 1e5), np.full(len(tets), 0.45), "cpu", colour)  # rest: unsquashed
     e_start = _shape_error(squashed, rest)
-    for _ in range(500):
+    for _ in range(250):
         pbd.substep(2e-3)
     assert _shape_error(pbd.x.numpy().astype(np.float64), rest) < 0.01 * e_start
 
