@@ -88,8 +88,9 @@ def test_a_soft_block_keeps_its_volume_through_an_impact_and_gains_no_energy():
 
 
 def test_a_squashed_block_returns_to_its_rest_shape():
-    """Squashed to 80 % of its height and let go in zero gravity, the cube springs back: its shape, aligned rigidly, is within 1 % of the squash's 3.5 mm RMS of its rest shape
-    after 0.5 s (the iterations' damping takes the oscillation out: 1e-7 m after 1 s)."""
+    """Squashed to 80 % of its height and let go in zero gravity, the cube springs back: its shape,
+    aligned rigidly, is within 1 % of the squash's 3.5 mm RMS of its rest shape after 0.5 s (the
+    iterations' damping takes the oscillation out: 1e-7 m after 1 s)."""
     rest, tets = tetrahedralise(_cube(), 0.01, "cpu", "cube")
     c = rest.mean(0)
     squashed = c + (rest - c) * np.array([1.0, 1.0, 0.8])
