@@ -73,14 +73,17 @@ def test_block_on_an_incline_stays_iff_tan_theta_below_mu(compose_cfg, theta_deg
         assert v / 0.6 == pytest.approx(G * (np.sin(th) - mu * np.cos(th)), rel=0.1)
 
 
-@pytest.mark.parametrize("solver", ["mpm", "sph", "pbf"])
+@pytest.mark.parametrize("solver", ["mpm", "sph", "pbf", "pbd"])
 def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
-    """A rigid ball thrown at a free elastic block (MPM) or a free blob of water (SPH, PBF), no
-    gravity, nothing else in the scene: what the particles gain the ball loses (Newton's third law
+    """A rigid ball thrown at a free elastic block (MPM), a free blob of water (SPH, PBF) or a soft
+    lemon (PBD tetrahedra), no gravity, nothing else in the scene: what the particles gain the ball loses (Newton's third law
     through the SDF impulse, PBF's position constraints and the reaction wrench). The reaction acts
     one substep later, so the impulse still pending at the end is counted with the ball."""
     extra = ["~scene.static.slab", "scene.gravity=[0.0,0.0,0.0]", "scene.duration=0.25", "scene.fps=40",
              "scene.dynamic.block.transform.position=[0.0,0.0,0.15]"]
+    if solver == "pbd":  # a soft body: the lemon mesh as XPBD tetrahedra
+        extra += ["scene.dynamic.block.kind=mesh", "scene.dynamic.block.solver=pbd",
+                  "scene.dynamic.block.source=assets/meshes/lemon.obj", "scene.dynamic.block.material.model=xpbd_soft"]
     if solver in ("sph", "pbf"):
         extra += ["scene.dynamic.block.kind=fluid", f"scene.dynamic.block.solver={solver}",
                   "scene.dynamic.block.material.model=newtonian", "scene.dynamic.block.material.viscosity=0.05"]
@@ -90,7 +93,7 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
             kind="rigid", shape="sphere", radius=0.025, density=1500.0,
             transform={"position": [-0.1, 0, 0.15]}, velocity=[1.0, 0, 0]))}
     w = build_world(cfg, log=quiet)
-    label = "body_position_correction_pbf" if solver == "pbf" else f"body_sdf_impulse_{solver}"
+    label = f"body_position_correction_{solver}" if solver in ("pbf", "pbd") else f"body_sdf_impulse_{solver}"
     assert w.order == ["rigid", solver] and label in w.couplings
 
     def total():
