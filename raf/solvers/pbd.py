@@ -37,7 +37,7 @@ from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import fold_ledger
-from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict, push_out_kernel
+from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel
 from raf.solvers.pbd_soft import SoftTets
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -50,20 +50,7 @@ REACH_RADII = 16  # M_static is searched within this many collision radii of a v
 def _distance(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), edges: wp.array(dtype=wp.vec2i),
               rest: wp.array(dtype=float), lam: wp.array(dtype=float), alpha: float, idx: wp.array(dtype=int)):
     k = idx[wp.tid()]
-    e = edges[k]
-    i = e[0]
-    j = e[1]
-    d = p[i] - p[j]
-    l = wp.length(d)
-    wsum = w[i] + w[j]
-    if l < 1.0e-12 or wsum == 0.0:
-        return
-    n = d / l
-    c = l - rest[k]
-    dl = (-c - alpha * lam[k]) / (wsum + alpha)
-    lam[k] = lam[k] + dl
-    p[i] = p[i] + w[i] * dl * n
-    p[j] = p[j] - w[j] * dl * n
+    project_distance(p, w, edges[k], rest[k], lam, k, alpha)
 
 
 @wp.kernel

@@ -136,6 +136,26 @@ def _make_collide(collider: int):
     return collide
 
 
+@wp.func
+def project_distance(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), e: wp.vec2i, rest: float,
+                     lam: wp.array(dtype=float), k: int, alpha: float):
+    """One XPBD step of the distance constraint k, C = |p_i - p_j| - rest, with alpha~ = alpha
+    (compliance over dt^2): dlambda = (-C - alpha~ lambda) / (w_i + w_j + alpha~)."""
+    i = e[0]
+    j = e[1]
+    d = p[i] - p[j]
+    l = wp.length(d)
+    wsum = w[i] + w[j]
+    if l < 1.0e-12 or wsum == 0.0:
+        return
+    n = d / l
+    c = l - rest
+    dl = (-c - alpha * lam[k]) / (wsum + alpha)
+    lam[k] = lam[k] + dl
+    p[i] = p[i] + w[i] * dl * n
+    p[j] = p[j] - w[j] * dl * n
+
+
 def _make_push_out(collider: int):
     @wp.kernel(module="unique", module_options={"enable_backward": False})
     def push_out(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from raf.solvers.pbd_particles import project_distance
+
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
 
@@ -27,20 +29,7 @@ def _tet_edges(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), edges: wp.a
                rest: wp.array(dtype=float), compliance: wp.array(dtype=float), lam: wp.array(dtype=float),
                inv_dt2: float, idx: wp.array(dtype=int)):
     k = idx[wp.tid()]
-    e = edges[k]
-    i = e[0]
-    j = e[1]
-    d = p[i] - p[j]
-    l = wp.length(d)
-    wsum = w[i] + w[j]
-    if l < 1.0e-12 or wsum == 0.0:
-        return
-    n = d / l
-    alpha = compliance[k] * inv_dt2
-    dl = (-(l - rest[k]) - alpha * lam[k]) / (wsum + alpha)
-    lam[k] = lam[k] + dl
-    p[i] = p[i] + w[i] * dl * n
-    p[j] = p[j] - w[j] * dl * n
+    project_distance(p, w, edges[k], rest[k], lam, k, compliance[k] * inv_dt2)
 
 
 @wp.kernel
