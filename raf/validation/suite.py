@@ -120,6 +120,12 @@ def main(argv=None) -> int:
     if kept.is_file():
         with open(kept, newline="") as f:
             table = [r for r in csv.DictReader(f) if r.get("case") not in names and set(r) == set(COLUMNS)]
+        for r in table:  # numbers back to numbers, so the table formats them as it did
+            for k in ("value", "expected"):
+                try:
+                    r[k] = float(r[k]) if r[k] != "" else None
+                except ValueError:
+                    pass
     for name in names:
         print(f"[raf-validate] {name} ({args.size}) ...", flush=True)
         checks = CASES[name](args.size)
