@@ -11,32 +11,28 @@ substep of size dt:
     C_i      = max(rho_i / rho_0 - 1, 0)                            (density constraint, one-sided)
     grad_j C_i = -(K m / rho_0) grad W_ij,   grad_i C_i = (K/rho_0)(m sum_j grad W_ij + sum_b Psi_b grad W_ib)
     lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps)
-    dp_i     = (K m / rho_0) sum_j (lambda_i + lambda_j + s_corr_ij) grad W_ij
-               + (K / rho_0) sum_b Psi_b lambda_i grad W_ib                         (boundary, Akinci)
+    dp_i     = omega [ (K m / rho_0) sum_j (lambda_i + lambda_j + s_corr_ij) grad W_ij
+                       + (K / rho_0) sum_b Psi_b lambda_i grad W_ib ]    (boundary: Akinci et al. 2012)
     s_corr_ij = -k Lambda (W(p_ij) / W(dq h))^n                       (tensile-instability correction)
     p_i += dp_i;  bodies as position constraints (raf/solvers/pbd_particles.py)
   M_static and the domain box: projection of p with position-based friction, v_i = (p_i - x_i)/dt
-  v_i += c sum_j (2m / (rho_i + rho_j)) (v_j - v_i) W_ij                        (XSPH viscosity)
+  the boundary's corrections keep only the speed that cancels the approach (walls do no work)
+  v_i += c sum_j (2m / (rho_i + rho_j)) (v_j - v_i) K W_ij                      (XSPH viscosity)
          + dt sum_j (Morris viscosity of mu, as in SPH)
   v_i += dt eps_w (N x omega_i),  omega_i = sum_j (m/rho_j) (v_j - v_i) x grad W_ij,
          N = eta/|eta|, eta = sum_j (m/rho_j)(|omega_j| - |omega_i|) grad W_ij    (vorticity, optional)
   x_i = p_i
 
-Choices (docs/solvers/pbf.md): K normalises the discrete Poly6 sum so that the rest lattice has
-rho_0 exactly (with m = rho_0 s^3 it is 0.96-ish otherwise, and the fluid would settle that much
-denser); the constraint is one-sided, so a free surface is not pulled together; eps = 0.01 and
-s_corr's Lambda are in units of the rest lattice's sum_k |grad_k C|^2 (``Sigma_0``, 1/m^2), so
-both mean the same at any spacing: eps = 0.01 Sigma_0, Lambda = 1/Sigma_0, n = 4, dq = 0.2
-(Macklin and Mueller's values) and k = 0 unless the material sets it (their 0.1 pushes every
-close pair apart by the same distance each iteration whatever dt is: at RAF's substeps of a few
-ms it expanded a resting column by 6 %, and the one-sided constraint has no tensile instability
-to correct); XSPH is written with 2m/(rho_i + rho_j) so that each pair's
-exchange cancels (momentum is conserved; their m/rho_j form is not); the boundary is M_static's
-(and the domain box's) dummy particles on the fluid lattice, as for SPH, plus the projection of
-a particle that ended inside onto the surface. Each boundary correction m dp_b / dt and each
-projection's velocity change is the static world's impulse on the fluid (the ledger);
-vorticity confinement adds momentum by design (its own ledger entry) and energy: it is off
-unless a scene asks for it.
+Choices, each with what it was measured against, in docs/solvers/pbf.md: K normalises the Poly6
+sum so that the rest lattice reads rho_0 exactly (1.0098 rho_0 without it); the constraint is
+one-sided; eps = 0.01 Sigma_0 and s_corr's Lambda = 1/Sigma_0, with Sigma_0 the rest lattice's
+sum_k |grad_k C|^2 (1/m^2), so both mean the same at any spacing; omega = 0.5 (JACOBI_OMEGA);
+s_corr's k = 0 unless the material sets it; XSPH's pair weight 2m/(rho_i + rho_j) conserves
+momentum; the boundary is M_static's and the domain box's dummy particles on the fluid lattice, as
+for SPH, and the projection of a particle that ended inside onto the surface. The boundary's
+impulse m (v - v without its corrections) and each projection's velocity change are the static
+world's impulse on the fluid (the ledger); vorticity confinement adds momentum (its own ledger
+entry) and energy by design, and is off unless a scene asks for it.
 """
 
 from __future__ import annotations
@@ -65,7 +61,7 @@ PBF_LEDGER = {"static_collider": 0, "vorticity_confinement": 1}
 # 20 % energy), 0.5 leaves room for compression
 JACOBI_OMEGA = 0.5
 RELAXATION = 0.01  # eps over Sigma_0 (the constraint force mixing of Macklin and Mueller 2013)
-S_CORR_N, S_CORR_DQ = 4, 0.2  # Macklin and Mueller 2013, section 4 (their k = 0.1 is material.scorr_k)
+S_CORR_N, S_CORR_DQ = 4, 0.2  # Macklin and Mueller 2013, section 4 (n = 4 is the kernel's q2 * q2; their k = 0.1 is material.scorr_k)
 # the gravity sag a substep may take, over the spacing: g dt^2 <= PBF_SAG s. The density error a
 # fixed number of Jacobi iterations leaves grows with g dt^2: a settled 0.1 m column of 5 mm
 # particles, interior density +5.4 % at 4 iterations and 3.2 ms (PBF_SAG 0.02), +1.4 % at 1.6 ms,
