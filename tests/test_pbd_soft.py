@@ -121,9 +121,16 @@ def test_a_config_selects_the_pbd_soft_body_and_it_lands_on_the_static_mesh(comp
     assert list(w.solvers) == ["pbd"] and "soft_volume" in w.effects
     for _ in range(w.n_steps):
         w.step()
-    x, _ = w.particle_state()
+    x, v = w.particle_state()
     # the slab's top is at z = 0.0275; the collision radius (half the PBD spacing, 7.5 mm at draft)
     assert x[:, 2].min() == pytest.approx(0.0275 + 0.5 * 0.015, abs=2e-3)
+    # resting on the slab, the ledger closes: M v = J_static + M g t (the pushes inside the
+    # iterations are the slab's impulse too; without them the balance was off by 140 %)
+    m = w.particles.mass
+    led = w.ledger()
+    p_now = (m[:, None] * v.astype(np.float64)).sum(0)
+    weight_t = m.sum() * G * w.time
+    assert np.linalg.norm(p_now - led["static_mesh"] - led["gravity"]) < 1e-3 * weight_t
     bad = _jelly_scene(compose_cfg)
     with open_dict(bad):
         bad.scene.dynamic.jelly.material.model = "fixed_corotated"

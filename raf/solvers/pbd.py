@@ -37,7 +37,8 @@ from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import fold_ledger
-from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel
+from raf.solvers.pbd_particles import (BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel,
+                                       pushes_to_ledger)
 from raf.solvers.pbd_soft import SoftTets
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -226,6 +227,7 @@ class PBDSolver(Solver):
         self.plane_z = float(plane_z or 0.0)
         self.k_collide = collide_kernel(self.collider)
         self.k_push_out = push_out_kernel(self.collider) if self.collider else None
+        self.pushed = wp.zeros(self.n, dtype=wp.vec3, device=dev)  # the in-iteration pushes of a substep
         self.ledger = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(PBD_LEDGER), dtype=wp.vec3d, device=dev)
         self.edges_np, self.rest_np = edges, np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
@@ -278,11 +280,13 @@ class PBDSolver(Solver):
                 self.soft.project(self.p, self.w, dt)
                 if self.collider:  # the floor among the soft body's constraints, not after them
                     wp.launch(self.k_push_out, dim=self.n, inputs=[self.p, self.w, self.mesh_id, self.plane_z,
-                                                                  self.radius, self.reach], device=dev)
+                                                                  self.radius, self.reach, self.pushed], device=dev)
             if bc is not None:
                 bc.iterate(self.p, self.w, self.n, self.radius)
         if bc is not None:
             bc.finish(dt)
+        if self.soft is not None and self.collider:
+            wp.launch(pushes_to_ledger, dim=self.n, inputs=[self.pushed, self.mass, 1.0 / dt, self.ledger], device=dev)
         wp.launch(self.k_collide, dim=self.n,
                   inputs=[self.x, self.p, self.v, self.w, self.mass, self.mesh_id, self.plane_z, self.radius, self.friction,
                           dt, wp.vec3(*self.lo.astype(np.float32)), wp.vec3(*self.hi.astype(np.float32)), self.reach,

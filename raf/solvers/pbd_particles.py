@@ -159,9 +159,10 @@ def project_distance(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), e: wp
 def _make_push_out(collider: int):
     @wp.kernel(module="unique", module_options={"enable_backward": False})
     def push_out(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), mesh: wp.uint64, plane_z: float, radius: float,
-                 reach: float):
+                 reach: float, moved: wp.array(dtype=wp.vec3)):
         """Inside the iterations: a predicted position closer than the radius to the collider goes
-        out to it (positions only; the projection after the iterations sets the velocity and friction)."""
+        out to it (positions only; the projection after the iterations sets the velocity and
+        friction); ``moved`` sums each particle's pushes of the substep for the ledger."""
         i = wp.tid()
         if w[i] == 0.0:
             return
@@ -169,8 +170,20 @@ def _make_push_out(collider: int):
         d, n, cp = collider_distance(wp.static(collider), mesh, plane_z, pi, reach)
         if d < radius:
             p[i] = pi + (radius - d) * n
+            moved[i] = moved[i] + (radius - d) * n
 
     return push_out
+
+
+@wp.kernel
+def pushes_to_ledger(moved: wp.array(dtype=wp.vec3), m: wp.array(dtype=float), inv_dt: float,
+                     ledger: wp.array(dtype=wp.vec3)):
+    """The in-iteration pushes as the collider's impulse on the particles, m dx / dt."""
+    i = wp.tid()
+    d = moved[i]
+    if wp.length_sq(d) > 0.0:  # one shared address: add only what a push changed
+        wp.atomic_add(ledger, 0, (m[i] * inv_dt) * d)
+        moved[i] = wp.vec3(0.0)
 
 
 _COLLIDE: dict = {}
