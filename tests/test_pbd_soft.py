@@ -167,3 +167,19 @@ def test_a_soft_body_and_mpm_conserve_momentum_through_the_grid(compose_cfg):
     mtot = w.particles.mass.sum()
     # XPBD's velocities are (p - x)/dt of float32 positions, as PBF's (tests/test_pbf.py)
     assert np.linalg.norm(p1 - p0 - walls - mtot * np.array([0, 0, -G]) * w.time) / (mtot * G * w.time) < 1e-4
+
+
+def test_jelly_on_donut_couples_the_soft_body_mpm_and_a_rigid_body_under_every_ablation(compose_cfg):
+    """The shipped scene: the PBD jelly, the MPM donut and Newton's ball on the captured table, with
+    their couplings named in metrics.json, and each ablation building what it says."""
+    w = build_world(compose_cfg(["scene=jelly_on_donut", "accuracy=draft"]), log=quiet)
+    assert w.order == ["rigid", "mpm", "pbd"]
+    assert w.couplings == ["mpm_pbd_grid_exchange", "body_sdf_impulse_mpm", "body_position_correction_pbd"]
+    w.step()
+    assert w.ledger()["static_mesh"][2] > 0  # the table and plate carry the donut
+    w = build_world(compose_cfg(["scene=jelly_on_donut", "accuracy=draft", "ablation=no_coupling"]), log=quiet)
+    assert "mpm_pbd_grid_exchange" not in w.couplings
+    w = build_world(compose_cfg(["scene=jelly_on_donut", "accuracy=draft", "ablation=no_static_mesh"]), log=quiet)
+    assert w.collider_kind == "ground_plane"
+    w = build_world(compose_cfg(["scene=jelly_on_donut", "accuracy=draft", "ablation=no_recoupling"]), log=quiet)
+    assert list(w.solvers) == ["rigid", "mpm", "pbd"]
