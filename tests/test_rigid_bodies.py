@@ -83,7 +83,8 @@ def test_rigid_particle_coupling_conserves_momentum(compose_cfg, solver):
              "scene.dynamic.block.transform.position=[0.0,0.0,0.15]"]
     if solver == "pbd":  # a soft body: the lemon mesh as XPBD tetrahedra
         extra += ["scene.dynamic.block.kind=mesh", "scene.dynamic.block.solver=pbd",
-                  "scene.dynamic.block.source=assets/meshes/lemon.obj", "scene.dynamic.block.material.model=xpbd_soft"]
+                  "scene.dynamic.block.source=assets/meshes/lemon.obj", "scene.dynamic.block.material.model=xpbd_soft",
+                  "accuracy.pbd_iterations=4"]  # the balance holds at any count; fewer launches
     if solver in ("sph", "pbf"):
         extra += ["scene.dynamic.block.kind=fluid", f"scene.dynamic.block.solver={solver}",
                   "scene.dynamic.block.material.model=newtonian", "scene.dynamic.block.material.viscosity=0.05"]
