@@ -62,6 +62,12 @@ def test_fast_paddle_lifts_the_cloth_instead_of_passing_through(compose_cfg):
                        "scene.duration=0.01"])
     w = build_world(with_paddle(cfg, 0.05, 0.01), log=quiet)
     pushed_ahead(w, w.solvers["pbd"], 0.1, near=1.0, clearance=w.solvers["pbd"].radius)
+    # the paddle's pushes inside the iterations are its impulse on the cloth: the cloth's momentum
+    # is what the ledger says the kinematic body gave it (without them it came out 10 % short)
+    _, v = w.particle_state()
+    p = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
+    led = w.ledger()
+    assert np.linalg.norm(p - led["kinematic_bodies"] - led.get("static_collider", 0.0)) < 1e-3 * np.linalg.norm(p)
 
 
 def test_fast_paddle_pushes_the_mpm_block_instead_of_passing_through(compose_cfg):

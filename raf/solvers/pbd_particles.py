@@ -11,8 +11,9 @@ inelastic contact); then v = (p - x)/dt, x = p, and each velocity change is adde
 Bodies (kinematic and rigid), inside the iterations: a particle closer than r to a body is pushed
 out by w_i / (w_i + w_b) of the penetration and the body moves back by w_b / (w_i + w_b) of it
 (summed over the particles touching it, normalised by the sum of those fractions where it exceeds
-one); the body's total move this substep, as -m_b dx_b / dt, is the impulse it gave the particles,
-and the body takes the reaction (Newton's third law) in the next rigid step.
+one). What the particles were pushed by, sum m_i dx_i / dt, is the impulse the body gave them
+(kinematic bodies included), and a dynamic body takes its reaction (Newton's third law) in the
+next rigid step.
 """
 
 from __future__ import annotations
@@ -43,10 +44,12 @@ def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes:
                    rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), centre: wp.array(dtype=wp.vec3),
                    radius_b: wp.array(dtype=float), inv_mass: wp.array(dtype=float), n_bodies: int, radius: float,
                    offset_in: wp.array(dtype=wp.vec3), offset_out: wp.array(dtype=wp.vec3),
-                   share: wp.array(dtype=float), moment: wp.array(dtype=wp.vec3)):
+                   share: wp.array(dtype=float), pushed: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
     # vertex-body penetration as a position constraint inside the XPBD iterations, split by inverse
     # mass (vertex w, body 1/m_b; 0 for kinematic bodies): the body's share accumulates as a
-    # translation of it for this substep (offset), which the kernel turns into its reaction impulse
+    # translation of it for this substep (offset), which the next pass sees; what the particles were
+    # pushed by, m_i dx_i = lambda n, summed per body (with its moment), is the impulse x dt the body
+    # gave them, kinematic or not
     i = wp.tid()
     wi = w[i]
     if wi == 0.0:
@@ -63,10 +66,11 @@ def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes:
             lam = (radius - d) / (wi + inv_mass[b])
             p[i] = pi + wi * lam * n
             wb = inv_mass[b]
+            wp.atomic_add(pushed, b, lam * n)
+            wp.atomic_add(moment, b, wp.cross(pi - pb, lam * n))  # angular impulse x dt, about p_b
             if wb > 0.0:
                 wp.atomic_add(offset_out, b, -wb * lam * n)
                 wp.atomic_add(share, b, wb / (wi + wb))
-                wp.atomic_add(moment, b, wp.cross(pi - pb, -lam * n))  # angular impulse x dt, about p_b
 
 
 @wp.kernel
@@ -81,15 +85,17 @@ def _apply_offsets(offset_out: wp.array(dtype=wp.vec3), share: wp.array(dtype=fl
 
 
 @wp.kernel
-def _offsets_to_impulse(offset: wp.array(dtype=wp.vec3), mass: wp.array(dtype=float), moment_acc: wp.array(dtype=wp.vec3),
-                        inv_dt: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
-    # the impulse the body gave the particles is minus what moved it: -m_b offset / dt
+def _pushes_to_impulse(pushed: wp.array(dtype=wp.vec3), moment_acc: wp.array(dtype=wp.vec3), inv_dt: float,
+                       offset: wp.array(dtype=wp.vec3), impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+    # the impulse each body gave the particles this substep, sum m_i dx_i / dt: the particles'
+    # momentum change, so the body's reaction (its negative) balances it exactly, even where the
+    # offsets were normalised; the offsets start again from zero
     b = wp.tid()
-    j = -mass[b] * offset[b] * inv_dt
-    impulse[b] = impulse[b] + j
-    moment[b] = moment[b] - moment_acc[b] * inv_dt
-    offset[b] = wp.vec3(0.0)
+    impulse[b] = impulse[b] + pushed[b] * inv_dt
+    moment[b] = moment[b] + moment_acc[b] * inv_dt
+    pushed[b] = wp.vec3(0.0)
     moment_acc[b] = wp.vec3(0.0)
+    offset[b] = wp.vec3(0.0)
 
 
 def _make_collide(collider: int):
@@ -212,24 +218,24 @@ class BodyCorrection:
         dev = device
         self.bodies, self.device = bodies, device
         m = np.asarray(mass, np.float64)
-        self.mass = wp.array(m.astype(np.float32), dtype=float, device=dev)
         self.inv_mass = wp.array(np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0).astype(np.float32), dtype=float,
                                  device=dev)
         self.offset = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
         self.offset_new = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
         self.share = wp.zeros(bodies.n, dtype=float, device=dev)
         self.moment = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
+        self.pushed = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
 
     def iterate(self, p, w, n: int, radius: float) -> None:
         """One pass over the first ``n`` particles (predicted positions ``p``, inverse masses ``w``)."""
         bc = self.bodies
         wp.launch(_body_contacts, dim=n,
                   inputs=[p, w, bc.mesh_ids, bc.rot, bc.pos, bc.centre, bc.radius, self.inv_mass, bc.n, radius,
-                          self.offset, self.offset_new, self.share, self.moment], device=self.device)
+                          self.offset, self.offset_new, self.share, self.pushed, self.moment], device=self.device)
         wp.launch(_apply_offsets, dim=bc.n, inputs=[self.offset_new, self.share, self.offset], device=self.device)
 
     def finish(self, dt: float) -> None:
-        """The bodies' moves this substep as the impulses they gave the particles."""
+        """The particles' pushes this substep as the impulses the bodies gave them."""
         bc = self.bodies
-        wp.launch(_offsets_to_impulse, dim=bc.n, inputs=[self.offset, self.mass, self.moment, 1.0 / dt, bc.impulse,
-                                                          bc.moment], device=self.device)
+        wp.launch(_pushes_to_impulse, dim=bc.n, inputs=[self.pushed, self.moment, 1.0 / dt, self.offset, bc.impulse,
+                                                         bc.moment], device=self.device)
