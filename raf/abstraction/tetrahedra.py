@@ -28,12 +28,13 @@ def tetrahedralise(mesh: trimesh.Trimesh, spacing: float, device: str, where: st
     lo, hi = mesh.bounds
     g = [np.arange(lo[k] + 0.5 * spacing, hi[k], spacing) for k in range(3)]
     grid = np.stack(np.meshgrid(*g, indexing="ij"), -1).reshape(-1, 3)
-    sdf, _, _ = StaticWorld(mesh, device).query(grid, max_dist=float(np.linalg.norm(hi - lo)))
+    world, reach = StaticWorld(mesh, device), float(np.linalg.norm(hi - lo))
+    sdf, _, _ = world.query(grid, max_dist=reach)
     inner = grid[sdf < -0.25 * spacing]
     pts = np.concatenate([np.asarray(mesh.vertices, np.float64), inner])
     tets = Delaunay(pts).simplices
     centroid = pts[tets].mean(1)
-    c_sdf, _, _ = StaticWorld(mesh, device).query(centroid, max_dist=float(np.linalg.norm(hi - lo)))
+    c_sdf, _, _ = world.query(centroid, max_dist=reach)
     vol = signed_volume(pts[tets])
     keep = (c_sdf < 0) & (np.abs(vol) > 1e-6 * spacing**3)
     tets = tets[keep]
