@@ -1,5 +1,5 @@
 """Warp helpers shared by the solvers: the impulse-ledger fold, the Coulomb friction rule, the
-contact softness blend and the signed distance to a collider mesh."""
+contact softness blend, the collider a solver was given and the signed distance to it."""
 
 import warp as wp
 
@@ -54,6 +54,13 @@ def mesh_distance(mesh: wp.uint64, x: wp.vec3, max_dist: float):
         else:
             n = wp.mesh_eval_face_normal(mesh, q.face)
     return d, n, cp
+
+
+def collider_args(mesh_id: int | None, plane_z: float | None) -> tuple[int, wp.uint64, float]:
+    """(kind, mesh, plane_z) of ``collider_distance`` for a solver given M_static's wp.Mesh id or
+    the ablation's plane height (geometry.collider_kwargs): kind 1 M_static, 2 the plane, 0 none."""
+    kind = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
+    return kind, wp.uint64(mesh_id or 0), float(plane_z or 0.0)
 
 
 @wp.func

@@ -36,7 +36,7 @@ import warp as wp
 from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.common import fold_ledger
+from raf.solvers.common import collider_args, fold_ledger
 from raf.solvers.pbd_particles import (BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel,
                                        pushes_to_ledger)
 from raf.solvers.pbd_soft import SoftTets
@@ -222,9 +222,7 @@ class PBDSolver(Solver):
         self.friction = float(friction)
         self.lo = np.asarray(domain_lower, np.float64)
         self.hi = np.asarray(domain_upper, np.float64)
-        self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
-        self.mesh_id = wp.uint64(mesh_id or 0)
-        self.plane_z = float(plane_z or 0.0)
+        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
         self.k_collide = collide_kernel(self.collider)
         self.k_push_out = push_out_kernel(self.collider) if self.collider else None
         self.pushed = wp.zeros(self.n, dtype=wp.vec3, device=dev)  # the in-iteration pushes of a substep

@@ -45,7 +45,7 @@ import warp as wp
 from raf.errors import ConfigError
 from raf.geometry import collider_kwargs
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.common import fold_ledger
+from raf.solvers.common import collider_args, fold_ledger
 from raf.solvers.fluids import Emitting, fluid_inputs
 from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, find_neighbours, neighbour_sum
 from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
@@ -402,9 +402,7 @@ class PBFSolver(Emitting, Solver):
         self.nbr_count = wp.zeros(self.n, dtype=int, device=dev)
         self.bnbr = wp.zeros((BOUNDARY_LIST, self.n), dtype=int, device=dev)
         self.bnbr_count = wp.zeros(self.n, dtype=int, device=dev)
-        self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
-        self.mesh_id = wp.uint64(mesh_id or 0)
-        self.plane_z = float(plane_z or 0.0)
+        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
         self.friction = float(friction)
         self.k_collide = collide_kernel(self.collider)
         key = self.mu > 0

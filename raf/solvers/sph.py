@@ -49,7 +49,7 @@ from raf.solvers.binning import permute_in_place
 from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, neighbour_sum
 from raf.solvers.smoothing import cubic_grad, cubic_w, morris_viscosity
 from raf.solvers.fluids import Emitting, fluid_inputs
-from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.common import collider_args, collider_distance, contact_blend, coulomb_tangent, fold_ledger
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -587,9 +587,7 @@ class SPHSolver(Emitting, Solver):
         self.reordered = False
         self._order = None
         self._scratch: dict = {}
-        self.collider = 1 if mesh_id is not None else (2 if plane_z is not None else 0)
-        self.mesh_id = wp.uint64(mesh_id or 0)
-        self.plane_z = float(plane_z or 0.0)
+        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
         self.restitution = float(getattr(contact, "restitution", 0.0))
         self.friction = float(getattr(contact, "friction", 0.0))
         self.softness = float(softness)
