@@ -61,12 +61,17 @@ PBF_LEDGER = {"static_collider": 0, "vorticity_confinement": 1}
 # 20 % energy), 0.5 leaves room for compression
 JACOBI_OMEGA = 0.5
 RELAXATION = 0.01  # eps over Sigma_0 (the constraint force mixing of Macklin and Mueller 2013)
-S_CORR_N, S_CORR_DQ = 4, 0.2  # Macklin and Mueller 2013, section 4 (n = 4 is the kernel's q2 * q2; their k = 0.1 is material.scorr_k)
+S_CORR_DQ = 0.2  # Macklin and Mueller 2013, section 4 (their n = 4 is _delta_fluid's q2 * q2; k = 0.1 is material.scorr_k)
 # the gravity sag a substep may take, over the spacing: g dt^2 <= PBF_SAG s. The density error a
 # fixed number of Jacobi iterations leaves grows with g dt^2: a settled 0.1 m column of 5 mm
 # particles, interior density +5.4 % at 4 iterations and 3.2 ms (PBF_SAG 0.02), +1.4 % at 1.6 ms,
 # +0.7 % with 8 iterations at 1.6 ms (tests/test_pbf.py)
 PBF_SAG = 0.005
+
+
+def poly6_host(r2, h: float):
+    """Poly6 of squared distances r2 (< h^2) on the host, float64: smoothing.poly6's formula."""
+    return 315.0 / (64.0 * np.pi * h**9) * (h * h - np.asarray(r2, np.float64)) ** 3
 
 
 def rest_sums(s: float, h: float) -> tuple[float, float]:
@@ -79,7 +84,7 @@ def rest_sums(s: float, h: float) -> tuple[float, float]:
     pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     r = np.linalg.norm(pts, axis=1)
     inside = r < h
-    w = 315.0 / (64.0 * np.pi * h**9) * (h * h - r[inside] ** 2) ** 3
+    w = poly6_host(r[inside] ** 2, h)
     rj = r[inside & (r > 0)]
     dw = 45.0 / (np.pi * h**6) * (h - rj) ** 2  # |grad W| of the Spiky kernel
     return float(s**3 * w.sum()), float((dw**2).sum())
@@ -140,7 +145,7 @@ class _DeltaAcc:
 def _delta_fluid(acc: _DeltaAcc, j: int, xij: wp.vec3, r: float, a: _PbfArgs) -> _DeltaAcc:
     q = poly6(r * r, a.h) / a.w_dq
     q2 = q * q
-    s_corr = -a.scorr * q2 * q2  # n = 4 (S_CORR_N)
+    s_corr = -a.scorr * q2 * q2  # n = 4
     acc.dp = acc.dp + (a.k * a.m / a.rho0) * (acc.li + a.lam[j] + s_corr) * spiky_grad(xij, r, a.h)
     return acc
 
@@ -373,7 +378,7 @@ class PBFSolver(Emitting, Solver):
         self.eps = RELAXATION * sigma0
         self.scorr_k = float(scorr_k)
         self.scorr = self.scorr_k / sigma0
-        self.w_dq = 315.0 / (64.0 * np.pi * self.h**9) * (self.h**2 - (S_CORR_DQ * self.h) ** 2) ** 3
+        self.w_dq = float(poly6_host((S_CORR_DQ * self.h) ** 2, self.h))
         self.gravity = np.asarray(gravity, np.float64)
         self.lo = np.asarray(domain_lower, np.float64) + 0.5 * self.s
         self.hi = np.asarray(domain_upper, np.float64) - 0.5 * self.s
@@ -422,7 +427,6 @@ class PBFSolver(Emitting, Solver):
         self.bodies: BodyCorrection | None = None
         self.ledger = wp.zeros(len(PBF_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(PBF_LEDGER), dtype=wp.vec3d, device=dev)
-        self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=int, device=dev)
 
     def attach_bodies(self, bodies, masses: np.ndarray) -> None:
         self.bodies = BodyCorrection(bodies, masses, self.device)
