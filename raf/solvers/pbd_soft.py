@@ -60,10 +60,12 @@ def _tet_volume(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), tets: wp.a
     p[t[3]] = p[t[3]] + w[t[3]] * dl * g3
 
 
-def tet_edges(tets: np.ndarray) -> np.ndarray:
-    """The unique edges (E,2) of (T,4) tetrahedra."""
+def tet_edges(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unique edges (E,2) of (T,4) tetrahedra, and for each of the 6 T corner pairs (pair by
+    pair, each over all tetrahedra) the edge it is."""
     pairs = np.concatenate([tets[:, [a, b]] for a, b in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))])
-    return np.unique(np.sort(pairs, axis=1), axis=0).astype(np.int32)
+    edges, of_pair = np.unique(np.sort(pairs, axis=1), axis=0, return_inverse=True)
+    return edges.astype(np.int32), of_pair.ravel()
 
 
 class SoftTets:
@@ -82,17 +84,11 @@ class SoftTets:
         tets = np.asarray(tets, np.int32)
         v0 = signed_volume(x[tets])
         bulk = youngs / (3.0 * (1.0 - 2.0 * poisson))
-        edges = tet_edges(tets)
+        edges, of_pair = tet_edges(tets)
         rest_len = np.linalg.norm(x[edges[:, 0]] - x[edges[:, 1]], axis=1)
-        # each tetrahedron's volume and Young's modulus shared among its 6 edges
-        key = {tuple(e): k for k, e in enumerate(edges)}
-        v_e = np.zeros(len(edges))
+        # E V_e: each tetrahedron's Young's modulus times its volume, shared among its 6 edges
         ev_e = np.zeros(len(edges))
-        for t, (vol, e_mod) in zip(tets, zip(v0, youngs)):
-            for a, b in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
-                k = key[tuple(sorted((int(t[a]), int(t[b]))))]
-                v_e[k] += vol / 6.0
-                ev_e[k] += e_mod * vol / 6.0
+        np.add.at(ev_e, of_pair, np.tile(youngs * v0 / 6.0, 6))
         f32 = lambda a: np.ascontiguousarray(a, np.float32)
         self.tets_np, self.edges_np, self.rest_volume_np = tets, edges, v0
         self.tets = wp.array(tets, dtype=wp.vec4i, device=dev)
