@@ -39,17 +39,23 @@ from raf.solvers.sph import SPHSolver
 DRAM_BYTES_PARTICLE = 28 + 16 + 40 + 48
 
 
-def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph", order: str = "lattice",
-              lists: bool = True):
+def resting_block(n_target: int):
+    """(s, side, fluid x, boundary x, domain lo, hi): a cube of side^3, about n_target, particles at
+    s = 10 mm on the ground z = 0, with two layers of dummy boundary particles below it."""
     s = 0.01
     side = max(4, int(round(n_target ** (1 / 3))))
     lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
     hi = np.array([side * s + 8 * s, side * s + 8 * s, side * s * 1.5])
     x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
+    pts = lattice(lo, hi, s, lo)
+    return s, side, x, pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)], lo, hi
+
+
+def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph", order: str = "lattice",
+              lists: bool = True):
+    s, side, x, xb, lo, hi = resting_block(n_target)
     if order != "lattice":  # a fluid that has mixed: memory order unrelated to space
         x = x[np.random.default_rng(0).permutation(len(x))]
-    pts = lattice(lo, hi, s, lo)
-    xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
     before = device_memory_used(device)
     sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
                     [0, 0, -9.81], device, plane_z=0.0, variant=variant, neighbour_lists=lists)
@@ -68,13 +74,7 @@ def bench_pbf(n_target: int, device: str, seconds: float, iterations: int = 4):
     """The same resting block and ground as bench_raf, as PBF at its own substep rule."""
     from raf.solvers.pbf import PBFSolver
 
-    s = 0.01
-    side = max(4, int(round(n_target ** (1 / 3))))
-    lo = np.array([-2 * s * 4, -2 * s * 4, -4 * s])
-    hi = np.array([side * s + 8 * s, side * s + 8 * s, side * s * 1.5])
-    x = fluid_block([0, 0, 0], [side * s] * 3, s, lo)
-    pts = lattice(lo, hi, s, lo)
-    xb = pts[(pts[:, 2] < 0) & (pts[:, 2] >= -2 * s)]
+    s, _, x, xb, lo, hi = resting_block(n_target)
     before = device_memory_used(device)
     pbf = PBFSolver(x, np.zeros_like(x), s, 1000.0, xb, lo, hi, [0, 0, -9.81], device, iterations=iterations,
                     plane_z=0.0)
