@@ -44,7 +44,7 @@ MUTANTS = {
                                ["tests/test_pbf.py::test_jacobi_relaxation_converges_even_compressed",
                                 "tests/test_pbf.py::test_dam_break_front_against_koshizuka_oka"]),
     "pbf_xsph_one_sided": ("raf/solvers/pbf.py", "a.xsph * 2.0 * a.m / (acc.ri + rj)", "a.xsph * a.m / rj",
-                           ["tests/test_pbf.py::test_pbf_with_a_rigid_body_and_mpm_conserves_momentum",
+                           ["tests/test_pbf.py::test_pbf_and_mpm_conserve_momentum_through_the_grid",
                             "tests/test_pbf.py::test_vorticity_confinement_is_in_the_ledger"]),
     "pbf_gravity_0.8": ("raf/solvers/pbf.py", "self.gravity = ", "self.gravity = 0.8 * ",
                         ["tests/test_pbf.py::test_a_column_at_rest_keeps_its_density_and_the_floor_carries_its_weight"]),

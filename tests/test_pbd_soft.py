@@ -138,7 +138,7 @@ def test_a_config_selects_the_pbd_soft_body_and_it_lands_on_the_static_mesh(comp
         validate(bad)
 
 
-def test_a_soft_body_and_mpm_conserve_momentum_through_the_grid(compose_cfg):
+def test_a_soft_body_and_mpm_conserve_momentum_through_the_grid(compose_cfg, grid_exchange_run):
     """A soft lemon (PBD) thrown at a falling donut (MPM), no static world: the grid exchange is
     internal, so what the PBD side gains the MPM side loses, and P(t) - P(0) = M g t up to the
     domain walls' impulse and float rounding."""
@@ -152,21 +152,8 @@ def test_a_soft_body_and_mpm_conserve_momentum_through_the_grid(compose_cfg):
             material={"model": "xpbd_soft", "density": 1000.0, "youngs_modulus": 5.0e4, "poisson_ratio": 0.45}))
     w = build_world(cfg, log=quiet)
     assert w.couplings == ["mpm_pbd_grid_exchange"]
-    _, v = w.particle_state()
-    p0 = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
-    for _ in range(w.n_steps):
-        w.step()
-    ci = w.coupling_objects["grid_exchange"].impulses()
-    exchanged = np.linalg.norm(ci["to_particles"])
-    assert exchanged > 1e-3  # they collided
-    assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
-    led = w.ledger()
-    walls = led.get("static_collider", np.zeros(3)) + led.get("domain_walls", np.zeros(3))
-    _, v = w.particle_state()
-    p1 = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
-    mtot = w.particles.mass.sum()
     # XPBD's velocities are (p - x)/dt of float32 positions, as PBF's (tests/test_pbf.py)
-    assert np.linalg.norm(p1 - p0 - walls - mtot * np.array([0, 0, -G]) * w.time) / (mtot * G * w.time) < 1e-4
+    assert grid_exchange_run(w) < 1e-4
 
 
 def test_jelly_on_donut_couples_the_soft_body_mpm_and_a_rigid_body_under_every_ablation(compose_cfg):

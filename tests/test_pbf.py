@@ -16,7 +16,7 @@ from raf.engine.build import build_world
 from raf.solvers.pbf import JACOBI_OMEGA
 from raf.validation.case import quiet
 from raf.validation.pbf import column_at_rest, free_drop, pbf_in_tank
-from raf.validation.sph import G, RHO0, dam_break, energy_rise, front_error, ko_data
+from raf.validation.sph import RHO0, dam_break, energy_rise, front_error, ko_data
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -95,7 +95,7 @@ def test_dam_break_front_against_koshizuka_oka():
     assert energy_rise(r) < 1e-3
 
 
-def test_pbf_with_a_rigid_body_and_mpm_conserves_momentum(compose_cfg):
+def test_pbf_and_mpm_conserve_momentum_through_the_grid(compose_cfg, grid_exchange_run):
     """Sauce (as PBF) thrown at a falling donut (MPM), no static world: the grid exchange is
     internal, so P(t) - P(0) = M g t up to float rounding; what PBF gains MPM loses."""
     cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
@@ -104,22 +104,8 @@ def test_pbf_with_a_rigid_body_and_mpm_conserves_momentum(compose_cfg):
                        "scene.dynamic.sauce.velocity=[0.0,0.0,-2.5]", "scene.duration=0.1"])
     w = build_world(cfg, log=quiet)
     assert w.order == ["mpm", "pbf"] and w.couplings == ["mpm_pbf_grid_exchange"]
-    x, v = w.particle_state()
-    p0 = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
-    for _ in range(w.n_steps):
-        w.step()
-    ci = w.coupling_objects["grid_exchange"].impulses()
-    exchanged = np.linalg.norm(ci["to_particles"])
-    assert exchanged > 1e-3  # they collided
-    assert np.linalg.norm(ci["to_mpm"] + ci["to_particles"]) < 1e-6 * exchanged
-    led = w.ledger()
-    walls = led.get("static_collider", np.zeros(3)) + led.get("domain_walls", np.zeros(3))
-    x, v = w.particle_state()
-    p1 = (w.particles.mass[:, None] * v.astype(np.float64)).sum(0)
-    mtot = w.particles.mass.sum()
-    err = np.linalg.norm(p1 - p0 - walls - mtot * np.array([0, 0, -G]) * w.time)
     # PBF's velocities are (p - x)/dt of float32 positions near 0.3 m (3e-8 m apart): 2e-5 measured
-    assert err / (mtot * G * w.time) < 1e-4
+    assert grid_exchange_run(w) < 1e-4
 
 
 def test_vorticity_confinement_is_in_the_ledger():
