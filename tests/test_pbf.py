@@ -128,6 +128,22 @@ def test_vorticity_confinement_is_in_the_ledger():
     assert np.linalg.norm(p1 - p0 - led["vorticity_confinement"] - led["static_collider"]) < 1e-3 * j
 
 
+def test_a_viscous_drop_at_rest_in_zero_gravity_stays_at_rest(compose_cfg):
+    """A honey-like drop (5 Pa s, the sauce) at rest with no gravity and nothing to touch: no force
+    acts, so it must keep zero kinetic energy. The viscosity's bound on dt is taken at rho0; the
+    deficient densities of the drop's rim (a fifth of rho0) in the viscosity made it explode to
+    tens of joules within 0.1 s."""
+    cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "~scene.static.table", "~scene.static.plate",
+                       "~scene.dynamic.donut", "scene.dynamic.sauce.solver=pbf", "scene.gravity=[0.0,0.0,0.0]",
+                       "scene.dynamic.sauce.velocity=[0.0,0.0,0.0]", "scene.duration=0.1"])
+    w = build_world(cfg, log=quiet)
+    for _ in range(w.n_steps):
+        w.step()
+    _, v = w.particle_state()
+    # m/s: float32 positions near 0.26 m are 3e-8 m apart, 2e-5 m/s over a 1.5 ms substep (2e-6 seen)
+    assert np.abs(v).max() < 1e-4
+
+
 def test_the_config_chooses_pbf_and_checks_its_keys(compose_cfg):
     cfg = compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "scene.dynamic.water.solver=pbf"])
     validate(cfg)

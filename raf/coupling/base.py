@@ -23,6 +23,7 @@ from typing import ClassVar
 COUPLING_CLASSES = {  # in the order their names are listed in metrics.json's couplings
     "grid_exchange": "raf.coupling.grid_exchange:GridExchange",
     "body_contact": "raf.coupling.body_contact:BodyContact",
+    "particle_contact": "raf.coupling.particle_contact:ParticleContact",
 }
 HOOKS = ("begin_step", "begin_substep", "after_grid", "after_g2p", "after_solver", "end_substep")
 
@@ -54,6 +55,10 @@ class Coupling:
 
     def report(self) -> dict:
         """What it adds to the trajectory's meta at the end of a run."""
+        return {}
+
+    def ledger_numpy(self) -> dict:
+        """External impulses (N s) it applied so far, by source (most couplings are internal: none)."""
         return {}
 
     def begin_step(self, t: float, dt: float, n_sub: int) -> None: ...

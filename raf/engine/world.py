@@ -203,7 +203,7 @@ class World:
     def ledger(self) -> dict:
         """Cumulative external impulses (N s) by source, including gravity."""
         out = {"gravity": self.gravity_impulse.copy()}
-        for s in self.solvers.values():
+        for s in list(self.solvers.values()) + list(self.coupling_objects.values()):
             for key, val in s.ledger_numpy().items():
                 key = (self.collider_kind or "static_collider") if key == "static_collider" else key
                 out[key] = out.get(key, np.zeros(3)) + val

@@ -266,7 +266,11 @@ def _make_velocity(viscous: bool):
         rj = a.rho[j]
         acc.dv = acc.dv - (a.xsph * 2.0 * a.m / (acc.ri + rj) * a.k * poly6(r * r, a.h)) * vij
         if wp.static(viscous):
-            acc.a = acc.a + morris_viscosity(xij, r, vij, acc.ri, rj, a.m, a.h, a.mu, cubic_grad(xij, r, a.h))
+            # densities no lower than rho0: a free surface's deficient Poly6 sums (a fifth of rho0 at
+            # a drop's rim) would scale the viscosity up past the explicit bound on dt, which is
+            # taken at rho0 (stable_dt); a resting honey drop in zero gravity blew up without it
+            acc.a = acc.a + morris_viscosity(xij, r, vij, wp.max(acc.ri, a.rho0), wp.max(rj, a.rho0), a.m, a.h, a.mu,
+                                             cubic_grad(xij, r, a.h))
         return acc
 
     velocity_sum = neighbour_sum(velocity_fluid, _no_boundary_velocity)
@@ -423,6 +427,7 @@ class PBFSolver(Emitting, Solver):
         # moving bodies (no boundary particles of their own): position constraints at s/2, the
         # fluid lattice's distance from a wall, and the SDF impulse within it after the substep
         self.radius_bodies = 0.5 * self.s
+        self.contact_radius = self.radius_bodies  # against cloth and soft bodies (particle_contact)
         self.body_rule = BodyRule(self.radius_bodies, self.radius_bodies, self.radius_bodies)
         self.bodies: BodyCorrection | None = None
         self.ledger = wp.zeros(len(PBF_LEDGER), dtype=wp.vec3, device=dev)
