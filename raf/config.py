@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Any, Dict, List, Optional
 
 from omegaconf import MISSING
 
@@ -191,9 +191,11 @@ class SceneConfig:
     domain_lower: List[float] = _v3(-0.5, -0.5, 0.0)
     domain_upper: List[float] = _v3(0.5, 0.5, 1.0)
     ground_plane_z: float = 0.0  # the ideal plane used when the static mesh is ablated
-    dynamic: Dict[str, DynamicAssetConfig] = field(default_factory=dict)
-    static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
-    bodies: Dict[str, BodyConfig] = field(default_factory=dict)
+    # the named entries: each a DynamicAssetConfig, StaticSourceConfig or BodyConfig, typed by
+    # typed_scene() right after composition (SCENE_ENTRIES says why they are untyped here)
+    dynamic: Dict[str, Any] = field(default_factory=dict)
+    static: Dict[str, Any] = field(default_factory=dict)
+    bodies: Dict[str, Any] = field(default_factory=dict)
     contact: ContactConfig = field(default_factory=ContactConfig)
     # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
     # scene does not have are skipped, and every solver it has must be listed
@@ -261,6 +263,39 @@ class RafConfig:
     debug: bool = False  # show the traceback of an error, not only its one-line message
 
 
+# OmegaConf (2.3) cannot assign a plain dict to a Dict[str, <dataclass>] node, and that is what
+# Hydra does for an entry added on the command line (`+scene.static.bunny={kind: mesh, ...}`:
+# "dict is not a subclass of StaticSourceConfig"). So the scene's named entries are untyped in
+# the schema and merged onto their dataclasses here, right after composition: a typo or a wrong
+# type still fails before anything runs, as a ConfigError naming the key.
+SCENE_ENTRIES = {"dynamic": DynamicAssetConfig, "static": StaticSourceConfig, "bodies": BodyConfig}
+
+
+def typed_scene(scene):
+    """Each entry of ``scene.dynamic``, ``scene.static`` and ``scene.bodies`` merged onto its
+    dataclass, in place; returns the scene. Raises ConfigError naming the key that is wrong."""
+    from omegaconf import OmegaConf, open_dict
+    from omegaconf.errors import OmegaConfBaseException
+
+    for group, cls in SCENE_ENTRIES.items():
+        node = scene[group]
+        for name in list(node.keys()):
+            try:
+                typed = OmegaConf.merge(OmegaConf.structured(cls), node[name])
+            except OmegaConfBaseException as exc:
+                where = f"scene.{group}.{name}" + (f".{exc.full_key}" if getattr(exc, "full_key", None) else "")
+                raise ConfigError(f"{where}: {str(exc).splitlines()[0]}") from None
+            with open_dict(node):
+                node[name] = typed
+    return scene
+
+
+def typed_config(cfg):
+    """The composed run config with its scene's entries typed (typed_scene); returns cfg."""
+    typed_scene(cfg.scene)
+    return cfg
+
+
 def register_configs() -> None:
     from hydra.core.config_store import ConfigStore
 
@@ -284,7 +319,7 @@ def compose(overrides=()):
     register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base="1.3"):
-        return hydra_compose(config_name="config", overrides=list(overrides))
+        return typed_config(hydra_compose(config_name="config", overrides=list(overrides)))
 
 
 def resolve_path(p: str) -> Path:

@@ -102,7 +102,8 @@ def test_real_donut_through_the_same_path(tmp_path, real_donut):
 @pytest.mark.slow
 def test_multirun_writes_one_summary_table_and_shows_progress(tmp_path):
     """A two-job sweep: the MultirunTable callback leaves summary.csv / summary.md with one row per
-    finished job (read back with pandas), and the log shows the progress lines with an ETA."""
+    job by number (read back with pandas), a column for the swept key, every scalar metric (the
+    inter-body penetration among them) and the sweep's progress; the log shows the progress lines."""
     import pandas as pd
 
     sweep = tmp_path / "sweep"
@@ -111,7 +112,39 @@ def test_multirun_writes_one_summary_table_and_shows_progress(tmp_path):
                         f"hydra.sweep.dir={sweep}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     t = pd.read_csv(sweep / "summary.csv")
-    assert sorted(t["ablation"]) == ["no_recoupling", "none"] and (t["substeps"] > 0).all()
-    assert (sweep / "summary.md").read_text().startswith("| job")
+    assert list(t["job"]) == [0, 1] and list(t["ablation"]) == ["none", "no_recoupling"]
+    assert (t["timing.substeps"] > 0).all() and (t["status"] == "complete").all()
+    assert {"inter_body_max", "penetration.max_m", "covariance.relative_error_mean"} <= set(t.columns)
+    md = (sweep / "summary.md").read_text()
+    assert "2 of 2 jobs finished; 2 complete, 0 stopped, 0 interrupted" in md and "Swept: `ablation`" in md
+    assert "deepest particle in M_static (mm)" in md
     log = (sweep / "0_none_draft" / "app.log").read_text()
+    assert "1 of 2 jobs finished" in log  # the sweep's progress after the first job
     assert "step 2/2" in log and "ETA" in log
+
+
+def test_help_names_rafs_config_groups():
+    r = raf(["raf-sim", "--help"], cwd=ROOT)
+    assert r.stdout.startswith("raf-sim: run one RAF scene") and "powered by Hydra" not in r.stdout
+    assert "scene       what is simulated" in r.stdout and "jelly_on_donut" in r.stdout
+
+
+@pytest.mark.slow
+def test_a_scene_of_ones_own_from_a_config_dir_with_a_static_source_added(tmp_path):
+    """README's "A scene of your own": a scene file in a --config-dir, and a static mesh added from
+    the command line, which the static world then holds."""
+    conf = tmp_path / "my_conf" / "scene"
+    conf.mkdir(parents=True)
+    conf.joinpath("my_scene.yaml").write_text((ROOT / "conf" / "scene" / "gs_drop.yaml").read_text()
+                                              .replace("name: gs_drop", "name: my_scene"))
+    run = tmp_path / "run"
+    raf(["raf-sim", "--config-dir", str(tmp_path / "my_conf"), "scene=my_scene", "accuracy=draft", "scene.duration=0.1",
+         "output.rerun=false", "output.usd=false",
+         "+scene.static.bowl={kind: mesh, path: assets/meshes/bowl.obj, transform: {position: [0.12, 0, 0.3]}}",
+         f"hydra.run.dir={run}"], cwd=tmp_path)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["scene"] == "my_scene"
+    import trimesh
+
+    static = trimesh.load(run / "static_mesh.ply")
+    assert static.bounds[1][2] > 0.37  # the bowl's rim, 8 cm over the table top at 0.3 m

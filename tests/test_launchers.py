@@ -49,7 +49,7 @@ def test_local_parallel_sweep_runs_two_jobs_at_once(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "Joblib.Parallel(n_jobs=2" in r.stdout + r.stderr
     t = pd.read_csv(sweep / "summary.csv")
-    assert len(t) == 2 and (t["momentum_error"] < 1e-4).all()
+    assert len(t) == 2 and (t["momentum.relative_error"] < 1e-4).all()
 
 
 @pytest.mark.slow
@@ -67,4 +67,4 @@ def test_local_ray_sweep_runs_its_jobs_as_ray_tasks(tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "(_run_job pid=" in r.stdout + r.stderr  # the jobs' logs come back from Ray workers
     t = pd.read_csv(sweep / "summary.csv")
-    assert len(t) == 2 and (t["momentum_error"] < 1e-4).all()
+    assert len(t) == 2 and (t["momentum.relative_error"] < 1e-4).all()

@@ -39,11 +39,11 @@ def test_accuracy_experiment_and_report(tmp_path):
     assert "reference 1_none_default" in r.stdout
     assert t.loc["default", "chamfer_mean_m"] == 0.0
     assert 0 < t.loc["draft", "chamfer_mean_m"] < 0.02 and np.isfinite(t.loc["draft", "com_max_m"])
-    assert t.loc["draft", "wall_s_per_sim_s"] < t.loc["default", "wall_s_per_sim_s"]  # coarser is cheaper
+    assert t.loc["draft", "timing.wall_s_per_sim_s"] < t.loc["default", "timing.wall_s_per_sim_s"]  # coarser is cheaper
     assert t.loc["default", "mpm_s"] > 0 and "abstraction_s" in t.columns  # the per-stage breakdown
-    for f in ("report.md", "pareto.png", "convergence_dx.png", "convergence_substeps.png"):
+    for f in ("report.md", "report.html", "pareto.png", "pareto.svg", "convergence_dx.png", "convergence_substeps.svg"):
         assert (out / f).stat().st_size > 0
-    assert "| draft" in (out / "report.md").read_text()
+    assert "| draft" in (out / "report.md").read_text() and "layout accuracy" in r.stdout
     # a preset that stopped early (failure.json, no metrics.json) is listed, not left out
     stopped = sweep / "2_none_high"
     stopped.mkdir()
@@ -52,7 +52,8 @@ def test_accuracy_experiment_and_report(tmp_path):
     r = subprocess.run([str(BIN / "raf-report"), str(sweep), "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 0 and "(1 more stopped early)" in r.stdout
     rep = (out / "report.md").read_text()
-    assert "## Runs that stopped early" in rep and "| 2_none_high | ? | sph | 8 | 0.2667 | CFL needs 25874" in rep
+    assert "## Jobs that did not complete" in rep
+    assert "| 2 | 2_none_high | stopped | sph at step 8 (t = 0.2667 s): CFL needs 25874" in rep
     # a reference of another scene is an error naming both
     other = tmp_path / "other"
     subprocess.run([str(BIN / "raf-sim"), "accuracy=draft", "scene.duration=0.05", "output.rerun=false",

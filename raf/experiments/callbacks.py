@@ -1,53 +1,83 @@
 """Hydra callbacks of RAF.
 
 ``MultirunTable`` keeps one table per multirun, ``<sweep dir>/summary.csv`` and ``summary.md``:
-after every job (in the process that ran it, so also under parallel launchers) it re-reads the
-``metrics.json`` of every finished job of the sweep and rewrites both files atomically, so a
-partly finished sweep is readable at any time and concurrent jobs cannot leave a torn table.
+after every job (in the process that ran it, so also under parallel launchers) it re-reads every
+job of the sweep (raf/experiments/sweep.py) and rewrites both files atomically, so a partly
+finished sweep is readable at any time and concurrent jobs cannot leave a torn table. Each job
+is one row, by job number: its status (stopped and interrupted jobs with their cause), a column
+per swept key, and every scalar metric (raf.experiments.sweep.METRICS; the CSV in SI units
+under the metrics.json keys, the Markdown in the units of its headers). summary.md opens with
+the sweep's progress and an estimate of the time left.
 """
 
 from __future__ import annotations
 
-import json
+import logging
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
 
-COLUMNS = ["job", "status", "commit", "scene", "ablation", "accuracy", "device", "wall_s", "wall_s_per_sim_s", "substeps",
-           "penetration_max_m", "penetration_fraction", "momentum_error", "covariance_error_mean", "particles", "dir"]
+from raf.experiments.sweep import METRICS, label, load_jobs, scaled, swept_keys, sweep_size
+
+SUMMARY_METRICS = [k for k in METRICS if k not in ("chamfer_mean_m", "com_max_m")]  # these need a reference run
 
 
-def row(run_dir: Path, m: dict) -> dict:
-    t = m.get("timing", {})
-    from raf.experiments.report import commit_of
+def rows(jobs, swept: list[str]) -> list[dict]:
+    """One dict per job: job, status, swept keys, scene, ablation, accuracy, device, commit,
+    metrics (SI), cause, dir."""
+    from raf.experiments.report import commit_of, device_of
 
-    status = "complete" if m.get("complete", True) else f"interrupted ({(m.get('interrupted') or {}).get('signal')})"
-    return {"job": run_dir.name, "status": status, "commit": commit_of(m), "scene": m.get("scene"), "ablation": m.get("ablation"), "accuracy": m.get("accuracy"),
-            "device": m.get("device"), "wall_s": t.get("wall_s"), "wall_s_per_sim_s": t.get("wall_s_per_sim_s"),
-            "substeps": t.get("substeps"), "penetration_max_m": m["penetration"]["max_m"],
-            "penetration_fraction": m["penetration"]["fraction"], "momentum_error": m["momentum"]["relative_error"],
-            "covariance_error_mean": m["covariance"]["relative_error_mean"], "particles": m.get("particles"),
-            "dir": str(run_dir)}
+    out = []
+    for j in jobs:
+        m = j.metrics or {}
+        r = {"job": j.number if j.number >= 0 else j.dir.name, "status": j.status}
+        r.update({k: j.overrides.get(k) for k in swept})
+        r.update({k: m[k] if k in m else j.saved(f"{k}.name") for k in ("scene", "ablation", "accuracy")})
+        r.update({"device": device_of(m) if m else None, "commit": commit_of(m) if m else None})
+        r.update({k: j.value(k) for k in SUMMARY_METRICS})
+        r.update({"cause": j.cause, "dir": str(j.dir)})
+        out.append(r)
+    return out
+
+
+def progress(jobs, total: int | None) -> str:
+    """One line: how many jobs finished, how they ended, and the time left at the mean wall time
+    of the finished ones (one job at a time; a parallel launcher divides it)."""
+    done = [j for j in jobs if j.metrics is not None or j.failure is not None]
+    n_stop = sum(j.failure is not None for j in jobs)
+    n_int = sum(j.status.startswith("interrupted") for j in jobs)
+    walls = [j.value("timing.wall_s") for j in done if j.value("timing.wall_s") is not None]
+    parts = [f"{len(done)} of {total if total is not None else '?'} jobs finished",
+             f"{len(done) - n_stop - n_int} complete, {n_stop} stopped, {n_int} interrupted"]
+    if total is not None and walls and len(done) < total:
+        left = (total - len(done)) * sum(walls) / len(walls)
+        parts.append(f"about {left / 60:.1f} min left at {sum(walls) / len(walls):.1f} s a job, one at a time")
+    return "; ".join(parts)
 
 
 def write_summary(sweep_dir: Path):
-    """Rewrite the sweep's summary from the metrics.json files present now; returns the table."""
+    """Rewrite the sweep's summary from the jobs present now; returns (table, progress line)."""
     import pandas as pd
 
     from raf.io.atomic import atomic_path
 
     sweep_dir = Path(sweep_dir)
-    rows = []
-    for mpath in sorted(sweep_dir.glob("*/metrics.json")):
-        try:
-            rows.append(row(mpath.parent, json.loads(mpath.read_text())))
-        except (json.JSONDecodeError, KeyError):
-            continue  # a job writing its file right now, or one from an older RAF
-    table = pd.DataFrame(rows, columns=COLUMNS)
-    for name, text in (("summary.csv", table.to_csv(index=False)), ("summary.md", table.to_markdown(index=False))):
+    jobs = load_jobs([sweep_dir]) if sweep_dir.is_dir() else []
+    swept = swept_keys(jobs)
+    table = pd.DataFrame(rows(jobs, swept))
+    line = progress(jobs, sweep_size(sweep_dir))
+    shown = table.copy()
+    if len(shown):
+        for k in SUMMARY_METRICS:
+            shown[k] = [scaled(k, v) for v in shown[k]]
+        shown = shown.rename(columns={k: label(k) for k in SUMMARY_METRICS}).drop(columns=["dir"])
+        shown = shown.dropna(axis=1, how="all")  # metrics no job of this sweep has
+    md = [f"# Sweep {sweep_dir.name}", "", line, "", f"Swept: {', '.join(f'`{k}`' for k in swept) or 'nothing'}.", "",
+          shown.to_markdown(index=False, floatfmt=".4g") if len(shown) else "(no job has finished yet)", ""]
+    for name, text in (("summary.csv", table.to_csv(index=False)), ("summary.md", "\n".join(md))):
         with atomic_path(sweep_dir / name) as tmp:
             tmp.write_text(text + "\n")
-    return table
+    return table, line
 
 
 class MultirunTable(Callback):
@@ -57,4 +87,5 @@ class MultirunTable(Callback):
         hc = HydraConfig.get()
         if hc.mode is None or str(hc.mode) != "RunMode.MULTIRUN":
             return
-        write_summary(Path(hc.sweep.dir))
+        _, line = write_summary(Path(hc.sweep.dir))
+        logging.getLogger("raf").info(f"sweep {hc.sweep.dir}: {line}")

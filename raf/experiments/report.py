@@ -1,41 +1,48 @@
-"""``raf-report``: a multirun (or several run directories) -> ``results/<experiment>/``.
+"""``raf-report``: any sweep (or several run directories) -> a report page in ``results/<experiment>/``.
 
-    raf-report multirun/gs_drop/<time> --out results/accuracy_vs_time/gs_drop
+    raf-report multirun/gs_drop/<time> --out results/ablations/gs_drop
 
-Writes ``report.md`` (a table: preset, dx, substeps, device, wall seconds per simulated second and
-per stage, penetration, momentum and covariance errors and the trajectory error against the
-reference run, and the RAF commit that made each row),
-``report.csv``, and plots: ``pareto.png`` (trajectory error against wall time per simulated
-second), ``convergence_dx.png`` and ``convergence_substeps.png``. The reference is ``--reference``,
-else the run with accuracy=reference, else the finest dx (the report says which). Runs that
-stopped early (a ``failure.json``, no metrics) are listed with their solver, step and cause;
-runs interrupted by a signal (``interrupted.json``, metrics of the frames they wrote) are listed
-apart and kept out of the table, whose errors compare whole runs. The report warns when its rows
-come from more than one commit or device.
+It reads which keys the jobs swept (their .hydra/overrides.yaml, raf/experiments/sweep.py) and
+lays the report out for them:
+
+  accuracy    accuracy presets or a refinement ladder (accuracy.dx, accuracy.dt_scale, ...): the
+              trajectory error against the reference run as convergence plots (dx, substeps) with
+              the observed order and a slope guide, and against wall time per simulated second
+  ablation    ablations side by side: every metric as bars, and a table with the change
+              against ``none``
+  parameter   one numeric key: every metric against it
+  map         two keys: the outcome of every job on the plane of the two (stable, unstable or
+              stopped: raf/experiments/stability.py), and the wall time and penetration there
+  categories  anything else: each combination of the swept values as a category
+
+``--layout`` picks one by hand. Each writes ``report.md`` and a self-contained ``report.html``
+(the figures inside it), ``report.csv`` (SI units, the metrics.json keys) and every figure as
+PNG and SVG. Jobs that stopped early (failure.json: solver, step and cause), were interrupted
+(interrupted.json) or have not finished are listed with their cause and kept out of the
+figures. The report warns when its rows come from more than one commit or device.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
 import json
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from raf.experiments import plots
+from raf.experiments.sweep import METRICS, Job, label, load_jobs, numeric, scaled, swept_keys
 
-def _runs(paths) -> list[Path]:
-    runs = []
-    for p in map(Path, paths):
-        if (p / "metrics.json").is_file():
-            runs.append(p)
-        else:
-            runs += sorted(q.parent for q in p.glob("*/metrics.json"))
-    return runs
-
-
-def _complete(run: Path) -> bool:
-    return bool(json.loads((run / "metrics.json").read_text()).get("complete", True))
+LAYOUTS = ("accuracy", "ablation", "parameter", "map", "categories")
+DEFAULT_NAMES = {"accuracy": "accuracy_vs_time", "ablation": "ablations", "parameter": "parameter_sweep", "map": "map",
+                 "categories": "sweep"}
+# the metrics an ablation or parameter report draws, in this order (those no job has are skipped)
+FIGURE_METRICS = ["penetration.max_m", "inter_body_max", "penetration.visible_gaussians.max_m", "momentum.relative_error",
+                  "covariance.relative_error_mean", "energy.max_rise_fraction", "timing.wall_s_per_sim_s"]
+ACCURACY_KEY = re.compile(r"^accuracy(\.|$)")
 
 
 def commit_of(m: dict) -> str:
@@ -51,115 +58,6 @@ def device_of(m: dict) -> str:
     return f"{m['device']} ({gpu['name']})" if gpu else str(m["device"])
 
 
-def _stopped(paths) -> list[tuple[Path, dict]]:
-    """Runs of the sweep that stopped early (a ``failure.json`` and no metrics.json)."""
-    found = []
-    for p in map(Path, paths):
-        cands = [p] if (p / "failure.json").is_file() else sorted(q.parent for q in p.glob("*/failure.json"))
-        found += [(c, json.loads((c / "failure.json").read_text())) for c in cands if not (c / "metrics.json").exists()]
-    return found
-
-
-def _accuracy_of(run: Path) -> str:
-    """The accuracy preset of a run that has no metrics.json, from the config Hydra saved."""
-    cfg = run / ".hydra" / "config.yaml"
-    if cfg.is_file():
-        from omegaconf import OmegaConf
-
-        return str(OmegaConf.load(cfg).accuracy.name)
-    return "?"
-
-
-def build_table(runs: list[Path], reference: Path | None):
-    import pandas as pd
-
-    from raf.metrics.reference import trajectory_error
-
-    metrics = {r: json.loads((r / "metrics.json").read_text()) for r in runs}
-    dx = {r: float(_meta(r)["dx"]) for r in runs}
-    if reference is None:
-        refs = [r for r in runs if metrics[r]["accuracy"] == "reference"]
-        reference = refs[0] if refs else min(runs, key=lambda r: dx[r])
-    rows = []
-    for r in runs:
-        m = metrics[r]
-        err = {"chamfer_mean_m": 0.0, "com_max_m": 0.0} if r.resolve() == Path(reference).resolve() \
-            else trajectory_error(r, reference)
-        rows.append({"run": r.name, "scene": m["scene"], "ablation": m["ablation"], "accuracy": m["accuracy"],
-                     "dx_m": dx[r], "substeps": m["timing"]["substeps"], "device": device_of(m), "commit": commit_of(m),
-                     "wall_s": round(m["timing"]["wall_s"], 2), "wall_s_per_sim_s": round(m["timing"]["wall_s_per_sim_s"], 2),
-                     "penetration_max_m": m["penetration"]["max_m"], "momentum_error": m["momentum"]["relative_error"],
-                     "covariance_error_mean": m["covariance"]["relative_error_mean"],
-                     "chamfer_mean_m": err["chamfer_mean_m"], "com_max_m": err["com_max_m"],
-                     # the per-stage breakdown of the wall time (abstraction, each solver, recoupling, ...)
-                     **{f"{k}_s": round(v, 2) for k, v in m["timing"].get("stages_s", {}).items()}})
-    return pd.DataFrame(rows).sort_values("dx_m", ascending=False), Path(reference)
-
-
-def _meta(run: Path) -> dict:
-    with np.load(run / "trajectory.npz", allow_pickle=False) as d:
-        return json.loads(str(d["meta"]))
-
-
-def _plot(table, x, y, path: Path, title: str, logx=True) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
-    t = table[table[y] > 0]
-    ax.plot(t[x], t[y], "o-")
-    for _, r in t.iterrows():
-        ax.annotate(r["accuracy"], (r[x], r[y]), textcoords="offset points", xytext=(4, 4), fontsize=8)
-    if logx:
-        ax.set_xscale("log")
-    if len(t):
-        ax.set_yscale("log")
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def write_report(table, reference: Path, out: Path, name: str, stopped=(), interrupted=()) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    table.to_csv(out / "report.csv", index=False)
-    scene = ", ".join(sorted(set(table["scene"])))
-    _plot(table, "wall_s_per_sim_s", "chamfer_mean_m", out / "pareto.png", f"{scene}: error against time")
-    _plot(table, "dx_m", "chamfer_mean_m", out / "convergence_dx.png", f"{scene}: error against dx")
-    _plot(table, "substeps", "chamfer_mean_m", out / "convergence_substeps.png", f"{scene}: error against substeps")
-    devices = ", ".join(sorted(set(table["device"])))
-    text = [f"# {name}: what accuracy costs in time ({scene})", "",
-            f"Reference run: `{reference.name}` (accuracy {table[table['run'] == reference.name]['accuracy'].iloc[0]}). "
-            f"Device: {devices}. Trajectory errors (raf/metrics/reference.py): `chamfer_mean_m` is the mean over "
-            "frames of the symmetric Chamfer distance of each asset's Gaussian centres (or particles) to the "
-            "reference's, the worst asset; `com_max_m` the largest centre-of-mass (or body origin) distance.", "",
-            *mixed_provenance_warning(table),
-            table.to_markdown(index=False), "", "![error against time](pareto.png)", "",
-            "![error against dx](convergence_dx.png) ![error against substeps](convergence_substeps.png)", ""]
-    if stopped:  # a preset that blew up is a result too: say so instead of leaving it out
-        text += ["## Runs that stopped early", "", "| run | accuracy | solver | step | time s | detail |",
-                 "|---|---|---|---|---|---|"]
-        for run, f in stopped:
-            acc = _accuracy_of(run)
-            text.append(f"| {run.name} | {acc} | {f['solver']} | {f['step']} | {f['time_s']:.4g} | {f['detail']} |")
-        text.append("")
-    if interrupted:  # incomplete runs: their metrics cover only the frames they wrote
-        text += ["## Runs interrupted before the end (not in the table)", "",
-                 "| run | accuracy | signal | after frame | simulated s | commit |", "|---|---|---|---|---|---|"]
-        for run in interrupted:
-            m = json.loads((run / "metrics.json").read_text())
-            i = m.get("interrupted") or {}
-            text.append(f"| {run.name} | {m['accuracy']} | {i.get('signal', '?')} | {i.get('step', '?')} | "
-                        f"{i.get('sim_time_s', float('nan')):.4g} | {commit_of(m)} |")
-        text.append("")
-    (out / "report.md").write_text("\n".join(text))
-
-
 def mixed_provenance_warning(table) -> list[str]:
     """Report lines that warn when the rows of the table come from several commits or devices."""
     lines = []
@@ -171,12 +69,335 @@ def mixed_provenance_warning(table) -> list[str]:
     return lines + [""] if lines else []
 
 
+def choose_layout(swept: list[str], jobs: list[Job]) -> str:
+    if not swept or all(ACCURACY_KEY.match(k) for k in swept):
+        return "accuracy"
+    if swept == ["ablation"]:
+        return "ablation"
+    if len(swept) == 1 and numeric(j.overrides.get(swept[0]) for j in jobs):
+        return "parameter"
+    if len(swept) == 2:
+        return "map"
+    return "categories"
+
+
+# ---- the table ---------------------------------------------------------------------------
+def _meta(run: Path) -> dict:
+    with np.load(run / "trajectory.npz", allow_pickle=False) as d:
+        return json.loads(str(d["meta"]))
+
+
+def job_table(jobs: list[Job], swept: list[str]):
+    """One row per finished job: its name, swept values, scene, ablation, accuracy, dx, device,
+    commit and every scalar metric in SI units, plus the per-stage wall times."""
+    import pandas as pd
+
+    rows = []
+    for j in jobs:
+        m = j.metrics
+        rows.append({"run": j.dir.name, "job": j.number, **{k: j.overrides.get(k) for k in swept}, "scene": m["scene"],
+                     "ablation": m["ablation"], "accuracy": m["accuracy"], "dx_m": float(_meta(j.dir)["dx"]),
+                     "device": device_of(m), "commit": commit_of(m),
+                     **{k: j.value(k) for k in METRICS if k not in ("chamfer_mean_m", "com_max_m")},
+                     **{f"{k}_s": round(v, 3) for k, v in m["timing"].get("stages_s", {}).items()}})
+    return pd.DataFrame(rows)
+
+
+def shown(table, keys: list[str]):
+    """The table for reading: metrics in the units of their labels, columns named in words, and
+    metrics no job has left out."""
+    t = table.copy()
+    for k in keys:
+        if k in t:
+            t[k] = [scaled(k, v) for v in t[k]]
+    t = t.rename(columns={k: label(k) for k in keys if k in t})
+    return t.dropna(axis=1, how="all")
+
+
+# ---- the layouts -------------------------------------------------------------------------
+def _present(table, keys):
+    return [k for k in keys if k in table and table[k].notna().any()]
+
+
+def _bars(table, categories: list[str], colours: list[str], keys: list[str], path: Path, title: str) -> list[Path]:
+    """One panel of bars per metric, a bar per category, in the category's colour."""
+    keys = _present(table, keys)
+    cols = min(3, len(keys)) or 1
+    rows = int(np.ceil(len(keys) / cols)) or 1
+    fig, _ = plots.figure(3.0 * cols, 2.4 * rows)
+    fig.clf()
+    for i, k in enumerate(keys):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        vals = [scaled(k, v) if v is not None and np.isfinite(v) else np.nan for v in table[k]]
+        ax.bar(range(len(vals)), np.nan_to_num(vals), color=colours)
+        ax.set_xticks(range(len(vals)), categories, rotation=30, ha="right", fontsize=7)
+        ax.set_title(label(k), fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+        finite = [v for v in vals if np.isfinite(v)]
+        top = max(finite, default=0.0)
+        ax.set_ylim(min(0.0, min(finite, default=0.0)), top * 1.2 if top > 0 else 1.0)  # room for the labels
+        for x, v in enumerate(vals):  # the value over its bar, so a zero is seen as one
+            ax.annotate(f"{v:.3g}" if np.isfinite(v) else "n/a", (x, np.nan_to_num(v)), textcoords="offset points",
+                        xytext=(0, 2), ha="center", fontsize=6)
+    fig.suptitle(title, fontsize=9)
+    return plots.save(fig, path)
+
+
+def ablation_layout(table, out: Path, title: str):
+    order = ["none", "no_coupling", "no_static_mesh", "no_recoupling"]
+    table = table.sort_values("ablation", key=lambda s: [order.index(a) if a in order else 99 for a in s])
+    cats = list(table["ablation"])
+    figs = _bars(table, cats, [plots.colour_for(a, i) for i, a in enumerate(cats)], FIGURE_METRICS,
+                 out / "ablations.png", f"{title}: ablations side by side")
+    keys = _present(table, [k for k in METRICS if k in table])
+    lines = ["| metric | " + " | ".join(cats) + " |", "|---|" + "---|" * len(cats)]
+    base = table[table["ablation"] == "none"]
+    for k in keys:
+        cells = []
+        for _, r in table.iterrows():
+            v = scaled(k, r[k])
+            cell = "n/a" if v is None or not np.isfinite(v) else f"{v:.4g}"
+            if len(base) and r["ablation"] != "none" and v is not None and np.isfinite(v):
+                b = scaled(k, base[k].iloc[0])
+                if b is not None and np.isfinite(b):
+                    cell += f" ({v - b:+.3g}" + (f", {v / b - 1:+.0%})" if b != 0 else ")")
+            cells.append(cell)
+        lines.append(f"| {label(k)} | " + " | ".join(cells) + " |")
+    text = ["Each column is one ablation of the same scene (`conf/ablation/`); in brackets, the change against "
+            "`none` (absolute, and relative where `none` is not zero).", "", *lines, ""]
+    return text, figs, table
+
+
+def parameter_layout(table, key: str, out: Path, title: str):
+    table = table.assign(_x=[float(v) for v in table[key]]).sort_values("_x")
+    keys = _present(table, FIGURE_METRICS)
+    cols = min(3, len(keys)) or 1
+    rows = int(np.ceil(len(keys) / cols)) or 1
+    fig, _ = plots.figure(3.0 * cols, 2.4 * rows)
+    fig.clf()
+    x = table["_x"].to_numpy()
+    logx = bool((x > 0).all() and x.max() / x.min() >= 10)
+    for i, k in enumerate(keys):
+        ax = fig.add_subplot(rows, cols, i + 1)
+        y = np.array([scaled(k, v) if v is not None else np.nan for v in table[k]], float)
+        ax.plot(x, y, "o-", color=plots.CYCLE[0], ms=4)
+        if logx:
+            plots.log_axis(ax, "x", x)
+        ax.set_xlabel(plots.key_label(key), fontsize=7)
+        ax.set_title(label(k), fontsize=8)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{title}: against {key}", fontsize=9)
+    figs = plots.save(fig, out / "parameter.png")
+    return [f"Every metric against `{key}`, one job per value.", ""], figs, table.drop(columns="_x")
+
+
+def map_layout(table, jobs: list[Job], keys: list[str], out: Path, title: str):
+    from raf.experiments.stability import COLOURS, classify
+
+    xk, yk = keys
+    outcome = {}
+    from raf.errors import RafError
+
+    for j in jobs:
+        if j.failure is not None:
+            outcome[j.dir.name] = "stopped"
+        elif j.status != "complete":
+            outcome[j.dir.name] = "unfinished"
+        else:
+            try:
+                outcome[j.dir.name] = classify(j.dir)["outcome"]
+            except (RafError, OSError, KeyError, ValueError):  # no full trajectory to judge it by
+                outcome[j.dir.name] = "not judged"
+    fig, ax = plots.figure(5.5, 4.0)
+    pts = {}
+    for j in jobs:
+        try:
+            pts[j.dir.name] = (float(j.overrides[xk]), float(j.overrides[yk]))
+        except (KeyError, ValueError):
+            continue
+    for kind, colour in list(COLOURS.items()) + [("unfinished", "lightgrey"), ("not judged", "white")]:
+        sel = [pts[n] for n, o in outcome.items() if o == kind and n in pts]
+        if sel:
+            ax.scatter(*zip(*sel), c=colour, s=60, edgecolors="k", label=kind)
+    for n, (x, y) in pts.items():
+        row = table[table["run"] == n]
+        if len(row) and row["timing.wall_s_per_sim_s"].notna().all():
+            ax.annotate(f"{row['timing.wall_s_per_sim_s'].iloc[0]:.3g}", (x, y), textcoords="offset points", xytext=(6, 4),
+                        fontsize=7)
+    xs = [p[0] for p in pts.values()]
+    if xs and min(xs) > 0 and max(xs) / min(xs) >= 10:
+        plots.log_axis(ax, "x", xs)
+    ax.set_xlabel(plots.key_label(xk))
+    ax.set_ylabel(plots.key_label(yk))
+    ax.set_title(f"{title}: how each job ended (beside it: {label('timing.wall_s_per_sim_s')})")
+    plots.legend_outside(ax)
+    figs = plots.save(fig, out / "map.png")
+    table = table.assign(outcome=[outcome.get(n, "?") for n in table["run"]])
+    return [f"Each job on `{xk}` and `{yk}`: stable, unstable (finished with energy up by over 10 % or particles "
+            "over two spacings inside M_static) or stopped (a blow-up detected and reported).", ""], figs, table
+
+
+def categories_layout(table, keys: list[str], out: Path, title: str):
+    cats = [", ".join(f"{k.split('.')[-1]}={r[k]}" for k in keys) for _, r in table.iterrows()]
+    figs = _bars(table, cats, [plots.colour_for(c, i) for i, c in enumerate(cats)], FIGURE_METRICS, out / "categories.png",
+                 title)
+    return [f"Each combination of {', '.join(f'`{k}`' for k in keys)} as one category.", ""], figs, table
+
+
+def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, title: str):
+    from raf.metrics.reference import trajectory_error
+
+    by_run = {j.dir.name: j for j in jobs}
+    if reference is None:
+        refs = [j.dir for j in jobs if j.metrics["accuracy"] == "reference"]
+        reference = refs[0] if refs else by_run[table.sort_values("dx_m")["run"].iloc[0]].dir
+    reference = Path(reference)
+    errs = []
+    for n in table["run"]:
+        d = by_run[n].dir
+        errs.append({"chamfer_mean_m": 0.0, "com_max_m": 0.0} if d.resolve() == reference.resolve()
+                    else trajectory_error(d, reference))
+    table = table.assign(chamfer_mean_m=[e["chamfer_mean_m"] for e in errs], com_max_m=[e["com_max_m"] for e in errs])
+    table = table.sort_values(["dx_m", "timing.substeps"], ascending=[False, True])
+    is_ref = [by_run[n].dir.resolve() == reference.resolve() for n in table["run"]]
+    others = table[[not r for r in is_ref]]
+    ref_row = table[is_ref]
+    figs, orders = [], {}
+    for x, name, what in (("timing.wall_s_per_sim_s", "pareto", "wall time per simulated second"),
+                          ("dx_m", "convergence_dx", "grid spacing dx"), ("timing.substeps", "convergence_substeps",
+                                                                             "substeps")):
+        fig, ax = plots.figure(5.0, 4.2)
+        xlab = {"dx_m": "grid spacing dx (mm)", "timing.substeps": "substeps of the run"}.get(x, label(x))
+        xs_all = []
+        for k, marker in (("chamfer_mean_m", "o"), ("com_max_m", "s")):
+            t = others[others[k] > 0]
+            xv = t[x].to_numpy(float) * (1e3 if x == "dx_m" else 1.0)
+            yv = t[k].to_numpy(float) * 1e3
+            xs_all += list(xv)
+            ax.plot(xv, yv, marker + "-", color=plots.CYCLE[0 if k == "chamfer_mean_m" else 1], label=label(k), ms=5)
+            for xx, yy, a in zip(xv, yv, t["accuracy"]):
+                ax.annotate(a, (xx, yy), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            if x != "timing.wall_s_per_sim_s" and len(t) >= 2:
+                # order in dx: error ~ dx^p; in substeps (~1/dt): error ~ n^-p
+                p = plots.observed_order(xv, yv)
+                if p is not None:
+                    orders[(k, x)] = p if x == "dx_m" else -p
+                    plots.slope_guide(ax, xv, yv, p, f"order {orders[(k, x)]:.2f}")
+        if len(ref_row):  # the reference has no error against itself: where it stands, as a line
+            rx = float(ref_row[x].iloc[0]) * (1e3 if x == "dx_m" else 1.0)
+            ax.axvline(rx, color="grey", ls=":", lw=1.0, label=f"reference ({ref_row['accuracy'].iloc[0]})")
+            xs_all.append(rx)
+        if xs_all:
+            plots.log_axis(ax, "x", xs_all)
+        ys = [v * 1e3 for k in ("chamfer_mean_m", "com_max_m") for v in others[k] if v > 0]
+        if ys:
+            plots.log_axis(ax, "y", ys)
+        ax.set_xlabel(xlab)
+        ax.set_ylabel("error against the reference (mm)")
+        ax.set_title(f"error against {what}")
+        plots.legend_outside(ax, below=True)
+        figs += plots.save(fig, out / f"{name}.png")
+    ref_acc = ref_row["accuracy"].iloc[0] if len(ref_row) else "?"
+    text = [f"Reference run: `{reference.name}` (accuracy {ref_acc}). Trajectory errors (raf/metrics/reference.py): "
+            "the Chamfer error is the mean over frames of the symmetric Chamfer distance of each asset's Gaussian "
+            "centres (or particles) to the reference's, the worst asset; the centre-of-mass error the largest "
+            "distance of an asset's centre of mass (or body origin) from the reference's.", ""]
+    if orders:
+        text += ["Observed orders of convergence (least-squares slope of log error against log dx, or against log "
+                 "substeps with the sign turned, over the runs other than the reference):", "",
+                 "| error | in dx | in substeps |", "|---|---|---|"]
+        for k in ("chamfer_mean_m", "com_max_m"):
+            cells = [f"{orders[(k, x)]:.2f}" if (k, x) in orders else "n/a" for x in ("dx_m", "timing.substeps")]
+            text.append(f"| {label(k)} | " + " | ".join(cells) + " |")
+        text.append("")
+    return text, figs, table
+
+
+# ---- the page ----------------------------------------------------------------------------
+def _unfinished(jobs: list[Job]) -> list[str]:
+    bad = [j for j in jobs if j.status != "complete"]
+    if not bad:
+        return []
+    lines = ["## Jobs that did not complete (not in the figures)", "", "| job | run | status | cause |",
+             "|---|---|---|---|"]
+    lines += [f"| {j.number} | {j.dir.name} | {j.status} | {j.cause.replace('|', '/')} |" for j in bad]
+    return lines + [""]
+
+
+def _html(title: str, md_lines: list[str], figs: list[Path], table_html: str) -> str:
+    """A self-contained page: the report's text, its table and its figures (PNG, inline)."""
+    import html
+
+    body = []
+    for line in md_lines:
+        if line.startswith("!["):
+            continue
+        if line.startswith("# "):
+            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("## "):
+            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("|"):
+            body.append(f"<pre>{html.escape(line)}</pre>")
+        elif line:
+            body.append(f"<p>{html.escape(line)}</p>")
+    imgs = [f'<figure><img alt="{f.stem}" src="data:image/png;base64,{base64.b64encode(f.read_bytes()).decode()}">'
+            f"<figcaption>{f.stem} (also {f.with_suffix('.svg').name})</figcaption></figure>"
+            for f in figs if f.suffix == ".png"]
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto;font-size:14px}"
+             "pre{margin:0;font-size:12px}img{max-width:100%}table{border-collapse:collapse;font-size:12px}"
+             "td,th{border:1px solid #ccc;padding:2px 6px}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}<h2>Figures</h2>{''.join(imgs)}"
+            f"<h2>All runs</h2>{table_html}</body></html>")
+
+
+def write_report(jobs: list[Job], out: Path, name: str, layout: str | None = None, reference: Path | None = None):
+    """The report of ``jobs`` into ``out``; returns (layout, table, reference or None)."""
+    done = [j for j in jobs if j.status == "complete"]
+    swept = swept_keys(jobs)
+    layout = layout or choose_layout(swept, done)
+    out.mkdir(parents=True, exist_ok=True)
+    table = job_table(done, swept)
+    scene = ", ".join(sorted(set(table["scene"])))
+    title = f"{name} ({scene})"
+    keys = [k for k in swept if not ACCURACY_KEY.match(k)] or swept
+    if layout == "accuracy":
+        text, figs, table = accuracy_layout(table, done, reference, out, name)
+    elif layout == "ablation":
+        text, figs, table = ablation_layout(table, out, name)
+    elif layout == "parameter":
+        text, figs, table = parameter_layout(table, keys[0], out, name)
+    elif layout == "map":
+        if len(swept) != 2:
+            from raf.errors import RafError
+
+            raise RafError(f"--layout map needs two swept keys; this sweep has {swept or 'none'}")
+        text, figs, table = map_layout(table, jobs, swept, out, name)
+    else:
+        text, figs, table = categories_layout(table, swept, out, name)
+    table = table.sort_values("job") if layout != "accuracy" else table
+    table.to_csv(out / "report.csv", index=False)
+    metric_keys = [k for k in METRICS if k in table]
+    readable = shown(table, metric_keys)
+    devices = ", ".join(sorted(set(table["device"])))
+    md = [f"# {title}", "", f"{len(done)} of {len(jobs)} jobs complete. Swept: "
+          f"{', '.join(f'`{k}`' for k in swept) or 'nothing'}. Layout: {layout}. Device: {devices}.", "",
+          *mixed_provenance_warning(table), *text,
+          *[f"![{f.stem}]({f.name})" for f in figs if f.suffix == ".png"], "", "## All runs", "",
+          readable.to_markdown(index=False, floatfmt=".4g"), "", *_unfinished(jobs)]
+    (out / "report.md").write_text("\n".join(md))
+    (out / "report.html").write_text(_html(title, md, figs, readable.to_html(index=False, float_format="%.4g")))
+    return layout, table, reference
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="raf-report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", help="multirun directories or run directories")
-    ap.add_argument("--reference", type=Path, help="the reference run directory (default: accuracy=reference, else finest dx)")
-    ap.add_argument("--out", type=Path, required=True, help="results folder to write, e.g. results/accuracy_vs_time/gs_drop")
-    ap.add_argument("--name", default="accuracy_vs_time", help="the experiment's name in the report's title")
+    ap.add_argument("--out", type=Path, required=True, help="results folder to write, e.g. results/ablations/gs_drop")
+    ap.add_argument("--name", default=None, help="the experiment's name in the report's title (default: the layout's)")
+    ap.add_argument("--layout", choices=LAYOUTS, help="how to lay the report out (default: from the swept keys)")
+    ap.add_argument("--reference", type=Path, help="accuracy layout: the reference run directory (default: "
+                                                    "accuracy=reference, else the finest dx)")
     ap.add_argument("--stability", nargs=2, metavar=("X_KEY", "Y_KEY"),
                     help="a stability map over two swept config keys instead (e.g. "
                          "scene.dynamic.block.material.youngs_modulus accuracy.dt_scale)")
@@ -191,28 +412,32 @@ def main(argv=None) -> int:
         if not runs:
             print(f"raf-report: error: no run directory with a trajectory.npz under {args.runs}", file=sys.stderr)
             return 1
-        t = stability_map(runs, *args.stability, args.out, args.name)
+        t = stability_map(runs, *args.stability, args.out, args.name or "stability_map")
         print(f"raf-report: {len(t)} runs, {dict(t['outcome'].value_counts())} -> {args.out}/stability.md")
         return 0
-    found = _runs(args.runs)
-    runs = [r for r in found if _complete(r)]
-    interrupted = [r for r in found if not _complete(r)]
-    if not runs:
+    jobs = load_jobs(args.runs)
+    done = [j for j in jobs if j.status == "complete"]
+    if not done:
+        n_int = sum(j.status.startswith("interrupted") for j in jobs)
         print(f"raf-report: error: no finished run (a metrics.json, not interrupted) under {args.runs}"
-              + (f"; {len(interrupted)} interrupted" if interrupted else ""), file=sys.stderr)
+              + (f"; {n_int} interrupted" if n_int else ""), file=sys.stderr)
         return 1
     try:
-        table, ref = build_table(runs, args.reference)
+        layout = args.layout or choose_layout(swept_keys(jobs), done)
+        layout, table, ref = write_report(jobs, args.out, args.name or DEFAULT_NAMES[layout], layout, args.reference)
     except RafError as exc:
         print(f"raf-report: error: {exc}", file=sys.stderr)
         return 1
-    stopped = _stopped(args.runs)
-    write_report(table, ref, args.out, args.name, stopped, interrupted)
     for line in mixed_provenance_warning(table)[:-1]:
         print(f"raf-report: {line.strip('*')}", file=sys.stderr)
-    print(f"raf-report: {len(table)} runs" + (f" ({len(stopped)} more stopped early)" if stopped else "")
-          + (f" ({len(interrupted)} interrupted, listed apart)" if interrupted else "")
-          + f", reference {ref.name} -> {args.out}/report.md")
+    n_stop = sum(j.failure is not None for j in jobs)
+    n_int = sum(j.status.startswith("interrupted") for j in jobs)
+    ref_text = ""
+    if layout == "accuracy":
+        ref_run = table[table["chamfer_mean_m"] == 0.0]["run"]
+        ref_text = f", reference {ref.name if ref else (ref_run.iloc[0] if len(ref_run) else '?')}"
+    print(f"raf-report: {len(table)} runs, layout {layout}" + (f" ({n_stop} more stopped early)" if n_stop else "")
+          + (f" ({n_int} interrupted, listed apart)" if n_int else "") + f"{ref_text} -> {args.out}/report.md")
     return 0
 
 

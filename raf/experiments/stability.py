@@ -50,11 +50,9 @@ def classify(run_dir: Path) -> dict:
 
 
 def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import pandas as pd
+
+    from raf.experiments import plots
 
     rows = []
     for r in runs:
@@ -64,23 +62,22 @@ def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str
     table = pd.DataFrame(rows).sort_values([x_key, y_key])
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "stability.csv", index=False)
-    fig, ax = plt.subplots(figsize=(5.5, 4), dpi=120)
+    fig, ax = plots.figure(5.5, 4.0)
     for outcome, colour in COLOURS.items():
         t = table[table["outcome"] == outcome]
         ax.scatter(t[x_key], t[y_key], c=colour, s=60, label=outcome, edgecolors="k")
     for k, key in (("x", x_key), ("y", y_key)):
         if key.endswith("dt_scale"):
             (ax.axhline if k == "y" else ax.axvline)(1.0, color="tab:blue", ls="--", label="CFL rule's dt")
-    if (table[x_key] > 0).all():
-        ax.set_xscale("log")
-    ax.set_xlabel(x_key)
-    ax.set_ylabel(y_key)
-    ax.set_title(f"{name}: {', '.join(sorted(set(table['scene'])))}", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "stability_map.png")
-    plt.close(fig)
+    for k, key in (("x", x_key), ("y", y_key)):
+        vals = table[key].to_numpy(float)
+        if (vals > 0).all() and vals.max() / vals.min() >= 10:
+            plots.log_axis(ax, k, vals)
+    ax.set_xlabel(plots.key_label(x_key))
+    ax.set_ylabel(plots.key_label(y_key))
+    ax.set_title(f"{name}: {', '.join(sorted(set(table['scene'])))}")
+    plots.legend_outside(ax)
+    plots.save(fig, out / "stability_map.png")
     text = [f"# {name}", "", f"Each job of the sweep over `{x_key}` and `{y_key}` (raf/experiments/stability.py): stopped = a "
             "blow-up was detected and reported (failure.json), unstable = finished with particle energy up by more "
             "than 10 % or particles over two spacings inside M_static, stable = neither.", "",
