@@ -275,9 +275,14 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
             yv = t[k].to_numpy(float) * 1e3
             xs_all += list(xv)
             ax.plot(xv, yv, marker + "-", color=plots.CYCLE[0 if k == "chamfer_mean_m" else 1], label=label(k), ms=5)
-            for xx, yy, a in zip(xv, yv, t["accuracy"]):
+            # each point named by its preset, or by its dx where the ladder keeps one preset
+            names = t["accuracy"] if t["accuracy"].nunique() > 1 else [f"{d * 1e3:.3g} mm" for d in t["dx_m"]]
+            for xx, yy, a in zip(xv, yv, names):
                 ax.annotate(a, (xx, yy), textcoords="offset points", xytext=(4, 4), fontsize=7)
-            if x != "timing.wall_s_per_sim_s" and len(t) >= 2:
+            # an order needs the measure's x to vary: substeps capped by a solver's largest dt
+            # (pbd_max_dt, rigid_max_dt) hardly change along a dx ladder
+            varies = len(xv) >= 2 and xv.max() / max(xv.min(), 1e-300) >= 1.5
+            if x != "timing.wall_s_per_sim_s" and len(t) >= 2 and varies:
                 # order in dx: error ~ dx^p; in substeps (~1/dt): error ~ n^-p
                 p = plots.observed_order(xv, yv)
                 if p is not None:
@@ -304,7 +309,8 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
             "distance of an asset's centre of mass (or body origin) from the reference's.", ""]
     if orders:
         text += ["Observed orders of convergence (least-squares slope of log error against log dx, or against log "
-                 "substeps with the sign turned, over the runs other than the reference):", "",
+                 "substeps with the sign turned, over the runs other than the reference; n/a where the runs' dx or "
+                 "substeps vary by less than 1.5x):", "",
                  "| error | in dx | in substeps |", "|---|---|---|"]
         for k in ("chamfer_mean_m", "com_max_m"):
             cells = [f"{orders[(k, x)]:.2f}" if (k, x) in orders else "n/a" for x in ("dx_m", "timing.substeps")]

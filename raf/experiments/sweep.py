@@ -158,17 +158,22 @@ def numeric(values) -> bool:
 
 
 def sweep_size(sweep_dir: Path) -> int | None:
-    """How many jobs the sweep launches, from the comma lists of its multirun.yaml's overrides
+    """How many jobs the sweep launches, from its multirun.yaml: the comma lists of the sweeper's
+    params (an experiment's) and of the command line's overrides, which win for the same key
     (Hydra's basic sweeper: the product of their lengths); None when it cannot tell (ranges,
-    globs, or no multirun.yaml)."""
+    globs, sweeps over lists, or no multirun.yaml)."""
     path = Path(sweep_dir) / "multirun.yaml"
     if not path.is_file():
         return None
     from omegaconf import OmegaConf
 
+    cfg = OmegaConf.load(path).hydra
+    lists = {str(k): str(v) for k, v in (OmegaConf.select(cfg, "sweeper.params", default=None) or {}).items()}
+    for item in cfg.overrides.task:
+        k, _, v = str(item).partition("=")
+        lists[k.lstrip("+~")] = v
     n = 1
-    for item in OmegaConf.load(path).hydra.overrides.task:
-        _, _, v = str(item).partition("=")
+    for v in lists.values():
         if re.search(r"(range|interval|glob|choice)\(", v):
             return None
         if v.strip().startswith(("[", "{")):
