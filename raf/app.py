@@ -19,7 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
-from raf.config import check_config, register_configs, typed_config
+from raf.config import apply_added, check_config, register_configs, rewrite_added
 from raf.errors import ConfigError, MissingExtraError, RafError, RunInterrupted, SimulationBlowUp
 from raf.interrupts import EXIT_CODES, StopRequest
 from raf.io.run_dir import CHECKPOINT_DIR, HYDRA_DIR, claim, write_hydra_files
@@ -63,7 +63,7 @@ def _resumed_config(cfg, run_dir: Path):
         raise ConfigError(f"resume={run_dir}: a resumed run keeps the config it was started with; drop {extra}")
     if (run_dir / "metrics.json").is_file() and not (run_dir / "interrupted.json").is_file():
         raise ConfigError(f"resume={run_dir}: the run finished (metrics.json, no interrupted.json); nothing to resume")
-    merged = typed_config(OmegaConf.merge(OmegaConf.structured(RafConfig), OmegaConf.load(saved)))
+    merged = apply_added(OmegaConf.merge(OmegaConf.structured(RafConfig), OmegaConf.load(saved)))
     merged.resume = str(cfg.resume)
     merged.debug = bool(cfg.debug)
     return merged
@@ -90,7 +90,7 @@ def _main(cfg) -> None:
             for stale in ("metrics.json", "interrupted.json", "failure.json"):
                 (run_dir / stale).unlink(missing_ok=True)
         else:
-            cfg = typed_config(cfg)  # the scene's named entries onto their dataclasses (raf/config.py)
+            cfg = apply_added(cfg)  # scene entries added whole on the command line (raf/config.py)
             hc = HydraConfig.get()
             write_hydra_files(run_dir, cfg, OmegaConf.create({"hydra": OmegaConf.to_container(hc)}), hc.overrides.task)
         log(f"scene={cfg.scene.name} ablation={cfg.ablation.name} accuracy={cfg.accuracy.name} device={cfg.device}"
@@ -150,6 +150,7 @@ def main() -> None:
     except RafError as exc:
         print(f"raf-sim: error: {exc}", file=sys.stderr)
         sys.exit(1)
+    sys.argv[1:] = rewrite_added(sys.argv[1:])  # +scene.static.NAME={...} (raf/config.py)
     with _stop:  # from the start: a Ctrl-C during start-up stops the run after its first frame
         _main()
 

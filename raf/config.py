@@ -8,6 +8,7 @@ and names the offending key.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional
@@ -191,11 +192,9 @@ class SceneConfig:
     domain_lower: List[float] = _v3(-0.5, -0.5, 0.0)
     domain_upper: List[float] = _v3(0.5, 0.5, 1.0)
     ground_plane_z: float = 0.0  # the ideal plane used when the static mesh is ablated
-    # the named entries: each a DynamicAssetConfig, StaticSourceConfig or BodyConfig, typed by
-    # typed_scene() right after composition (SCENE_ENTRIES says why they are untyped here)
-    dynamic: Dict[str, Any] = field(default_factory=dict)
-    static: Dict[str, Any] = field(default_factory=dict)
-    bodies: Dict[str, Any] = field(default_factory=dict)
+    dynamic: Dict[str, DynamicAssetConfig] = field(default_factory=dict)
+    static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
+    bodies: Dict[str, BodyConfig] = field(default_factory=dict)
     contact: ContactConfig = field(default_factory=ContactConfig)
     # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
     # scene does not have are skipped, and every solver it has must be listed
@@ -261,38 +260,43 @@ class RafConfig:
     overwrite: bool = False  # run into a directory that holds a finished or failed run (its outputs are removed first)
     resume: str = ""  # a run directory with a checkpoint: continue that run (its own config) from its last checkpoint
     debug: bool = False  # show the traceback of an error, not only its one-line message
+    # scene entries added whole on the command line, as group -> name -> entry (apply_added)
+    added: Dict[str, Any] = field(default_factory=dict)
 
 
 # OmegaConf (2.3) cannot assign a plain dict to a Dict[str, <dataclass>] node, and that is what
-# Hydra does for an entry added on the command line (`+scene.static.bunny={kind: mesh, ...}`:
-# "dict is not a subclass of StaticSourceConfig"). So the scene's named entries are untyped in
-# the schema and merged onto their dataclasses here, right after composition: a typo or a wrong
-# type still fails before anything runs, as a ConfigError naming the key.
+# Hydra does for an entry added on the command line (`+scene.static.bowl={kind: mesh, ...}`:
+# "dict is not a subclass of StaticSourceConfig"). So such an override is rewritten before Hydra
+# reads it to `+added.static.bowl={...}` (RafConfig.added holds plain dicts, and travels with
+# each job of a sweep to any launcher), and apply_added() merges each onto its dataclass and
+# puts it in the scene: a typo or a wrong type in it is a ConfigError naming the key.
 SCENE_ENTRIES = {"dynamic": DynamicAssetConfig, "static": StaticSourceConfig, "bodies": BodyConfig}
+_ADDED = re.compile(r"^\+scene\.(dynamic|static|bodies)\.([^.=]+)=(.*)$", re.S)
 
 
-def typed_scene(scene):
-    """Each entry of ``scene.dynamic``, ``scene.static`` and ``scene.bodies`` merged onto its
-    dataclass, in place; returns the scene. Raises ConfigError naming the key that is wrong."""
+def rewrite_added(overrides) -> list[str]:
+    """The overrides with each whole scene entry added (``+scene.GROUP.NAME=VALUE``) as
+    ``+added.GROUP.NAME=VALUE``; every other override unchanged."""
+    return [_ADDED.sub(r"+added.\1.\2=\3", str(o)) for o in overrides]
+
+
+def apply_added(cfg):
+    """The entries of ``cfg.added`` merged onto their dataclasses and put in ``cfg.scene``, in
+    place; returns cfg. Raises ConfigError naming the key that is wrong."""
     from omegaconf import OmegaConf, open_dict
     from omegaconf.errors import OmegaConfBaseException
 
-    for group, cls in SCENE_ENTRIES.items():
-        node = scene[group]
-        for name in list(node.keys()):
+    for group, entries in (cfg.get("added") or {}).items():
+        if group not in SCENE_ENTRIES:
+            raise ConfigError(f"added.{group}: not a scene group (one of {', '.join(SCENE_ENTRIES)})")
+        for name, value in entries.items():
             try:
-                typed = OmegaConf.merge(OmegaConf.structured(cls), node[name])
+                typed = OmegaConf.merge(OmegaConf.structured(SCENE_ENTRIES[group]), value)
             except OmegaConfBaseException as exc:
                 where = f"scene.{group}.{name}" + (f".{exc.full_key}" if getattr(exc, "full_key", None) else "")
                 raise ConfigError(f"{where}: {str(exc).splitlines()[0]}") from None
-            with open_dict(node):
-                node[name] = typed
-    return scene
-
-
-def typed_config(cfg):
-    """The composed run config with its scene's entries typed (typed_scene); returns cfg."""
-    typed_scene(cfg.scene)
+            with open_dict(cfg.scene[group]):
+                cfg.scene[group][name] = typed
     return cfg
 
 
@@ -319,7 +323,7 @@ def compose(overrides=()):
     register_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base="1.3"):
-        return typed_config(hydra_compose(config_name="config", overrides=list(overrides)))
+        return apply_added(hydra_compose(config_name="config", overrides=rewrite_added(overrides)))
 
 
 def resolve_path(p: str) -> Path:

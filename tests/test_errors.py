@@ -17,18 +17,18 @@ def test_typo_in_override_fails_at_composition(compose_cfg):
 
 
 def test_typo_in_scene_file_fails_against_the_schema(tmp_path):
-    """What raf-sim does with a scene yaml: merge it into the structured SceneConfig, then each
-    named entry onto its dataclass (raf.config.typed_scene)."""
+    """What Hydra does with a scene yaml: merge it into the structured SceneConfig."""
     import yaml
     from omegaconf import OmegaConf
+    from omegaconf.errors import ConfigKeyError
 
-    from raf.config import SceneConfig, typed_scene
+    from raf.config import SceneConfig
 
     conf = Path(__file__).resolve().parent.parent / "conf" / "scene" / "gs_drop.yaml"
     scene = yaml.safe_load(conf.read_text())
     scene["dynamic"]["donut"]["material"]["youngs_modulu"] = 1e5
-    with pytest.raises(ConfigError, match=r"scene\.dynamic\.donut\.material\.youngs_modulu: Key 'youngs_modulu' not in"):
-        typed_scene(OmegaConf.merge(OmegaConf.structured(SceneConfig), scene))
+    with pytest.raises(ConfigKeyError, match=r"youngs_modulu.*not in 'MaterialConfig'|Key 'youngs_modulu' not in"):
+        OmegaConf.merge(OmegaConf.structured(SceneConfig), scene)
 
 
 def test_a_static_source_added_on_the_command_line_is_typed(compose_cfg):
