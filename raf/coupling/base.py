@@ -23,7 +23,7 @@ from typing import ClassVar
 COUPLING_CLASSES = {  # in the order their names are listed in metrics.json's couplings
     "grid_exchange": "raf.coupling.grid_exchange:GridExchange",
     "body_contact": "raf.coupling.body_contact:BodyContact",
-    "particle_contact": "raf.coupling.particle_contact:ParticleContact",
+    "cloth_contact": "raf.coupling.cloth_contact:ClothContact",
 }
 HOOKS = ("begin_step", "begin_substep", "after_grid", "after_g2p", "after_solver", "end_substep")
 

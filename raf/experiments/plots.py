@@ -74,6 +74,18 @@ def observed_order(x, y) -> float | None:
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
 
 
+def fit_r2(x, y) -> float | None:
+    """How well a power law fits (r^2 of log y against log x); None with fewer than three points."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = (x > 0) & (y > 0) & np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 3:
+        return None
+    lx, ly = np.log(x[ok]), np.log(y[ok])
+    res = ly - np.polyval(np.polyfit(lx, ly, 1), lx)
+    tot = ((ly - ly.mean()) ** 2).sum()
+    return float(1.0 - (res**2).sum() / tot) if tot > 0 else None
+
+
 def slope_guide(ax, x, y, order: float, text: str) -> None:
     """A dashed line of the fitted slope through the data's geometric centre, labelled."""
     x, y = np.asarray(x, float), np.asarray(y, float)

@@ -286,11 +286,13 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
                 # order in dx: error ~ dx^p; in substeps (~1/dt): error ~ n^-p
                 p = plots.observed_order(xv, yv)
                 if p is not None:
-                    orders[(k, x)] = p if x == "dx_m" else -p
-                    plots.slope_guide(ax, xv, yv, p, f"order {orders[(k, x)]:.2f}")
+                    orders[(k, x)] = (p if x == "dx_m" else -p, plots.fit_r2(xv, yv))
+                    plots.slope_guide(ax, xv, yv, p, f"order {orders[(k, x)][0]:.2f}")
         if len(ref_row):  # the reference has no error against itself: where it stands, as a line
             rx = float(ref_row[x].iloc[0]) * (1e3 if x == "dx_m" else 1.0)
-            ax.axvline(rx, color="grey", ls=":", lw=1.0, label=f"reference ({ref_row['accuracy'].iloc[0]})")
+            ref_name = ref_row["accuracy"].iloc[0] if table["accuracy"].nunique() > 1 else \
+                f"dx {float(ref_row['dx_m'].iloc[0]) * 1e3:.3g} mm"
+            ax.axvline(rx, color="grey", ls=":", lw=1.0, label=f"reference ({ref_name})")
             xs_all.append(rx)
         if xs_all:
             plots.log_axis(ax, "x", xs_all)
@@ -309,11 +311,14 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
             "distance of an asset's centre of mass (or body origin) from the reference's.", ""]
     if orders:
         text += ["Observed orders of convergence (least-squares slope of log error against log dx, or against log "
-                 "substeps with the sign turned, over the runs other than the reference; n/a where the runs' dx or "
-                 "substeps vary by less than 1.5x):", "",
+                 "substeps with the sign turned, over the runs other than the reference; r² says how well a power law "
+                 "fits them, and an order with a low r² is no order; n/a where the runs' dx or substeps vary by "
+                 "less than 1.5x):", "",
                  "| error | in dx | in substeps |", "|---|---|---|"]
         for k in ("chamfer_mean_m", "com_max_m"):
-            cells = [f"{orders[(k, x)]:.2f}" if (k, x) in orders else "n/a" for x in ("dx_m", "timing.substeps")]
+            cells = [("n/a" if (k, x) not in orders else f"{orders[(k, x)][0]:.2f}"
+                      + (f" (r² {orders[(k, x)][1]:.2f})" if orders[(k, x)][1] is not None else ""))
+                     for x in ("dx_m", "timing.substeps")]
             text.append(f"| {label(k)} | " + " | ".join(cells) + " |")
         text.append("")
     return text, figs, table

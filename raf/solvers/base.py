@@ -80,7 +80,7 @@ class Solver(ABC):
     body_coupling: str = ""  # its name in metrics.json's couplings when it meets bodies
     exchanges_on_grid: ClassVar[bool] = False  # its particles take part in an MPM grid exchange
     owns_grid: ClassVar[bool] = False  # it has the Eulerian grid such an exchange runs on
-    # the radius at which its particles touch other assets' particles (raf/coupling/particle_contact.py)
+    # the radius at which its particles touch other assets' particles (raf/coupling/cloth_contact.py)
     contact_radius: float = 0.0
     x = v = mass = None  # particle state (wp.vec3 arrays and per-particle masses); None: no particles
     n = 0

@@ -209,7 +209,7 @@ class PBDSolver(Solver):
         self.b_colours = [wp.array(c, dtype=int, device=dev) for c in colour(quads, self.n)] if len(quads) else []
         self.alpha_s, self.alpha_b = float(stretch_compliance), float(bend_compliance)
         self.radius = float(radius)
-        self.contact_radius = self.radius  # against other assets' particles (particle_contact)
+        self.contact_radius = self.radius  # against other assets' particles (cloth_contact)
         # moving bodies after the substep: position correction within the collision radius
         self.body_rule = BodyRule(self.radius, self.radius, self.radius)
         # how far from M_static a vertex is still looked at: a vertex moves at most cfl x radius a

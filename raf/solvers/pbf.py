@@ -427,7 +427,7 @@ class PBFSolver(Emitting, Solver):
         # moving bodies (no boundary particles of their own): position constraints at s/2, the
         # fluid lattice's distance from a wall, and the SDF impulse within it after the substep
         self.radius_bodies = 0.5 * self.s
-        self.contact_radius = self.radius_bodies  # against cloth and soft bodies (particle_contact)
+        self.contact_radius = self.radius_bodies  # against cloth and soft bodies (cloth_contact)
         self.body_rule = BodyRule(self.radius_bodies, self.radius_bodies, self.radius_bodies)
         self.bodies: BodyCorrection | None = None
         self.ledger = wp.zeros(len(PBF_LEDGER), dtype=wp.vec3, device=dev)

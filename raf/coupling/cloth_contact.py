@@ -170,11 +170,11 @@ def _cloth_and_touchers(solvers: dict, scene):
     return np.concatenate(cloth_slots), np.concatenate(faces), touchers
 
 
-class ParticleContact(Coupling):
+class ClothContact(Coupling):
     """PBF fluids and PBD soft bodies against cloth, built when a scene has cloth and one of them
     and the ablation keeps coupling."""
 
-    name = "particle_contact"
+    name = "cloth_contact"
     order = 2  # after the grid exchange and the bodies: the last word on where particles are
     # the cloth's wp.Mesh is refitted every substep, and a refit is not recorded in a captured
     # graph on the CPU (a replay would query the sheet where it was at capture): run eagerly
@@ -185,7 +185,7 @@ class ParticleContact(Coupling):
         return bool(scene.cfg.ablation.coupling) and bool(_cloth_and_touchers(solvers, scene)[2])
 
     @classmethod
-    def from_solvers(cls, solvers: dict, scene) -> "ParticleContact":
+    def from_solvers(cls, solvers: dict, scene) -> "ClothContact":
         return cls(solvers["pbd"], *_cloth_and_touchers(solvers, scene), scene.cfg.scene.contact.friction)
 
     def __init__(self, pbd, cloth_slots: np.ndarray, faces: np.ndarray, touchers: list, friction: float):

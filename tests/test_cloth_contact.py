@@ -1,4 +1,4 @@
-"""Contact of PBF fluids and PBD soft bodies with cloth (raf/coupling/particle_contact.py): a
+"""Contact of PBF fluids and PBD soft bodies with cloth (raf/coupling/cloth_contact.py): a
 fluid ball and a soft lemon thrown at a free sheet in free fall (no static world), so that the
 momentum balance closes on gravity alone; neither goes through the sheet, and a contact pass
 takes kinetic energy, never adds it."""
@@ -11,7 +11,7 @@ import warp as wp
 from omegaconf import OmegaConf, open_dict
 
 from raf.config import DynamicAssetConfig
-from raf.coupling.particle_contact import ParticleContact
+from raf.coupling.cloth_contact import ClothContact
 from raf.engine.build import build_world
 from raf.validation.case import quiet
 
@@ -56,7 +56,7 @@ def _kinetic(w) -> float:
 def test_a_thrown_body_meets_a_free_sheet_and_momentum_balances(compose_cfg, thrown):
     w = _world(compose_cfg, thrown)
     assert w.couplings == [f"cloth_{thrown}_contact"]
-    contact = w.coupling_objects["particle_contact"]
+    contact = w.coupling_objects["cloth_contact"]
     ps = w.particles
     sheet = next(a for a in ps.assets if a.kind == "cloth")
     other = next(a for a in ps.assets if a.kind != "cloth")
@@ -96,7 +96,7 @@ def test_a_contact_pass_takes_kinetic_energy_and_never_adds_it(compose_cfg):
     inelastic and frictional impulses) must lower the kinetic energy: its impulses only remove
     approach and slip, and its position change carries no velocity."""
     w = _world(compose_cfg, "pbf")
-    contact = w.coupling_objects["particle_contact"]
+    contact = w.coupling_objects["cloth_contact"]
     for _ in range(3):
         w.step()
     before = _kinetic(w)
@@ -121,7 +121,7 @@ def _one_contact(u_t: float, friction: float):
     vp = np.array([[u_t, 0.0, -1.0]], np.float32)
     ball = SimpleNamespace(x=wp.array(xp, dtype=wp.vec3, device=dev), v=wp.array(vp, dtype=wp.vec3, device=dev),
                            w=wp.array(np.full(1, 1e3, np.float32), device=dev), n_active=1, contact_radius=0.002)
-    c = ParticleContact(cloth, np.arange(3), np.array([[0, 1, 2]]), [(ball, np.arange(1), "pbf")], friction)
+    c = ClothContact(cloth, np.arange(3), np.array([[0, 1, 2]]), [(ball, np.arange(1), "pbf")], friction)
     c.end_substep()
     return ball.x.numpy()[0], ball.v.numpy()[0], cloth.v.numpy(), c.impulses()["pbf"]
 
