@@ -109,7 +109,7 @@ def test_raf_render_turns_a_run_into_frames_and_a_video(tmp_path):
     bindir = Path(sys.executable).parent
     subprocess.run([str(bindir / "raf-sim"), "scene=gs_drop", "accuracy=draft", "scene.duration=0.1", "output.rerun=false",
                     "output.usd=false", f"hydra.run.dir={run}"], cwd=ROOT, check=True, capture_output=True, timeout=600)
-    r = subprocess.run([str(bindir / "raf-render"), str(run), str(run), "--width", "160", "--height", "90",
+    r = subprocess.run([str(bindir / "raf-render"), str(run), str(run), "--width", "160", "--height", "90", "--rerun",
                         "--out", str(tmp_path / "render")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     import imageio.v3 as iio
@@ -120,5 +120,6 @@ def test_raf_render_turns_a_run_into_frames_and_a_video(tmp_path):
     assert img.shape == (90, 320, 3)  # two runs side by side
     assert (img < 250).any(axis=2).mean() > 0.01  # the donut is in view on the white background
     assert (tmp_path / "render" / "video.mp4").stat().st_size > 1000
+    assert (tmp_path / "render" / "render.rrd").stat().st_size > 1000  # the images, for the recording
     bad = subprocess.run([str(bindir / "raf-render"), str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode == 1 and "no Gaussian frames" in bad.stderr

@@ -54,6 +54,12 @@ def accuracy_tag(preset: str, overrides) -> str:
     return "-".join(parts)
 
 
+def recording_id(scene: str, ablation: str, accuracy: str, run_dir) -> str:
+    """The Rerun recording id of a run: it names the run, so the recordings of a multirun can be
+    told apart in one viewer, and files logged later for the run (raf-render's images) join it."""
+    return f"{scene} | {ablation} | {accuracy} | {Path(run_dir).name}"
+
+
 def run_dir_or_resume(resume: str, default: str) -> str:
     """The run directory: the one being resumed, else the default name."""
     return str(resume) if resume else default

@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from raf.io.run_dir import recording_id
 from raf.io.sink_process import SinkProcess, build_sink
 
 # modules a sink's child process treats as not installed. pyarrow's first conversion of a NumPy
@@ -35,8 +36,7 @@ def open_sinks(cfg, run_dir: Path, seconds: dict, resume_from: Path | None = Non
     without, here and now. The caller owns them: :func:`drop_sinks` if the run does not go on."""
     out = cfg.output
     run_dir = Path(run_dir)
-    # the recording id names the run, so the recordings of a multirun can be told apart in one viewer
-    run_name = f"{cfg.scene.name} | {cfg.ablation.name} | {cfg.accuracy.name} | {run_dir.name}"
+    run_name = recording_id(cfg.scene.name, cfg.ablation.name, cfg.accuracy.name, run_dir)
     frame_files = out.export_ply or out.export_splat or out.export_particles
 
     def earlier(name):  # a resumed run's recording or stage up to its checkpoint

@@ -60,6 +60,21 @@ def _fps(run: Path) -> float:
         return 30.0
 
 
+def _recording(run: Path, out: Path):
+    """A Rerun recording stream into ``out/render.rrd`` under the run's own recording id."""
+    import rerun as rr
+
+    from raf.io.run_dir import recording_id
+
+    try:
+        m = json.loads((run / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        raise RenderError(f"--rerun: {run / 'metrics.json'} is missing or unreadable; the recording id comes from it")
+    rec = rr.RecordingStream("raf", recording_id=recording_id(m["scene"], m["ablation"], m["accuracy"], run))
+    rec.save(str(out / "render.rrd"))
+    return rec
+
+
 def cameras_for(args, first, n_frames: int):
     from raf.render.cameras import inria_cameras, look_at, orbit
 
@@ -95,6 +110,9 @@ def main(argv=None) -> int:
     ap.add_argument("--background", default="1,1,1", help="R,G,B in [0, 1]")
     ap.add_argument("--device", default="cpu", help="cpu or cuda:N")
     ap.add_argument("--no-video", action="store_true", help="PNG frames only")
+    ap.add_argument("--rerun", action="store_true",
+                    help="also write render.rrd: the images on the run's timelines, under the run's recording id, "
+                         "so that `rerun <run>/recording.rrd <out>/render.rrd` shows them beside the scene")
     args = ap.parse_args(argv)
     try:
         return _render(args)
@@ -129,19 +147,27 @@ def _render(args) -> int:
     # the camera frames where the first run's Gaussians are at its first and last frames
     span = load_frame(frames[0][numbers[0]] + frames[0][numbers[-1]], statics[0])
     cams = cameras_for(args, span, len(numbers))
+    rec = _recording(runs[0], out) if args.rerun else None
+    fps = _fps(runs[0])
     images, t0 = [], time.perf_counter()
     for k, n in enumerate(numbers):
         row = [render(load_frame(f[n], s), cams[k], bg, args.device) for f, s in zip(frames, statics)]
         img = (np.clip(np.concatenate(row, axis=1), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
         iio.imwrite(out / f"frame_{n:05d}.png", img)
         images.append(img)
+        if rec is not None:
+            import rerun as rr
+
+            rec.set_time("step", sequence=n)
+            rec.set_time("sim_time", duration=n / fps)
+            rec.log("render/camera", rr.Image(img))
     wall = time.perf_counter() - t0
     if not args.no_video:
         import imageio.v2 as iio2
 
         h, w = images[0].shape[:2]
         pad = [(0, h % 2), (0, w % 2), (0, 0)]  # H.264 wants even sizes
-        with iio2.get_writer(out / "video.mp4", fps=_fps(runs[0]), codec="libx264", macro_block_size=2,
+        with iio2.get_writer(out / "video.mp4", fps=fps, codec="libx264", macro_block_size=2,
                              quality=8) as video:  # imageio-ffmpeg's own ffmpeg
             for i in images:
                 video.append_data(np.pad(i, pad, mode="edge"))
