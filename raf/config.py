@@ -66,6 +66,18 @@ class TransformConfig:
 
 
 @dataclass
+class CameraKeyConfig:
+    """One keyframe of the scene's camera path (raf-render --camera scene): where the camera is
+    and what it looks at, at simulated time ``time``; poses between keyframes are interpolated
+    linearly, and held before the first and after the last."""
+
+    time: float = 0.0  # s
+    eye: List[float] = _v3(0.5, -0.5, 0.4)  # m
+    target: List[float] = _v3()  # m
+    fov_deg: float = 45.0  # horizontal field of view
+
+
+@dataclass
 class DynamicAssetConfig:
     kind: str = "gaussians"  # gaussians: a 3DGS asset; box: a solid block; fluid: emitted fluid particles;
     # cloth: a sheet of size[0] x size[1] (in its xy plane before the transform), or the surface mesh at source;
@@ -199,6 +211,7 @@ class SceneConfig:
     # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
     # scene does not have are skipped, and every solver it has must be listed
     solver_order: List[str] = field(default_factory=lambda: list(SOLVER_ORDER))
+    camera_path: List[CameraKeyConfig] = field(default_factory=list)  # raf-render --camera scene
     # an asset's particles or visible Gaussian centres deeper than this inside M_static or another
     # asset at t = 0 stop the build (ConfigError with the offset that clears it), m
     overlap_tolerance: float = 0.002
@@ -362,6 +375,12 @@ def check_config(cfg) -> None:
     scene."""
     _check_run(cfg)
     sc = cfg.scene
+    times = [float(k.time) for k in sc.camera_path]
+    if times != sorted(times):
+        raise ConfigError(f"scene.camera_path: keyframe times {times} must not decrease")
+    for i, k in enumerate(sc.camera_path):
+        if not 0.0 < float(k.fov_deg) < 180.0:
+            raise ConfigError(f"scene.camera_path.{i}.fov_deg: {k.fov_deg} is not an angle in (0, 180) degrees")
     for name, a in sc.dynamic.items():
         _check_dynamic(sc, name, a)
     for name, s in sc.static.items():

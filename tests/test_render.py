@@ -14,7 +14,7 @@ import pytest
 
 from raf.assets.gaussians import GaussianData
 from raf.recoupling.sh import C0
-from raf.render.cameras import look_at
+from raf.render.cameras import keyframed, look_at
 from raf.render.rasterize import Camera, colours, render
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -103,12 +103,27 @@ def test_a_degree_3_scene_matches_a_brute_force_rendering_above_40_db():
     assert np.abs(render(g, back, (0.1, 0.2, 0.3)) - img).mean() > 0.01
 
 
+def test_keyframed_cameras_interpolate_in_time_and_hold_outside():
+    keys = [{"time": 0.0, "eye": [1.0, 0.0, 0.0], "target": [0, 0, 0], "fov_deg": 40.0},
+            {"time": 1.0, "eye": [3.0, 2.0, 0.0], "target": [0, 0, 1.0], "fov_deg": 60.0}]
+    before, mid, after = keyframed(keys, [-1.0, 0.5, 2.0], 64, 48)
+    assert np.allclose(before.centre, [1, 0, 0]) and np.allclose(after.centre, [3, 2, 0])
+    assert np.allclose(mid.centre, [2, 1, 0])
+    # it looks at the interpolated target: (0, 0, 0.5) projects onto the principal point
+    p = mid.R @ np.array([0, 0, 0.5]) + mid.t
+    assert np.allclose([mid.fx * p[0] / p[2] + mid.cx, mid.fy * p[1] / p[2] + mid.cy], [32, 24], atol=1e-9)
+    assert mid.fx == pytest.approx(32 / np.tan(np.radians(25)))  # 50 degrees across 64 px
+
+
 @pytest.mark.slow
 def test_raf_render_turns_a_run_into_frames_and_a_video(tmp_path):
     run = tmp_path / "run"
     bindir = Path(sys.executable).parent
     subprocess.run([str(bindir / "raf-sim"), "scene=gs_drop", "accuracy=draft", "scene.duration=0.1", "output.rerun=false",
-                    "output.usd=false", f"hydra.run.dir={run}"], cwd=ROOT, check=True, capture_output=True, timeout=600)
+                    "output.usd=false", f"hydra.run.dir={run}",
+                    "scene.camera_path=[{time: 0.0, eye: [0.4, -0.4, 0.45], target: [0, 0, 0.35]}, "
+                    "{time: 0.1, eye: [0.4, 0.4, 0.45], target: [0, 0, 0.33]}]"],
+                   cwd=ROOT, check=True, capture_output=True, timeout=600)
     r = subprocess.run([str(bindir / "raf-render"), str(run), str(run), "--width", "160", "--height", "90", "--rerun",
                         "--out", str(tmp_path / "render")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -121,5 +136,11 @@ def test_raf_render_turns_a_run_into_frames_and_a_video(tmp_path):
     assert (img < 250).any(axis=2).mean() > 0.01  # the donut is in view on the white background
     assert (tmp_path / "render" / "video.mp4").stat().st_size > 1000
     assert (tmp_path / "render" / "render.rrd").stat().st_size > 1000  # the images, for the recording
+    # the scene's own camera path: the frames differ from the orbit's
+    r = subprocess.run([str(bindir / "raf-render"), str(run), "--camera", "scene", "--width", "160", "--height", "90",
+                        "--no-video", "--out", str(tmp_path / "keyed")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    keyed = iio.imread(sorted((tmp_path / "keyed").glob("frame_*.png"))[-1])
+    assert np.abs(keyed.astype(float) - img[:, :160].astype(float)).mean() > 1.0
     bad = subprocess.run([str(bindir / "raf-render"), str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode == 1 and "no Gaussian frames" in bad.stderr

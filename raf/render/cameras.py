@@ -67,3 +67,17 @@ def inria_cameras(path: Path, width: int | None = None, height: int | None = Non
     if not out:
         raise ConfigError(f"cameras {path}: no cameras")
     return out
+
+
+def keyframed(keys: list[dict], times, width: int = 1920, height: int = 1080) -> list[Camera]:
+    """A camera per time from keyframes ``{time, eye, target, fov_deg}`` (scene.camera_path):
+    eye, target and field of view interpolated linearly in time, held outside the keyframes."""
+    if not keys:
+        raise ConfigError("scene.camera_path: the scene has no camera keyframes (add some, or use --camera orbit)")
+    kt = np.array([float(k["time"]) for k in keys])
+    eyes = np.array([k["eye"] for k in keys], np.float64)
+    targets = np.array([k["target"] for k in keys], np.float64)
+    fovs = np.array([float(k.get("fov_deg", 45.0)) for k in keys])
+    at = lambda v, t: np.array([np.interp(t, kt, v[:, j]) for j in range(v.shape[1])])
+    return [look_at(at(eyes, t), at(targets, t), fov_deg=float(np.interp(t, kt, fovs)), width=width, height=height)
+            for t in times]

@@ -3,6 +3,7 @@
     raf-render outputs/gs_drop/<run> --out renders/gs_drop              # an orbit, 1280 x 720
     raf-render <run> --camera capture/cameras.json --camera-index 3     # a capture's own camera
     raf-render <run> --camera fixed --elevation 20 --azimuth 45         # one camera for every frame
+    raf-render <run> --camera scene                                     # the scene's camera_path keyframes
     raf-render multirun/gs_drop/<time>/* --out renders/ablations        # the runs side by side
 
 Each frame draws every dynamic asset's Gaussians of that frame (``frames/<asset>_NNNNN.ply``)
@@ -75,9 +76,17 @@ def _recording(run: Path, out: Path):
     return rec
 
 
-def cameras_for(args, first, n_frames: int):
-    from raf.render.cameras import inria_cameras, look_at, orbit
+def cameras_for(args, first, n_frames: int, run: Path | None = None, numbers=()):
+    from raf.render.cameras import inria_cameras, keyframed, look_at, orbit
 
+    if args.camera == "scene":  # the run's own scene.camera_path, at each frame's simulated time
+        from omegaconf import OmegaConf
+
+        saved = run / ".hydra" / "config.yaml"
+        if not saved.is_file():
+            raise RenderError(f"--camera scene: {saved} is missing; the camera path is read from it")
+        keys = OmegaConf.to_container(OmegaConf.load(saved)).get("scene", {}).get("camera_path") or []
+        return keyframed(keys, [n / _fps(run) for n in numbers], args.width, args.height)
     if args.camera not in ("orbit", "fixed"):
         cams = inria_cameras(Path(args.camera), args.width, args.height)
         if not 0 <= args.camera_index < len(cams):
@@ -98,7 +107,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="raf-render", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", type=Path, help="run directories (several: side by side)")
     ap.add_argument("--out", type=Path, help="output folder (default: <run>/render)")
-    ap.add_argument("--camera", default="orbit", help="orbit, fixed, or an INRIA cameras.json")
+    ap.add_argument("--camera", default="orbit",
+                    help="orbit, fixed, scene (the scene's camera_path keyframes), or an INRIA cameras.json")
     ap.add_argument("--camera-index", type=int, default=0, help="which camera of cameras.json")
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
@@ -146,7 +156,7 @@ def _render(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # the camera frames where the first run's Gaussians are at its first and last frames
     span = load_frame(frames[0][numbers[0]] + frames[0][numbers[-1]], statics[0])
-    cams = cameras_for(args, span, len(numbers))
+    cams = cameras_for(args, span, len(numbers), runs[0], numbers)
     rec = _recording(runs[0], out) if args.rerun else None
     fps = _fps(runs[0])
     images, t0 = [], time.perf_counter()
