@@ -139,9 +139,10 @@ def _render(args) -> int:
 
     try:
         bg = [float(v) for v in args.background.split(",")]
-        assert len(bg) == 3
-    except (ValueError, AssertionError):
-        raise RenderError(f"--background {args.background!r}: give R,G,B, e.g. 1,1,1") from None
+    except ValueError:
+        bg = []
+    if len(bg) != 3:
+        raise RenderError(f"--background {args.background!r}: give R,G,B, e.g. 1,1,1")
     runs = [Path(r) for r in args.runs]
     frames, statics = [], []
     for r in runs:
@@ -152,6 +153,8 @@ def _render(args) -> int:
         frames.append(f)
         statics.append([read_gaussian_ply(p) for p in sorted((r / "static").glob("*.ply"))])
     numbers = sorted(set.intersection(*(set(f) for f in frames)))
+    if not numbers:
+        raise RenderError(f"{[str(r) for r in runs]}: no frame number common to every run")
     out = args.out or runs[0] / "render"
     out.mkdir(parents=True, exist_ok=True)
     # the camera frames where the first run's Gaussians are at its first and last frames
@@ -172,6 +175,8 @@ def _render(args) -> int:
             rec.set_time("sim_time", duration=n / fps)
             rec.log("render/camera", rr.Image(img))
     wall = time.perf_counter() - t0
+    if rec is not None:
+        rec.flush()  # everything logged is in render.rrd before the command returns
     if not args.no_video:
         import imageio.v2 as iio2
 
