@@ -153,15 +153,16 @@ def _cloth_and_touchers(solvers: dict, scene):
     ps, pbd = scene.particles, solvers.get("pbd")
     if pbd is None:
         return np.zeros(0, np.int64), None, []
-    cloth_slots, faces, soft_slots, start = [], [], [], 0
-    for a in (a for a in ps.assets if a.solver == "pbd"):
-        slots = np.arange(start, start + a.count)
-        if a.kind == "cloth":
-            faces.append(scene.cloth_faces[a.name] + sum(len(c) for c in cloth_slots))
+    asset_of_slot = ps.asset_id[pbd.scene_index]  # each asset's particles are a run of the solver's slots
+    cloth_slots, faces, soft_slots = [], [], []
+    for a in sorted(set(asset_of_slot.tolist())):
+        slots = np.flatnonzero(asset_of_slot == a)
+        asset = ps.assets[a]
+        if asset.kind == "cloth":
+            faces.append(scene.cloth_faces[asset.name] + sum(len(c) for c in cloth_slots))
             cloth_slots.append(slots)
         else:
             soft_slots.append(slots)
-        start += a.count
     if not cloth_slots:
         return np.zeros(0, np.int64), None, []
     touchers = [(pbd, np.concatenate(soft_slots), "soft")] if soft_slots else []
@@ -222,10 +223,10 @@ class ClothContact(Coupling):
                 s = t.solver
                 wp.launch(_resolve, dim=t.count(),
                           inputs=[self.mesh.id, self.tri, self.cx, self.cv, self.cw, self.vertex_count, s.x, s.v, s.w,
-                                  t.idx, s.contact_radius + r_c, self.friction, t.side, t.face, t.bary, self.cdv, t.impulse], device=dev)
+                                  t.idx, s.contact_radius + r_c, self.friction, t.side, t.face, t.bary, self.cdv,
+                                  t.impulse], device=dev)
                 wp.launch(fold_ledger, dim=2, inputs=[t.impulse, t.total], device=dev)
-        wp.launch(_apply, dim=n, inputs=[pbd.v, self.cloth_idx, self.cdv, self.vertex_count],
-                  device=dev)
+        wp.launch(_apply, dim=n, inputs=[pbd.v, self.cloth_idx, self.cdv, self.vertex_count], device=dev)
 
     def impulses(self) -> dict:
         """Impulse (N s) the cloth gave each kind of particle so far (pbf, soft), and the part of all

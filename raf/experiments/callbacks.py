@@ -17,27 +17,13 @@ from pathlib import Path
 
 from hydra.experimental.callback import Callback
 
-from raf.experiments.sweep import METRICS, label, load_jobs, scaled, swept_keys, sweep_size
-
-SUMMARY_METRICS = [k for k in METRICS if k not in ("chamfer_mean_m", "com_max_m")]  # these need a reference run
+from raf.experiments.sweep import job_row, load_jobs, readable, swept_keys, sweep_size
 
 
 def rows(jobs, swept: list[str]) -> list[dict]:
-    """One dict per job: job, status, swept keys, scene, ablation, accuracy, device, commit,
-    metrics (SI), cause, dir."""
-    from raf.experiments.report import commit_of, device_of
-
-    out = []
-    for j in jobs:
-        m = j.metrics or {}
-        r = {"job": j.number if j.number >= 0 else j.dir.name, "status": j.status}
-        r.update({k: j.overrides.get(k) for k in swept})
-        r.update({k: m[k] if k in m else j.saved(f"{k}.name") for k in ("scene", "ablation", "accuracy")})
-        r.update({"device": device_of(m) if m else None, "commit": commit_of(m) if m else None})
-        r.update({k: j.value(k) for k in SUMMARY_METRICS})
-        r.update({"cause": j.cause, "dir": str(j.dir)})
-        out.append(r)
-    return out
+    """One dict per job: job, status, then raf.experiments.sweep.job_row's columns, cause, dir."""
+    return [{"job": j.number if j.number >= 0 else j.dir.name, "status": j.status, **job_row(j, swept),
+             "cause": j.cause, "dir": str(j.dir)} for j in jobs]
 
 
 def progress(jobs, total: int | None) -> str:
@@ -66,12 +52,7 @@ def write_summary(sweep_dir: Path):
     swept = swept_keys(jobs)
     table = pd.DataFrame(rows(jobs, swept))
     line = progress(jobs, sweep_size(sweep_dir))
-    shown = table.copy()
-    if len(shown):
-        for k in SUMMARY_METRICS:
-            shown[k] = [scaled(k, v) for v in shown[k]]
-        shown = shown.rename(columns={k: label(k) for k in SUMMARY_METRICS}).drop(columns=["dir"])
-        shown = shown.dropna(axis=1, how="all")  # metrics no job of this sweep has
+    shown = readable(table.drop(columns=["dir"])) if len(table) else table
     md = [f"# Sweep {sweep_dir.name}", "", line, "", f"Swept: {', '.join(f'`{k}`' for k in swept) or 'nothing'}.", "",
           shown.to_markdown(index=False, floatfmt=".4g") if len(shown) else "(no job has finished yet)", ""]
     for name, text in (("summary.csv", table.to_csv(index=False)), ("summary.md", "\n".join(md))):

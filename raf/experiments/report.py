@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import base64
-import json
 import re
 import sys
 from pathlib import Path
@@ -34,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from raf.experiments import plots
-from raf.experiments.sweep import METRICS, Job, label, load_jobs, numeric, scaled, swept_keys
+from raf.io.trajectory import Trajectory
+from raf.experiments.sweep import METRICS, Job, job_row, label, load_jobs, numeric, readable, scaled, swept_keys
 
 LAYOUTS = ("accuracy", "ablation", "parameter", "map", "categories")
 DEFAULT_NAMES = {"accuracy": "accuracy_vs_time", "ablation": "ablations", "parameter": "parameter_sweep", "map": "map",
@@ -43,19 +43,6 @@ DEFAULT_NAMES = {"accuracy": "accuracy_vs_time", "ablation": "ablations", "param
 FIGURE_METRICS = ["penetration.max_m", "inter_body_max", "penetration.visible_gaussians.max_m", "momentum.relative_error",
                   "covariance.relative_error_mean", "energy.max_rise_fraction", "timing.wall_s_per_sim_s"]
 ACCURACY_KEY = re.compile(r"^accuracy(\.|$)")
-
-
-def commit_of(m: dict) -> str:
-    """A run's RAF commit (short), ``+dirty`` when its checkout had changes; ``?`` if unknown."""
-    raf = (m.get("provenance") or {}).get("raf") or {}
-    c = raf.get("commit")
-    return "?" if not c else c[:10] + ("+dirty" if raf.get("dirty") else "")
-
-
-def device_of(m: dict) -> str:
-    """The device a run used, with the GPU's name where it had one."""
-    gpu = (m.get("provenance") or {}).get("gpu")
-    return f"{m['device']} ({gpu['name']})" if gpu else str(m["device"])
 
 
 def mixed_provenance_warning(table) -> list[str]:
@@ -82,36 +69,14 @@ def choose_layout(swept: list[str], jobs: list[Job]) -> str:
 
 
 # ---- the table ---------------------------------------------------------------------------
-def _meta(run: Path) -> dict:
-    with np.load(run / "trajectory.npz", allow_pickle=False) as d:
-        return json.loads(str(d["meta"]))
-
-
 def job_table(jobs: list[Job], swept: list[str]):
     """One row per finished job: its name, swept values, scene, ablation, accuracy, dx, device,
     commit and every scalar metric in SI units, plus the per-stage wall times."""
     import pandas as pd
 
-    rows = []
-    for j in jobs:
-        m = j.metrics
-        rows.append({"run": j.dir.name, "job": j.number, **{k: j.overrides.get(k) for k in swept}, "scene": m["scene"],
-                     "ablation": m["ablation"], "accuracy": m["accuracy"], "dx_m": float(_meta(j.dir)["dx"]),
-                     "device": device_of(m), "commit": commit_of(m),
-                     **{k: j.value(k) for k in METRICS if k not in ("chamfer_mean_m", "com_max_m")},
-                     **{f"{k}_s": round(v, 3) for k, v in m["timing"].get("stages_s", {}).items()}})
-    return pd.DataFrame(rows)
-
-
-def shown(table, keys: list[str]):
-    """The table for reading: metrics in the units of their labels, columns named in words, and
-    metrics no job has left out."""
-    t = table.copy()
-    for k in keys:
-        if k in t:
-            t[k] = [scaled(k, v) for v in t[k]]
-    t = t.rename(columns={k: label(k) for k in keys if k in t})
-    return t.dropna(axis=1, how="all")
+    return pd.DataFrame([{"run": j.dir.name, "job": j.number, **job_row(j, swept), "dx_m": float(Trajectory.read_meta(j.dir)["dx"]),
+                          **{f"{k}_s": round(v, 3) for k, v in j.metrics["timing"].get("stages_s", {}).items()}}
+                         for j in jobs])
 
 
 # ---- the layouts -------------------------------------------------------------------------
@@ -119,15 +84,20 @@ def _present(table, keys):
     return [k for k in keys if k in table and table[k].notna().any()]
 
 
+def _panels(n: int):
+    """A figure with n small panels, three to a row; returns it and its axes."""
+    cols = min(3, n) or 1
+    rows = int(np.ceil(n / cols)) or 1
+    fig, _ = plots.figure(3.0 * cols, 2.4 * rows)
+    fig.clf()
+    return fig, [fig.add_subplot(rows, cols, i + 1) for i in range(n)]
+
+
 def _bars(table, categories: list[str], colours: list[str], keys: list[str], path: Path, title: str) -> list[Path]:
     """One panel of bars per metric, a bar per category, in the category's colour."""
     keys = _present(table, keys)
-    cols = min(3, len(keys)) or 1
-    rows = int(np.ceil(len(keys) / cols)) or 1
-    fig, _ = plots.figure(3.0 * cols, 2.4 * rows)
-    fig.clf()
-    for i, k in enumerate(keys):
-        ax = fig.add_subplot(rows, cols, i + 1)
+    fig, axes = _panels(len(keys))
+    for ax, k in zip(axes, keys):
         vals = [scaled(k, v) if v is not None and np.isfinite(v) else np.nan for v in table[k]]
         ax.bar(range(len(vals)), np.nan_to_num(vals), color=colours)
         ax.set_xticks(range(len(vals)), categories, rotation=30, ha="right", fontsize=7)
@@ -171,14 +141,10 @@ def ablation_layout(table, out: Path, title: str):
 def parameter_layout(table, key: str, out: Path, title: str):
     table = table.assign(_x=[float(v) for v in table[key]]).sort_values("_x")
     keys = _present(table, FIGURE_METRICS)
-    cols = min(3, len(keys)) or 1
-    rows = int(np.ceil(len(keys) / cols)) or 1
-    fig, _ = plots.figure(3.0 * cols, 2.4 * rows)
-    fig.clf()
+    fig, axes = _panels(len(keys))
     x = table["_x"].to_numpy()
     logx = bool((x > 0).all() and x.max() / x.min() >= 10)
-    for i, k in enumerate(keys):
-        ax = fig.add_subplot(rows, cols, i + 1)
+    for ax, k in zip(axes, keys):
         y = np.array([scaled(k, v) if v is not None else np.nan for v in table[k]], float)
         ax.plot(x, y, "o-", color=plots.CYCLE[0], ms=4)
         if logx:
@@ -192,46 +158,37 @@ def parameter_layout(table, key: str, out: Path, title: str):
 
 
 def map_layout(table, jobs: list[Job], keys: list[str], out: Path, title: str):
-    from raf.experiments.stability import COLOURS, classify
+    from raf.errors import RafError
+    from raf.experiments.stability import classify, draw_outcomes
 
     xk, yk = keys
-    outcome = {}
-    from raf.errors import RafError
-
-    for j in jobs:
-        if j.failure is not None:
-            outcome[j.dir.name] = "stopped"
-        elif j.status != "complete":
-            outcome[j.dir.name] = "unfinished"
-        else:
-            try:
-                outcome[j.dir.name] = classify(j.dir)["outcome"]
-            except (RafError, OSError, KeyError, ValueError):  # no full trajectory to judge it by
-                outcome[j.dir.name] = "not judged"
-    fig, ax = plots.figure(5.5, 4.0)
-    pts = {}
+    placed = []  # (run, x, y, outcome) of every job with both keys
     for j in jobs:
         try:
-            pts[j.dir.name] = (float(j.overrides[xk]), float(j.overrides[yk]))
+            x, y = float(j.overrides[xk]), float(j.overrides[yk])
         except (KeyError, ValueError):
             continue
-    for kind, colour in list(COLOURS.items()) + [("unfinished", "lightgrey"), ("not judged", "white")]:
-        sel = [pts[n] for n, o in outcome.items() if o == kind and n in pts]
-        if sel:
-            ax.scatter(*zip(*sel), c=colour, s=60, edgecolors="k", label=kind)
-    for n, (x, y) in pts.items():
+        if j.failure is not None:
+            outcome = "stopped"
+        elif j.status != "complete":
+            outcome = "unfinished"
+        else:
+            try:
+                outcome = classify(j.dir)["outcome"]
+            except (RafError, OSError, KeyError, ValueError):  # no full trajectory to judge it by
+                outcome = "not judged"
+        placed.append((j.dir.name, x, y, outcome))
+    fig, ax = plots.figure(5.5, 4.0)
+    draw_outcomes(ax, [p[1] for p in placed], [p[2] for p in placed], [p[3] for p in placed], xk, yk)
+    for n, x, y, _ in placed:
         row = table[table["run"] == n]
         if len(row) and row["timing.wall_s_per_sim_s"].notna().all():
             ax.annotate(f"{row['timing.wall_s_per_sim_s'].iloc[0]:.3g}", (x, y), textcoords="offset points", xytext=(6, 4),
                         fontsize=7)
-    xs = [p[0] for p in pts.values()]
-    if xs and min(xs) > 0 and max(xs) / min(xs) >= 10:
-        plots.log_axis(ax, "x", xs)
-    ax.set_xlabel(plots.key_label(xk))
-    ax.set_ylabel(plots.key_label(yk))
     ax.set_title(f"{title}: how each job ended (beside it: {label('timing.wall_s_per_sim_s')})")
     plots.legend_outside(ax)
     figs = plots.save(fig, out / "map.png")
+    outcome = {p[0]: p[3] for p in placed}
     table = table.assign(outcome=[outcome.get(n, "?") for n in table["run"]])
     return [f"Each job on `{xk}` and `{yk}`: stable, unstable (finished with energy up by over 10 % or particles "
             "over two spacings inside M_static) or stopped (a blow-up detected and reported).", ""], figs, table
@@ -321,7 +278,7 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
                      for x in ("dx_m", "timing.substeps")]
             text.append(f"| {label(k)} | " + " | ".join(cells) + " |")
         text.append("")
-    return text, figs, table
+    return text, figs, table, reference
 
 
 # ---- the page ----------------------------------------------------------------------------
@@ -363,7 +320,8 @@ def _html(title: str, md_lines: list[str], figs: list[Path], table_html: str) ->
 
 
 def write_report(jobs: list[Job], out: Path, name: str, layout: str | None = None, reference: Path | None = None):
-    """The report of ``jobs`` into ``out``; returns (layout, table, reference or None)."""
+    """The report of ``jobs`` into ``out``; returns (layout, table, the reference run of an
+    accuracy layout or None)."""
     done = [j for j in jobs if j.status == "complete"]
     swept = swept_keys(jobs)
     layout = layout or choose_layout(swept, done)
@@ -373,7 +331,7 @@ def write_report(jobs: list[Job], out: Path, name: str, layout: str | None = Non
     title = f"{name} ({scene})"
     keys = [k for k in swept if not ACCURACY_KEY.match(k)] or swept
     if layout == "accuracy":
-        text, figs, table = accuracy_layout(table, done, reference, out, name)
+        text, figs, table, reference = accuracy_layout(table, done, reference, out, name)
     elif layout == "ablation":
         text, figs, table = ablation_layout(table, out, name)
     elif layout == "parameter":
@@ -388,16 +346,15 @@ def write_report(jobs: list[Job], out: Path, name: str, layout: str | None = Non
         text, figs, table = categories_layout(table, swept, out, name)
     table = table.sort_values("job") if layout != "accuracy" else table
     table.to_csv(out / "report.csv", index=False)
-    metric_keys = [k for k in METRICS if k in table]
-    readable = shown(table, metric_keys)
+    shown = readable(table)
     devices = ", ".join(sorted(set(table["device"])))
     md = [f"# {title}", "", f"{len(done)} of {len(jobs)} jobs complete. Swept: "
           f"{', '.join(f'`{k}`' for k in swept) or 'nothing'}. Layout: {layout}. Device: {devices}.", "",
           *mixed_provenance_warning(table), *text,
           *[f"![{f.stem}]({f.name})" for f in figs if f.suffix == ".png"], "", "## All runs", "",
-          readable.to_markdown(index=False, floatfmt=".4g"), "", *_unfinished(jobs)]
+          shown.to_markdown(index=False, floatfmt=".4g"), "", *_unfinished(jobs)]
     (out / "report.md").write_text("\n".join(md))
-    (out / "report.html").write_text(_html(title, md, figs, readable.to_html(index=False, float_format="%.4g")))
+    (out / "report.html").write_text(_html(title, md, figs, shown.to_html(index=False, float_format="%.4g")))
     return layout, table, reference
 
 
@@ -443,10 +400,7 @@ def main(argv=None) -> int:
         print(f"raf-report: {line.strip('*')}", file=sys.stderr)
     n_stop = sum(j.failure is not None for j in jobs)
     n_int = sum(j.status.startswith("interrupted") for j in jobs)
-    ref_text = ""
-    if layout == "accuracy":
-        ref_run = table[table["chamfer_mean_m"] == 0.0]["run"]
-        ref_text = f", reference {ref.name if ref else (ref_run.iloc[0] if len(ref_run) else '?')}"
+    ref_text = f", reference {ref.name}" if ref is not None else ""
     print(f"raf-report: {len(table)} runs, layout {layout}" + (f" ({n_stop} more stopped early)" if n_stop else "")
           + (f" ({n_int} interrupted, listed apart)" if n_int else "") + f"{ref_text} -> {args.out}/report.md")
     return 0

@@ -49,6 +49,26 @@ def classify(run_dir: Path) -> dict:
     return out | {"cfg": traj.meta["config"]}
 
 
+def draw_outcomes(ax, xs, ys, outcomes: list[str], x_key: str, y_key: str) -> None:
+    """How each job ended, on the plane of two swept keys: a marker per job in its outcome's colour
+    (COLOURS; "unfinished" and "not judged" for jobs without a verdict), the CFL rule's own
+    substep as a line where a key is accuracy.dt_scale, log axes over a decade or more."""
+    from raf.experiments import plots
+
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    for outcome, colour in list(COLOURS.items()) + [("unfinished", "lightgrey"), ("not judged", "white")]:
+        sel = np.array([o == outcome for o in outcomes], bool)
+        if sel.any() or outcome in COLOURS:
+            ax.scatter(xs[sel], ys[sel], c=colour, s=60, label=outcome, edgecolors="k")
+    for k, key, vals in (("x", x_key, xs), ("y", y_key, ys)):
+        if key.endswith("dt_scale"):
+            (ax.axhline if k == "y" else ax.axvline)(1.0, color="tab:blue", ls="--", label="CFL rule's dt")
+        if len(vals) and (vals > 0).all() and vals.max() / vals.min() >= 10:
+            plots.log_axis(ax, k, vals)
+    ax.set_xlabel(plots.key_label(x_key))
+    ax.set_ylabel(plots.key_label(y_key))
+
+
 def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str):
     import pandas as pd
 
@@ -63,18 +83,7 @@ def stability_map(runs: list[Path], x_key: str, y_key: str, out: Path, name: str
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "stability.csv", index=False)
     fig, ax = plots.figure(5.5, 4.0)
-    for outcome, colour in COLOURS.items():
-        t = table[table["outcome"] == outcome]
-        ax.scatter(t[x_key], t[y_key], c=colour, s=60, label=outcome, edgecolors="k")
-    for k, key in (("x", x_key), ("y", y_key)):
-        if key.endswith("dt_scale"):
-            (ax.axhline if k == "y" else ax.axvline)(1.0, color="tab:blue", ls="--", label="CFL rule's dt")
-    for k, key in (("x", x_key), ("y", y_key)):
-        vals = table[key].to_numpy(float)
-        if (vals > 0).all() and vals.max() / vals.min() >= 10:
-            plots.log_axis(ax, k, vals)
-    ax.set_xlabel(plots.key_label(x_key))
-    ax.set_ylabel(plots.key_label(y_key))
+    draw_outcomes(ax, table[x_key].to_numpy(float), table[y_key].to_numpy(float), list(table["outcome"]), x_key, y_key)
     ax.set_title(f"{name}: {', '.join(sorted(set(table['scene'])))}")
     plots.legend_outside(ax)
     plots.save(fig, out / "stability_map.png")

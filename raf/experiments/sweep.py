@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 # keys that say where and how a job wrote, not what it simulated
@@ -34,6 +35,10 @@ METRICS = {
     "chamfer_mean_m": ("trajectory error, Chamfer mean", "mm", 1e3),
     "com_max_m": ("centre-of-mass error, largest", "mm", 1e3),
 }
+
+
+REFERENCE_METRICS = ("chamfer_mean_m", "com_max_m")  # against a reference run: only an accuracy report has them
+RUN_METRICS = [k for k in METRICS if k not in REFERENCE_METRICS]  # what each run's metrics.json gives
 
 
 def label(key: str) -> str:
@@ -77,15 +82,22 @@ class Job:
         i = self.metrics.get("interrupted")
         return f"signal {i.get('signal')} after frame {i.get('step')}" if i else ""
 
-    def saved(self, key: str):
-        """A value of the config the job saved (.hydra/config.yaml), by dotted key; None if absent
-        (how a job that stopped before writing metrics says its scene, ablation and preset)."""
+    @cached_property
+    def _saved_config(self):
         path = self.dir / ".hydra" / "config.yaml"
         if not path.is_file():
             return None
         from omegaconf import OmegaConf
 
-        return OmegaConf.select(OmegaConf.load(path), key, default=None)
+        return OmegaConf.load(path)
+
+    def saved(self, key: str):
+        """A value of the config the job saved (.hydra/config.yaml, read once), by dotted key; None
+        if absent (how a job that stopped before writing metrics says its scene, ablation and preset)."""
+        from omegaconf import OmegaConf
+
+        cfg = self._saved_config
+        return None if cfg is None else OmegaConf.select(cfg, key, default=None)
 
     def value(self, key: str):
         """A scalar metric by dotted key (None where the job has none)."""
@@ -100,6 +112,39 @@ class Job:
                 return None
             d = d[part]
         return d if isinstance(d, (int, float)) and not isinstance(d, bool) else None
+
+
+def commit_of(m: dict) -> str:
+    """A run's RAF commit (short), ``+dirty`` when its checkout had changes; ``?`` if unknown."""
+    raf = (m.get("provenance") or {}).get("raf") or {}
+    c = raf.get("commit")
+    return "?" if not c else c[:10] + ("+dirty" if raf.get("dirty") else "")
+
+
+def device_of(m: dict) -> str:
+    """The device a run used, with the GPU's name where it had one."""
+    gpu = (m.get("provenance") or {}).get("gpu")
+    return f"{m['device']} ({gpu['name']})" if gpu else str(m["device"])
+
+
+def job_row(j: Job, swept: list[str]) -> dict:
+    """What a summary or report says of one job: its swept values, scene, ablation and preset
+    (from the saved config where it wrote no metrics), device, commit and every run metric (SI)."""
+    m = j.metrics or {}
+    return {**{k: j.overrides.get(k) for k in swept},
+            **{k: m[k] if k in m else j.saved(f"{k}.name") for k in ("scene", "ablation", "accuracy")},
+            "device": device_of(m) if m else None, "commit": commit_of(m) if m else None,
+            **{k: j.value(k) for k in RUN_METRICS}}
+
+
+def readable(table):
+    """A table of job rows for reading: metrics in the units of their labels, columns named in
+    words, and the metrics no job has left out."""
+    t = table.copy()
+    keys = [k for k in METRICS if k in t]
+    for k in keys:
+        t[k] = [scaled(k, v) for v in t[k]]
+    return t.rename(columns={k: label(k) for k in keys}).dropna(axis=1, how="all")
 
 
 def _overrides(run: Path) -> dict:

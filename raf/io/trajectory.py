@@ -86,6 +86,17 @@ class Trajectory:
                     body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)),
                     stored_energy=np.array(self.stored) if self.stored else np.zeros((len(self.times), 0)))
 
+    @staticmethod
+    def read_meta(run_dir: Path) -> dict:
+        """The run's meta alone (scene, dx, fps, assets, ...), without its per-frame arrays."""
+        path = Path(run_dir) / FILE
+        if not path.is_file():
+            from raf.errors import RafError
+
+            raise RafError(f"{path}: no trajectory file (is {run_dir} a raf-sim run directory?)")
+        with np.load(path, allow_pickle=False) as d:
+            return json.loads(str(d["meta"]))
+
     @classmethod
     def load(cls, run_dir: Path) -> "Trajectory":
         path = Path(run_dir) / FILE

@@ -53,11 +53,12 @@ def load_frame(files: list[Path], static: list):
 
 
 def _fps(run: Path) -> float:
+    """The run's output frame rate (30 where its trajectory does not say)."""
+    from raf.io.trajectory import Trajectory
+
     try:
-        with np.load(run / "trajectory.npz", allow_pickle=False) as d:
-            fps = json.loads(str(d["meta"])).get("fps")
-        return float(fps) if fps else 30.0
-    except (OSError, KeyError, ValueError):
+        return float(Trajectory.read_meta(run).get("fps") or 30.0)
+    except (RafError, OSError, KeyError, ValueError):
         return 30.0
 
 

@@ -53,7 +53,7 @@ class Camera:
 
 @wp.kernel
 def _project(means: wp.array(dtype=wp.vec3), cov3: wp.array(dtype=wp.mat33), R: wp.mat33, t: wp.vec3, fx: float,
-             fy: float, cx: float, cy: float, width: int, height: int, tiles_x: int, tiles_y: int,
+             fy: float, cx: float, cy: float, tiles_x: int, tiles_y: int,
              mean2d: wp.array(dtype=wp.vec2), conic: wp.array(dtype=wp.vec3), depth: wp.array(dtype=float),
              rect: wp.array(dtype=wp.vec4i), touched: wp.array(dtype=int)):
     i = wp.tid()
@@ -124,7 +124,7 @@ def _ranges(keys: wp.array(dtype=int), n: int, start: wp.array(dtype=int), end: 
 @wp.kernel
 def _composite(values: wp.array(dtype=int), start: wp.array(dtype=int), end: wp.array(dtype=int),
                mean2d: wp.array(dtype=wp.vec2), conic: wp.array(dtype=wp.vec3), opacity: wp.array(dtype=float),
-               colour: wp.array(dtype=wp.vec3), background: wp.vec3, width: int, tiles_x: int,
+               colour: wp.array(dtype=wp.vec3), background: wp.vec3, tiles_x: int,
                image: wp.array2d(dtype=wp.vec3)):
     py, px = wp.tid()
     tile = (py // TILE) * tiles_x + px // TILE
@@ -179,7 +179,7 @@ def render(g: GaussianData, cam: Camera, background=(0.0, 0.0, 0.0), device: str
     rect = wp.zeros(n, dtype=wp.vec4i, device=device)
     touched = wp.zeros(n, dtype=int, device=device)
     wp.launch(_project, dim=n, inputs=[means, cov3, wp.mat33(*f32(cam.R).ravel()), wp.vec3(*f32(cam.t)),
-                                       float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), w, h, tiles_x,
+                                       float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), tiles_x,
                                        tiles_y, mean2d, conic, depth, rect, touched], device=device)
     order = wp.array(np.concatenate([np.arange(n, dtype=np.int32), np.zeros(n, np.int32)]), dtype=int, device=device)
     wp.utils.radix_sort_pairs(depth, order, n)
@@ -198,6 +198,6 @@ def render(g: GaussianData, cam: Camera, background=(0.0, 0.0, 0.0), device: str
         wp.launch(_ranges, dim=total, inputs=[keys, total, start, end], device=device)
     else:
         values = wp.zeros(1, dtype=int, device=device)
-    wp.launch(_composite, dim=(h, w), inputs=[values, start, end, mean2d, conic, opacity, colour, bg, w, tiles_x,
-                                              image], device=device)
+    wp.launch(_composite, dim=(h, w), inputs=[values, start, end, mean2d, conic, opacity, colour, bg, tiles_x, image],
+              device=device)
     return image.numpy()

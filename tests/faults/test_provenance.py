@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from raf.experiments.report import commit_of, device_of, mixed_provenance_warning
+from raf.experiments.report import mixed_provenance_warning
+from raf.experiments.sweep import commit_of, device_of
 from raf.runner import run_scene
 
 ROOT = Path(__file__).resolve().parents[2]
