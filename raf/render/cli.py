@@ -6,12 +6,14 @@
     raf-render <run> --camera scene                                     # the scene's camera_path keyframes
     raf-render multirun/gs_drop/<time>/* --out renders/ablations        # the runs side by side
 
-Each frame draws every dynamic asset's Gaussians of that frame (``frames/<asset>_NNNNN.ply``)
-and the static captures the scene renders (``static/<name>.ply``), with the standard 3DGS
-rasteriser (raf/render/rasterize.py, Warp: the same code on the CPU and on CUDA). It writes
+Each frame draws every dynamic asset's Gaussians of that frame (``frames/<asset>_NNNNN.ply``),
+its fluids and blocks as particle splats, its cloths and soft-body meshes as surface splats,
+and the static captures the scene renders (``static/<name>.ply``) or else its static collision
+mesh in grey (RunFrames below), with the standard 3DGS rasteriser (raf/render/rasterize.py, Warp: the same code on the CPU and on CUDA). It writes
 ``frame_NNNNN.png`` for every frame and ``video.mp4`` at the run's frame rate. With several runs
 (an ablation sweep), each image holds them side by side, left to right in the order given, seen
-from the same camera. Assets without Gaussians (fluids, meshes) are not drawn.
+from the same camera, each panel labelled with what differs between the runs (their swept
+overrides, e.g. ``ablation=no_coupling``; ``--labels`` to name them yourself).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from raf.errors import RafError
+from raf.render.splats import PALETTE, STATIC_COLOUR, SurfaceSamples, ghost_occluders, particle_splats
 
 _FRAME = re.compile(r"^(.+)_(\d{5,})\.ply$")
 
@@ -35,21 +38,115 @@ class RenderError(RafError):
     pass
 
 
-def frame_files(run: Path) -> dict[int, list[Path]]:
-    """The Gaussian frame files of a run by frame number (particle-only files left out)."""
-    out: dict[int, list[Path]] = {}
-    for f in sorted((run / "frames").glob("*.ply")):
-        m = _FRAME.match(f.name)
-        if m and m.group(1) != "particles":
-            out.setdefault(int(m.group(2)), []).append(f)
-    return out
+class RunFrames:
+    """What one run shows, frame by frame (raf/render/splats.py for the splats):
 
+    - the Gaussian frames of its 3DGS assets (``frames/<asset>_NNNNN.ply``);
+    - its cloth and soft-body mesh frames, as surface splats;
+    - the particles of its other assets (fluids, blocks), from ``frames/particles_NNNNN.ply``;
+    - the static captures it renders (``static/<name>.ply``), and its static collision mesh
+      (``static_mesh.ply``) as one-sided surface splats where ``static_mesh`` is ``on``, or
+      ``auto`` and no static capture is rendered."""
 
-def load_frame(files: list[Path], static: list):
-    from raf.assets.gaussians import GaussianData, read_gaussian_ply
+    def __init__(self, run: Path, static_mesh: str = "auto"):
+        from raf.assets.gaussians import read_gaussian_ply
+        from raf.io.trajectory import MESH_FILE, Trajectory
 
-    parts = [read_gaussian_ply(f) for f in files] + static
-    return GaussianData.concatenate(parts) if len(parts) > 1 else parts[0]
+        self.run = run
+        try:
+            meta = Trajectory.read_meta(run)
+        except (RafError, OSError, KeyError, ValueError):  # no trajectory: every frame file is Gaussians
+            meta = {}
+        assets = meta.get("assets") or []
+        kinds = {a["name"]: a["kind"] for a in assets}
+        scene = (meta.get("config") or {}).get("scene") or {}
+        self.domain = (np.asarray(scene["domain_lower"], np.float64), np.asarray(scene["domain_upper"], np.float64)) \
+            if "domain_lower" in scene and "domain_upper" in scene else None
+        self.gaussians: dict[int, list[Path]] = {}
+        self.meshes: dict[int, dict[str, Path]] = {}
+        self.particles: dict[int, Path] = {}
+        for f in sorted((run / "frames").glob("*.ply")):
+            m = _FRAME.match(f.name)
+            if not m:
+                continue
+            name, n = m.group(1), int(m.group(2))
+            if name == "particles":
+                self.particles[n] = f
+            elif kinds.get(name) in ("cloth", "mesh"):
+                self.meshes.setdefault(n, {})[name] = f
+            else:
+                self.gaussians.setdefault(n, []).append(f)
+        # assets drawn from their particles: those with neither Gaussian nor mesh frames
+        self.particle_assets = {i: PALETTE[i % len(PALETTE)] for i, a in enumerate(assets)
+                                if a["kind"] not in ("gaussians", "cloth", "mesh")}
+        self.spacing = min([a["spacing_m"] for a in assets if a.get("spacing_m")] or [0.005])
+        self.static = [read_gaussian_ply(p) for p in sorted((run / "static").glob("*.ply"))]
+        self.static_mesh = None
+        if static_mesh == "on" or (static_mesh == "auto" and not self.static):
+            if (run / MESH_FILE).is_file():
+                import trimesh
+
+                mesh = trimesh.load(run / MESH_FILE, process=False)
+                v, fc = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+                if len(fc):
+                    spacing = max(self.spacing, float(np.linalg.norm(np.ptp(v, axis=0))) / 400)
+                    self.static_mesh = (v, fc, SurfaceSamples.on(v, fc, spacing))
+            elif static_mesh == "on":
+                raise RenderError(f"--static-mesh on: {run / MESH_FILE} is missing")
+        self._samples: dict[str, SurfaceSamples] = {}
+        self.numbers = sorted(set(self.gaussians) | set(self.meshes)
+                              | {n for n in self.particles if self.particle_assets})
+
+    def span(self, numbers) -> np.ndarray:
+        """Points the camera frames: what is drawn of frames ``numbers`` (the static world only
+        inside the scene's domain, where the run names one)."""
+        pts = [self.frame(n, static=False).means for n in numbers]
+        fixed = [g.means for g in self.static]
+        if self.static_mesh is not None:
+            v, fc, samples = self.static_mesh
+            fixed.append(samples.splats(v, fc, STATIC_COLOUR).means)
+        for x in fixed:
+            if self.domain is not None:
+                x = x[np.all((x >= self.domain[0]) & (x <= self.domain[1]), axis=1)]
+            pts.append(x)
+        return np.concatenate([np.asarray(p, np.float64).reshape(-1, 3) for p in pts])
+
+    def frame(self, n: int, cam=None, static: bool = True, ghost: bool = True):
+        """Frame ``n`` as one GaussianData. With ``cam``, the static mesh is drawn: its back faces
+        culled and, with ``ghost``, its discs in front of what moves made faint;
+        ``static=False`` leaves the static world out."""
+        from raf.assets.gaussians import GaussianData, read_gaussian_ply
+
+        parts = [read_gaussian_ply(f) for f in self.gaussians.get(n, [])]
+        for name, f in sorted(self.meshes.get(n, {}).items()):
+            import trimesh
+
+            mesh = trimesh.load(f, process=False)
+            if name not in self._samples:
+                self._samples[name] = SurfaceSamples.on(mesh.vertices, mesh.faces, self.spacing)
+            parts.append(self._samples[name].splats(mesh.vertices, mesh.faces, PALETTE[len(parts) % len(PALETTE)]))
+        if n in self.particles and self.particle_assets:
+            from raf.io.particles_ply import read_particles_ply
+
+            x, _, aid, radius = read_particles_ply(self.particles[n])
+            for i, colour in self.particle_assets.items():
+                sel = aid == i
+                if sel.any():
+                    parts.append(particle_splats(x[sel], radius[sel], colour))
+        if static:
+            moving = [p for p in parts if len(p)]
+            parts += self.static
+            if self.static_mesh is not None and cam is not None:
+                v, fc, samples = self.static_mesh
+                mesh = samples.splats(v, fc, STATIC_COLOUR, cam.centre)
+                if ghost and moving:
+                    mesh = ghost_occluders(mesh, GaussianData.concatenate(moving), cam)
+                parts.append(mesh)
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return GaussianData.from_activated(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0),
+                                               np.zeros((0, 3)))
+        return GaussianData.concatenate(parts) if len(parts) > 1 else parts[0]
 
 
 def _fps(run: Path) -> float:
@@ -77,7 +174,45 @@ def _recording(run: Path, out: Path):
     return rec
 
 
-def cameras_for(args, first, n_frames: int, run: Path | None = None, numbers=()):
+def panel_labels(runs: list[Path], given: str) -> list[str]:
+    """One label per run: ``given`` split at commas, none for ``none``, and for ``auto`` the
+    overrides whose values differ between the runs (their directory names where none do; no
+    label for a single run)."""
+    if given == "none" or (given == "auto" and len(runs) == 1):
+        return [""] * len(runs)
+    if given != "auto":
+        labels = [t.strip() for t in given.split(",")]
+        if len(labels) != len(runs):
+            raise RenderError(f"--labels {given!r}: {len(labels)} labels for {len(runs)} runs")
+        return labels
+    from raf.experiments.sweep import load_jobs, swept_keys
+
+    jobs = [load_jobs([r])[0] if (r / ".hydra").is_dir() else None for r in runs]
+    keys = swept_keys([j for j in jobs if j is not None]) if all(jobs) else []
+    if not keys:
+        return [r.resolve().name for r in runs]
+    return [", ".join(f"{k.split('.')[-1]}={j.overrides.get(k, '-')}" for k in keys) for j in jobs]
+
+
+def labelled(img: np.ndarray, text: str) -> np.ndarray:
+    """``img`` (uint8 RGB) with ``text`` in its top-left corner on a light box."""
+    if not text:
+        return img
+    from PIL import Image, ImageDraw, ImageFont
+
+    h = img.shape[0]
+    font = ImageFont.load_default(size=max(10, h // 22))
+    pic = Image.fromarray(img).convert("RGBA")
+    layer = Image.new("RGBA", pic.size, (0, 0, 0, 0))
+    draw = ImageDraw.Draw(layer)
+    pad = max(3, h // 90)
+    x0, y0, x1, y1 = draw.textbbox((2 * pad, 2 * pad), text, font=font)
+    draw.rectangle((x0 - pad, y0 - pad, x1 + pad, y1 + pad), fill=(255, 255, 255, 200))
+    draw.text((2 * pad, 2 * pad), text, font=font, fill=(20, 20, 20, 255))
+    return np.asarray(Image.alpha_composite(pic, layer).convert("RGB"))
+
+
+def cameras_for(args, points: np.ndarray, n_frames: int, run: Path | None = None, numbers=()):
     from raf.render.cameras import inria_cameras, keyframed, look_at, orbit
 
     if args.camera == "scene":  # the run's own scene.camera_path, at each frame's simulated time
@@ -93,7 +228,7 @@ def cameras_for(args, first, n_frames: int, run: Path | None = None, numbers=())
         if not 0 <= args.camera_index < len(cams):
             raise RenderError(f"--camera-index {args.camera_index}: {args.camera} has {len(cams)} cameras")
         return [cams[args.camera_index]] * n_frames
-    lo, hi = np.percentile(first.means, 1, axis=0), np.percentile(first.means, 99, axis=0)
+    lo, hi = np.percentile(points, 1, axis=0), np.percentile(points, 99, axis=0)
     target = 0.5 * (lo + hi)
     size = float(np.linalg.norm(hi - lo))
     distance = args.distance or 0.75 * size / math.tan(math.radians(args.fov) / 2)
@@ -120,6 +255,13 @@ def main(argv=None) -> int:
     ap.add_argument("--distance", type=float, default=None, help="orbit/fixed: m from the target (default: fit)")
     ap.add_argument("--background", default="1,1,1", help="R,G,B in [0, 1]")
     ap.add_argument("--device", default="cpu", help="cpu or cuda:N")
+    ap.add_argument("--static-mesh", choices=("auto", "on", "off"), default="auto",
+                    help="draw the static collision mesh as grey surface splats: auto (where no static capture is "
+                         "drawn), on, off")
+    ap.add_argument("--no-ghost", action="store_true",
+                    help="draw the static mesh solid where it hides what moves (default: faint there)")
+    ap.add_argument("--labels", default="auto",
+                    help="panel labels: auto (what differs between the runs), none, or one per run, comma-separated")
     ap.add_argument("--no-video", action="store_true", help="PNG frames only")
     ap.add_argument("--rerun", action="store_true",
                     help="also write render.rrd: the images on the run's timelines, under the run's recording id, "
@@ -135,7 +277,6 @@ def main(argv=None) -> int:
 def _render(args) -> int:
     import imageio.v3 as iio
 
-    from raf.assets.gaussians import read_gaussian_ply
     from raf.render.rasterize import render
 
     try:
@@ -145,28 +286,31 @@ def _render(args) -> int:
     if len(bg) != 3:
         raise RenderError(f"--background {args.background!r}: give R,G,B, e.g. 1,1,1")
     runs = [Path(r) for r in args.runs]
-    frames, statics = [], []
+    content = []
     for r in runs:
-        f = frame_files(r)
-        if not f:
-            raise RenderError(f"{r}: no Gaussian frames under {r / 'frames'} (is it a raf-sim run of a scene with "
-                              "Gaussian assets, with output.export_ply on?)")
-        frames.append(f)
-        statics.append([read_gaussian_ply(p) for p in sorted((r / "static").glob("*.ply"))])
-    numbers = sorted(set.intersection(*(set(f) for f in frames)))
+        c = RunFrames(r, args.static_mesh)
+        if not c.numbers:
+            raise RenderError(f"{r}: no frames to draw under {r / 'frames'} (is it a raf-sim run, with "
+                              "output.export_ply and output.export_particles on?)")
+        content.append(c)
+    numbers = sorted(set.intersection(*(set(c.numbers) for c in content)))
     if not numbers:
         raise RenderError(f"{[str(r) for r in runs]}: no frame number common to every run")
+    labels = panel_labels(runs, args.labels)
     out = args.out or runs[0] / "render"
     out.mkdir(parents=True, exist_ok=True)
-    # the camera frames where the first run's Gaussians are at its first and last frames
-    span = load_frame(frames[0][numbers[0]] + frames[0][numbers[-1]], statics[0])
+    # the camera frames the first run at its first and last frames
+    span = content[0].span([numbers[0], numbers[-1]])
+    if not len(span):
+        raise RenderError(f"{runs[0]}: nothing to draw in frames {numbers[0]} and {numbers[-1]}")
     cams = cameras_for(args, span, len(numbers), runs[0], numbers)
     rec = _recording(runs[0], out) if args.rerun else None
     fps = _fps(runs[0])
     images, t0 = [], time.perf_counter()
     for k, n in enumerate(numbers):
-        row = [render(load_frame(f[n], s), cams[k], bg, args.device) for f, s in zip(frames, statics)]
-        img = (np.clip(np.concatenate(row, axis=1), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        row = [labelled((np.clip(render(c.frame(n, cams[k], ghost=not args.no_ghost), cams[k], bg, args.device), 0.0, 1.0) * 255.0
+                         + 0.5).astype(np.uint8), text) for c, text in zip(content, labels)]
+        img = np.concatenate(row, axis=1)
         iio.imwrite(out / f"frame_{n:05d}.png", img)
         images.append(img)
         if rec is not None:

@@ -2,7 +2,9 @@
 
 For a pinhole camera x_c = R x + t with focal lengths (fx, fy) and principal point (cx, cy):
   EWA projection   Sigma_2D = J R Sigma R^T J^T + 0.3 I,   J = [[fx/z, 0, -fx x/z^2], [0, fy/z, -fy y/z^2]]
-                   (the 0.3 px^2 low-pass of the reference implementation), its inverse the conic,
+                   (the 0.3 px^2 low-pass of the reference implementation; J at x/z and y/z
+                   clamped to the image's extent plus 0.3 of its half-width, as there), its
+                   inverse the conic,
                    and a footprint of radius ceil(3 sqrt(lambda_max)) pixels
   colour           SH up to degree 3 in the direction from the camera centre to the mean, + 0.5,
                    clamped at 0 (raf/recoupling/sh.py, on the host in float64)
@@ -53,7 +55,7 @@ class Camera:
 
 @wp.kernel
 def _project(means: wp.array(dtype=wp.vec3), cov3: wp.array(dtype=wp.mat33), R: wp.mat33, t: wp.vec3, fx: float,
-             fy: float, cx: float, cy: float, tiles_x: int, tiles_y: int,
+             fy: float, cx: float, cy: float, width: float, height: float, tiles_x: int, tiles_y: int,
              mean2d: wp.array(dtype=wp.vec2), conic: wp.array(dtype=wp.vec3), depth: wp.array(dtype=float),
              rect: wp.array(dtype=wp.vec4i), touched: wp.array(dtype=int)):
     i = wp.tid()
@@ -63,7 +65,13 @@ def _project(means: wp.array(dtype=wp.vec3), cov3: wp.array(dtype=wp.mat33), R: 
     if p[2] < NEAR:
         return
     z = p[2]
-    j = wp.mat33(fx / z, 0.0, -fx * p[0] / (z * z), 0.0, fy / z, -fy * p[1] / (z * z), 0.0, 0.0, 0.0)
+    # the Jacobian is taken at the mean pulled back to 1.3 x the field of view, so a Gaussian far
+    # off screen does not smear across it
+    mx = 0.15 * width / fx
+    my = 0.15 * height / fy
+    jx = z * wp.clamp(p[0] / z, -cx / fx - mx, (width - cx) / fx + mx)
+    jy = z * wp.clamp(p[1] / z, -cy / fy - my, (height - cy) / fy + my)
+    j = wp.mat33(fx / z, 0.0, -fx * jx / (z * z), 0.0, fy / z, -fy * jy / (z * z), 0.0, 0.0, 0.0)
     c = j * (R * cov3[i] * wp.transpose(R)) * wp.transpose(j)
     a = c[0, 0] + 0.3
     b = c[0, 1]
@@ -158,16 +166,11 @@ def colours(g: GaussianData, centre: np.ndarray) -> np.ndarray:
     return np.maximum(eval_sh(g.sh_dc, g.sh_rest, d) + 0.5, 0.0)
 
 
-def render(g: GaussianData, cam: Camera, background=(0.0, 0.0, 0.0), device: str = "cpu") -> np.ndarray:
-    """The image (height, width, 3) of ``g`` seen by ``cam``, linear RGB in [0, 1] where the
-    Gaussians' colours are."""
-    n, w, h = len(g), int(cam.width), int(cam.height)
-    tiles_x, tiles_y = (w + TILE - 1) // TILE, (h + TILE - 1) // TILE
-    image = wp.zeros((h, w), dtype=wp.vec3, device=device)
-    bg = wp.vec3(*np.asarray(background, np.float32))
-    if n == 0:
-        image.fill_(bg)
-        return image.numpy()
+def _uploaded(g: GaussianData, cam: Camera, device: str):
+    """``g`` on the device and projected for ``cam``: (opacity, colour, mean2d, conic, depth, rect,
+    touched) with depth 1e30 and touched 0 for a Gaussian that is not drawn."""
+    n = len(g)
+    tiles_x, tiles_y = (int(cam.width) + TILE - 1) // TILE, (int(cam.height) + TILE - 1) // TILE
     f32 = lambda a: np.ascontiguousarray(a, np.float32)
     means = wp.array(f32(g.means), dtype=wp.vec3, device=device)
     cov3 = wp.array(f32(g.covariances()), dtype=wp.mat33, device=device)
@@ -179,8 +182,33 @@ def render(g: GaussianData, cam: Camera, background=(0.0, 0.0, 0.0), device: str
     rect = wp.zeros(n, dtype=wp.vec4i, device=device)
     touched = wp.zeros(n, dtype=int, device=device)
     wp.launch(_project, dim=n, inputs=[means, cov3, wp.mat33(*f32(cam.R).ravel()), wp.vec3(*f32(cam.t)),
-                                       float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), tiles_x,
-                                       tiles_y, mean2d, conic, depth, rect, touched], device=device)
+                                       float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), float(cam.width),
+                                       float(cam.height), tiles_x, tiles_y, mean2d, conic, depth, rect, touched], device=device)
+    return opacity, colour, mean2d, conic, depth, rect, touched
+
+
+def project(g: GaussianData, cam: Camera, device: str = "cpu") -> dict[str, np.ndarray]:
+    """The projection step alone, on the host: each Gaussian's pixel centre ``mean2d`` (n, 2),
+    ``conic`` (n, 3: the inverse 2D covariance's xx, xy, yy), camera ``depth`` (n,) and whether it
+    is ``drawn`` (in front of the near plane and touching the image's tiles)."""
+    if len(g) == 0:
+        return {"mean2d": np.zeros((0, 2)), "conic": np.zeros((0, 3)), "depth": np.zeros(0), "drawn": np.zeros(0, bool)}
+    _, _, mean2d, conic, depth, _, touched = _uploaded(g, cam, device)
+    return {"mean2d": mean2d.numpy(), "conic": conic.numpy(), "depth": depth.numpy()[: len(g)],
+            "drawn": touched.numpy() > 0}
+
+
+def render(g: GaussianData, cam: Camera, background=(0.0, 0.0, 0.0), device: str = "cpu") -> np.ndarray:
+    """The image (height, width, 3) of ``g`` seen by ``cam``, linear RGB in [0, 1] where the
+    Gaussians' colours are."""
+    n, w, h = len(g), int(cam.width), int(cam.height)
+    tiles_x, tiles_y = (w + TILE - 1) // TILE, (h + TILE - 1) // TILE
+    image = wp.zeros((h, w), dtype=wp.vec3, device=device)
+    bg = wp.vec3(*np.asarray(background, np.float32))
+    if n == 0:
+        image.fill_(bg)
+        return image.numpy()
+    opacity, colour, mean2d, conic, depth, rect, touched = _uploaded(g, cam, device)
     order = wp.array(np.concatenate([np.arange(n, dtype=np.int32), np.zeros(n, np.int32)]), dtype=int, device=device)
     wp.utils.radix_sort_pairs(depth, order, n)
     counts = wp.zeros(n, dtype=int, device=device)
