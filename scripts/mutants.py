@@ -64,6 +64,8 @@ MUTANTS = {
     "cloth_contact_side_forgotten": ("raf/coupling/cloth_contact.py", "    if wp.length(xi - cp) >= radius:  # out of contact",
                                      "    if True:  # out of contact",
                                      ["tests/test_cloth_contact.py::test_a_thrown_body_meets_a_free_sheet_and_momentum_balances"]),
+    "pbd_rest_length_2pc_long": ("raf/solvers/pbd_particles.py", "    c = l - rest\n", "    c = l - 1.02 * rest\n",
+                                 ["tests/test_validation.py::test_a_strip_between_two_supports_hangs_as_a_catenary"]),
     "render_jacobian_unclamped": ("raf/render/rasterize.py",
                                   "jx = z * wp.clamp(p[0] / z, -cx / fx - mx, (width - cx) / fx + mx)", "jx = p[0]",
                                   ["tests/test_render.py::test_projection_colours_and_image_match_gsplats_reference_functions"]),

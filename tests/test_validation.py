@@ -8,6 +8,7 @@ import csv
 import pytest
 
 from raf.validation import sph
+from raf.validation.cloth import catenary_sag, hanging_strip
 from raf.validation.mpm import bar_mode
 from raf.validation.suite import main
 
@@ -31,6 +32,20 @@ def test_bar_axial_period_is_two_lengths_over_the_bar_wave_speed():
     bound 5 %. Half the stress would lengthen it by 41 %."""
     r = bar_mode(0.3, 0.06, 0.02)
     assert r["period"] == pytest.approx(r["expected"], rel=0.05)
+
+
+def test_a_strip_between_two_supports_hangs_as_a_catenary():
+    """A 0.30 m strip pinned along two lines 0.24 m apart, released from a V, swings about the
+    catenary of its length: S = 2 a sinh(D / 2a), sag = a (cosh(D / 2a) - 1) = 79.6 mm (an
+    inextensible flexible sheet's equilibrium, whatever gravity). Default accuracy, 10 mm
+    vertices: the mean sag over the last 1.5 s is within 0.2 % of it, bound 2 %; the largest
+    edge strain 0.3 %, bound 2 % (tests/test_cloth.py's). Rest lengths 2 % long sag 5.9 % deeper;
+    a correction that moves one end of an edge by half blows the sheet up."""
+    r = hanging_strip()
+    _, sag = catenary_sag(0.30, 0.24)
+    assert r["pinned"] == r["pins_expected"] == 14
+    assert r["mean_sag"] == pytest.approx(sag, rel=0.02)
+    assert r["strain"] < 0.02
 
 
 def test_raf_validate_writes_the_table_and_plots(tmp_path):
