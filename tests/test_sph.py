@@ -176,6 +176,30 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
     assert abs(xs[1, 2] - (0.3 - G * 1e-8)) < 1e-6  # the free one only fell for 1e-4 s
 
 
+def test_a_particle_midway_between_two_walls_is_outside_them():
+    """Warp's normal-based sign calls a point inside a mesh when it lies exactly as near two
+    faces whose normals cancel (the mid-plane between two walls; Warp issue 1836). A slab of
+    water 5 particles deep has its middle layer there: each of its particles was put 'back' on a
+    wall's far side, 30 mm into the wall, and the water at rest blew up within one frame. Two
+    walls 50 mm apart, one particle on their mid-plane and one 1 mm off it: one substep moves
+    neither farther than gravity does."""
+    import warp as wp
+
+    s = 0.01
+    walls = trimesh.util.concatenate([trimesh.creation.box(extents=[0.2, 0.04, 0.2]).apply_translation([0, y, 0])
+                                      for y in (-0.045, 0.045)])  # inner faces at y = -0.025 and 0.025
+    mesh = wp.Mesh(points=wp.array(np.asarray(walls.vertices, np.float32), dtype=wp.vec3),
+                   indices=wp.array(np.asarray(walls.faces, np.int32).ravel(), dtype=int))
+    x = np.array([[0.0, 0.0, 0.0], [0.03, 0.001, 0.0]])
+    lo, hi = np.array([-0.3, -0.3, -0.3]), np.array([0.3, 0.3, 0.3])
+    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10.0, np.zeros((0, 3)), lo, hi, [0, 0, -G], "cpu",
+                    mesh_id=mesh.id, contact=NS(restitution=0.0, friction=0.0))
+    assert sph.reach > 0.025  # both walls are within the search
+    sph.substep(1e-4)
+    moved = sph.x.numpy() - x - np.array([0.0, 0.0, -G * 1e-8])
+    assert np.abs(moved).max() < 1e-6, moved
+
+
 @pytest.mark.parametrize("walls", [True, False])
 def test_dfsph_thrown_into_a_corner_of_the_domain_box_gains_no_energy(walls):
     """A DFSPH block thrown at 3.2 m/s into a corner of the domain box, with no M_static: the

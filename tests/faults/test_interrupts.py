@@ -139,7 +139,8 @@ def test_a_second_signal_stops_at_once(tmp_path):
 @pytest.mark.slow
 def test_sigkill_leaves_only_whole_files(tmp_path):
     run = tmp_path / "run"
-    proc = start(run, ["output.checkpoint_every=2"])
+    # 15 frames: ten more than the kill waits for, and fewer for the resume to finish
+    proc = start(run, ["output.checkpoint_every=2", "scene.duration=0.5"])
     wait_for(run / "frames" / "particles_00005.ply", proc)
     proc.kill()
     proc.communicate(timeout=60)
@@ -159,5 +160,5 @@ def test_sigkill_leaves_only_whole_files(tmp_path):
     r = subprocess.run([sys.executable, "-m", "raf.app", f"resume={run}"], cwd=ROOT, capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert json.loads((run / "metrics.json").read_text())["complete"] and len(Trajectory.load(run).times) == 61
+    assert json.loads((run / "metrics.json").read_text())["complete"] and len(Trajectory.load(run).times) == 16
     verify_rrd(run / "recording.rrd")
