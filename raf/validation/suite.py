@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from raf.io.atomic import atomic_path
-from raf.validation import cloth, mpm, pbf, rigid, sph  # noqa: F401  (each registers its cases)
+from raf.validation import cloth, floating, mpm, pbf, rigid, sph  # noqa: F401  (each registers its cases)
 from raf.validation.case import CASES, SIZES, Check
 
 COLUMNS = ["case", "solver", "quantity", "reference", "value", "expected", "error", "tolerance", "holds",

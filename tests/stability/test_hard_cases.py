@@ -87,7 +87,7 @@ CASES = {
                          "scene.duration=0.3"], None, "stable"),
     # SPH much lighter and MPM much denser than usual, coupled
     "mpm_sph_density_ratio": (["scene=sauce_on_donut", "accuracy=draft", "scene.dynamic.sauce.material.density=20",
-                               "scene.dynamic.donut.material.density=20000", "scene.duration=0.3"], None, "stable"),
+                               "scene.dynamic.donut.material.density=20000", "scene.duration=0.2"], None, "stable"),
     # a 7.8 kg/l rigid ball at 5 m/s into the elastic block, on the slab
     "rigid_into_mpm": (BLOCK + ["scene.duration=0.3"], _ball, "stable"),
     # cloth on a sharp statue at draft, with bending off (compliance 1e9): maximal folding

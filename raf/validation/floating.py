@@ -1,0 +1,92 @@
+"""Coupling case: Archimedes. A rigid box of density rho_b let down onto still water floats with a
+draft d = (rho_b / rho_f) H (its weight equals that of the water it displaces). The water is a
+2.5D slab between free-slip walls, as in the dam break (raf/validation/sph.py), and the box spans
+the slab, so the water level rises by what the box displaces: the box's bottom should come to
+rest at z_b = (V_w + d A_b) / A_t - d, with V_w the water's volume (its particles' rest volume),
+A_b the box's footprint and A_t the tank's. The box is dropped from just above the surface and
+heaves about its equilibrium; a damped cosine z_b(t) = z_eq + A exp(-g t) cos(w t + phi) fitted
+from its first trough on gives z_eq (a mean over a part of a period would not)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+
+TANK = (0.24, 0.05)  # m: inner length and depth of the slab
+WATER_DEPTH = 0.10  # m
+BOX = (0.08, 0.046, 0.08)  # m: spans the slab with 2 mm to each side wall
+
+
+def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
+                 viscosity: float = 0.1, fps: float = 100.0) -> dict:
+    """The box (``density`` kg/m^3) dropped into the slab of water at particle ``spacing``."""
+    from omegaconf import OmegaConf, open_dict
+
+    from raf.config import BodyConfig, compose
+    from raf.engine.build import build_world
+
+    L, W = TANK
+    H = WATER_DEPTH
+    # the dam_break scene's tank with its right wall moved in to x = L
+    cfg = compose(["scene=dam_break", f"scene.fps={fps}", f"scene.duration={duration}", f"accuracy.dx={2 * spacing}",
+                   f"accuracy.sph_variant={variant}", f"scene.dynamic.water.size=[{L},{W},{H}]",
+                   f"scene.dynamic.water.transform.position=[{L / 2},{W / 2},{H / 2}]",
+                   f"scene.dynamic.water.material.viscosity={viscosity}",
+                   f"scene.static.wall_right.transform.position=[{L + 0.02},{W / 2},0.2]",
+                   f"scene.domain_upper=[{L + 0.08},0.13,0.45]"])
+    with open_dict(cfg):
+        cfg.scene.bodies = {"box": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+            kind="rigid", shape="box", size=list(BOX), density=density,
+            transform={"position": [L / 2, W / 2, H + BOX[2] / 2 + 0.001]}))}
+    w = build_world(cfg, log=quiet)
+    sph, rigid = w.solvers["sph"], w.solvers["rigid"]
+    volume = sph.n_active * spacing**3
+    draft = density / float(cfg.scene.dynamic.water.material.density) * BOX[2]
+    expected = (volume + draft * BOX[0] * BOX[1]) / (L * W) - draft
+    t, bottom = [0.0], [H + 0.001]
+    with Stopwatch() as sw:
+        for _ in range(w.n_steps):
+            w.step()
+            t.append(w.time)
+            bottom.append(float(rigid.frames()[1][0][2]) - BOX[2] / 2)
+    t, bottom = np.array(t), np.array(bottom)
+    z_eq, heave = equilibrium(t, bottom)
+    level = expected + draft  # the water level the measured bottom is compared against
+    return {"t": t, "bottom": bottom, "equilibrium": z_eq, "expected_bottom": expected, "draft": draft,
+            "measured_draft": level - z_eq, "heave": heave, "particles": sph.n_active, "wall_s": sw.s}
+
+
+def equilibrium(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
+    """(z_eq, the amplitude left at the end) of a damped heave z(t), fitted from its first trough."""
+    from scipy.optimize import curve_fit
+
+    first = int(np.argmax((z[1:-1] < z[:-2]) & (z[1:-1] <= z[2:]))) + 1  # the first trough
+    tt, zz = t[first:] - t[first], z[first:]
+
+    def heave(t, z_eq, a, g, w, phi):
+        return z_eq + a * np.exp(-g * t) * np.cos(w * t + phi)
+
+    crossings = np.flatnonzero(np.diff(np.sign(zz - zz.mean())))
+    w0 = np.pi / max(np.diff(tt[crossings]).mean(), 1e-3) if len(crossings) > 1 else 2 * np.pi / max(tt[-1], 1e-3)
+    p, _ = curve_fit(heave, tt, zz, p0=[zz.mean(), zz[0] - zz.mean(), 1.0, w0, 0.0], maxfev=20000)
+    return float(p[0]), float(abs(p[1]) * np.exp(-p[2] * tt[-1]))
+
+
+@case("archimedes")
+def archimedes_case(size: str) -> list[Check]:
+    spacings = [0.01] if size == "ci" else [0.01, 0.005]
+    out, series = [], {}
+    for s in spacings:
+        r = floating_box(s, duration=0.8 if size == "ci" else 2.0)
+        err = (r["measured_draft"] - r["draft"]) / r["draft"]
+        series[f"RAF, WCSPH + Newton, s = {s * 1000:g} mm"] = (r["t"].tolist(), r["bottom"].tolist())
+        out.append(Check("archimedes", "sph+rigid", "draft of a floating box (its heave's equilibrium)",
+                         "Archimedes: d = (rho_b / rho_f) H", r["measured_draft"], r["draft"], err, 0.05,
+                         resolution=f"s = {s * 1000:g} mm ({r['particles']} particles)", wall_s=r["wall_s"],
+                         note=f"rho_b = 500 kg/m^3, box {BOX[0]} x {BOX[1]} x {BOX[2]} m in a {TANK[0]} x {TANK[1]} m "
+                              f"slab, water {WATER_DEPTH} m deep; heaving +-{r['heave'] * 1000:.1f} mm at the end"))
+    ts = np.linspace(0.0, float(r["t"][-1]), 50)
+    out[0].curve = Curve("time (s)", "height of the box's bottom (m)", series,
+                         reference=("Archimedes' equilibrium", ts.tolist(), [r["expected_bottom"]] * len(ts)))
+    return out
