@@ -1,7 +1,11 @@
 """Frames per second of raf-render's rasteriser at 1080p: the 3DGS donut (../shared) and the
-synthetic donut of the shipped scenes, seen whole from an orbit camera.
+synthetic donut of the shipped scenes, seen whole from an orbit camera; with ``--scenes``, each
+named shipped scene run at draft for ``--duration`` s and its last frame drawn as raf-render
+draws it (Gaussians, particle and surface splats, the static world; raf/render/cli.py's
+RunFrames), from raf-render's default orbit.
 
     python scripts/bench_render.py --device cpu [--frames 5]
+    python scripts/bench_render.py --device cpu --scenes gs_drop,dam_break,cloth_on_statue
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--width", type=int, default=1920)
     ap.add_argument("--height", type=int, default=1080)
+    ap.add_argument("--scenes", default="", help="comma-separated shipped scenes to run and draw")
+    ap.add_argument("--duration", type=float, default=0.2, help="--scenes: simulated seconds at draft")
     args = ap.parse_args()
     sets = {"synthetic donut (synthetic:donut)": load_gaussian_source("synthetic:donut", seed=0)}
     real = ROOT.parent / "shared" / "assets" / "donut" / "donut.ply"
@@ -34,7 +40,7 @@ def main() -> None:
         sets["3DGS donut (../shared/assets/donut/donut.ply)"] = read_gaussian_ply(real)
     dev = wp.get_device(args.device)
     name = dev.name if dev.is_cuda else "CPU (single-threaded Warp)"
-    print(f"| device | Gaussians | set | resolution | ms / frame | frames / s |\n|---|---|---|---|---|---|")
+    print("| device | splats | set | resolution | ms / frame | frames / s |\n|---|---|---|---|---|---|")
     for label, g in sets.items():
         lo, hi = np.percentile(g.means, 1, axis=0), np.percentile(g.means, 99, axis=0)
         cams = orbit(0.5 * (lo + hi), 1.5 * float(np.linalg.norm(hi - lo)), 25.0, args.frames + 1, 45.0, args.width,
@@ -47,6 +53,39 @@ def main() -> None:
         wp.synchronize_device(args.device)
         ms = (time.perf_counter() - t) / args.frames * 1e3
         print(f"| {name} | {len(g)} | {label} | {args.width}x{args.height} | {ms:.1f} | {1e3 / ms:.2f} |")
+    for scene in filter(None, args.scenes.split(",")):
+        ms, count = scene_frame(scene, args)
+        print(f"| {name} | {count} | {scene} (draft, frame at {args.duration:g} s) | {args.width}x{args.height} | "
+              f"{ms:.1f} | {1e3 / ms:.2f} |", flush=True)
+
+
+def scene_frame(scene: str, args) -> tuple[float, int]:
+    """ms per frame and splat count of ``scene``'s last frame, drawn as raf-render draws it."""
+    import subprocess
+    import sys
+    import tempfile
+    from types import SimpleNamespace
+
+    from raf.render.cli import RunFrames, cameras_for
+
+    with tempfile.TemporaryDirectory(prefix=f"raf-bench-render-{scene}-") as tmp:
+        run = Path(tmp) / "run"
+        subprocess.run([str(Path(sys.executable).parent / "raf-sim"), f"scene={scene}", "accuracy=draft",
+                        f"scene.duration={args.duration}", "output.rerun=false", "output.usd=false",
+                        f"hydra.run.dir={run}"], cwd=ROOT, check=True, capture_output=True)
+        frames = RunFrames(run)
+        n = frames.numbers[-1]
+        opts = SimpleNamespace(camera="fixed", width=args.width, height=args.height, fov=45.0, elevation=25.0,
+                               azimuth=-60.0, distance=None)
+        cam = cameras_for(opts, frames.span([frames.numbers[0], n]), 1)[0]
+        g = frames.frame(n, cam)
+        render(g, cam, (1, 1, 1), args.device)  # compile and warm up
+        wp.synchronize_device(args.device)
+        t = time.perf_counter()
+        for _ in range(args.frames):
+            render(frames.frame(n, cam), cam, (1, 1, 1), args.device)
+        wp.synchronize_device(args.device)
+        return (time.perf_counter() - t) / args.frames * 1e3, len(g)
 
 
 if __name__ == "__main__":

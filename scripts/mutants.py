@@ -2,7 +2,7 @@
 that should catch it, and print (and write) which survive.
 
     python scripts/mutants.py                       # every mutant -> results/mutants.md
-    python scripts/mutants.py --only sph_wall_lift_under_dfsph --out /tmp/mutants.md
+    python scripts/mutants.py --only sph_wall_lift --out /tmp/mutants.md
 
 A mutant that survives means its tests would pass a wrong implementation."""
 
@@ -26,10 +26,9 @@ MUTANTS = {
                              ["tests/test_sph.py::test_taylor_green_vortex_decays_at_the_analytic_viscous_rate"]),
     "sph_viscous_dt_on_support": ("raf/solvers/sph.py", "0.125 * (0.5 * self.h) ** 2", "0.125 * self.h ** 2",
                                   ["tests/test_sph.py::test_taylor_green_vortex_decays_at_the_analytic_viscous_rate"]),
-    "sph_wall_lift_under_dfsph": ("raf/solvers/sph.py",
-                                  'self.wall_reset = (0.0, 0.0) if variant == "dfsph" else (0.25 * self.s, 0.5 * self.s)',
-                                  "self.wall_reset = (0.25 * self.s, 0.5 * self.s)",
-                                  ["tests/test_validation.py::test_dfsph_collapse_gains_no_mechanical_energy"]),
+    "sph_wall_lift": ("raf/solvers/sph.py", "self.wall_reset = (0.0, 0.0)", "self.wall_reset = (0.25 * self.s, 0.5 * self.s)",
+                      ["tests/test_validation.py::test_wcsph_collapse_gains_no_mechanical_energy",
+                       "tests/test_validation.py::test_dfsph_collapse_gains_no_mechanical_energy"]),
     "sph_gravity_0.8": ("raf/solvers/sph.py", "self.gravity = ", "self.gravity = 0.8 * ",
                         ["tests/test_sph.py::test_dam_break_front_against_koshizuka_oka"]),
     "mpm_elastic_energy_halved": ("raf/solvers/mpm_materials.py", "return mu * wp.ddot(d, d) + 0.5 * lam",

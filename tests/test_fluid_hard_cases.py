@@ -68,7 +68,7 @@ def test_fast_jet_into_a_wall(compose_cfg, fluid_softness):
     run(w)
     x, v = w.particle_state()
     assert np.isfinite(x).all()
-    assert x[:, 0].max() < 0.1  # the wall's near face: no particle inside or behind it
+    assert x[:, 0].max() <= 0.1 + 1e-6  # the wall's near face: no particle inside or behind it
     assert energy(w) <= e0 * (1 + 1e-3)
 
 

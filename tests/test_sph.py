@@ -153,8 +153,8 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
     """The SPH integration searches M_static only within 2 h of a particle, so that a jet in the
     air costs no BVH walk. A particle that got deeper than that into M_static must still be
     found and put back on the surface: a 10 cm thick slab, a particle 4 cm inside it (4x the reach
-    at s = 5 mm), one substep; it must end on the slab's top at the fluid's rest distance from a
-    wall (s / 2 above it, the integration's rule), moving outward or not at all. The particle
+    at s = 5 mm), one substep; it must end on the slab's top (the integration's wall rule puts a
+    particle that ended inside onto the surface), moving outward or not at all. The particle
     and a second one far above the slab (no surface within reach, nothing to do) are the whole
     fluid: there are no boundary particles, so only the SDF rule can move the first one up."""
     import warp as wp
@@ -171,7 +171,7 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
     assert sph.reach < 0.04  # the particle lies beyond the bounded search
     sph.substep(1e-4)
     xs, vs = sph.x.numpy(), sph.v.numpy()
-    assert abs(xs[0, 2] - 0.5 * s) < 1e-6 and np.allclose(xs[0, :2], [0.01, -0.02], atol=1e-6)
+    assert abs(xs[0, 2]) < 1e-6 and np.allclose(xs[0, :2], [0.01, -0.02], atol=1e-6)
     assert vs[0, 2] >= 0.0
     assert abs(xs[1, 2] - (0.3 - G * 1e-8)) < 1e-6  # the free one only fell for 1e-4 s
 

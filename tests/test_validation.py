@@ -26,6 +26,17 @@ def test_dfsph_collapse_gains_no_mechanical_energy():
     assert r["front"][-1] > 1.1  # the foot ran out (x / L; Koshizuka-Oka: 1.11 at T = 0.38, t = 0.033 s)
 
 
+def test_wcsph_collapse_gains_no_mechanical_energy():
+    """The same collapse under WCSPH, 30 particles across, 0.05 s: the domain lattice puts the
+    column's first layer 0.3 mm from the tank's walls. Lifting particles within s/4 of a wall to
+    s/2 (WCSPH's old wall rule) blew it up in the first step; putting back only those that ended
+    inside, it loses energy (measured: no rise). Bound 0.5 %, as for DFSPH."""
+    r = sph.dam_break(30, "wcsph", 1e-3, 0.05)
+    assert r["blow_up"] is None, r["blow_up"]
+    assert sph.energy_rise(r) <= 0.005, sph.energy_rise(r)
+    assert r["energy"][-1] < r["energy"][0]
+
+
 def test_bar_axial_period_is_two_lengths_over_the_bar_wave_speed():
     """The first axial mode of a free 0.3 m elastic bar (E = 100 kPa, nu = 0, rho = 1000 kg/m^3)
     has period 2 L / sqrt(E / rho) = 60 ms (continuum elasticity; nu = 0 so no lateral inertia).

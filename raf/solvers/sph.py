@@ -20,13 +20,11 @@ neighbourhood, feels the wall through the pressure term and cannot leak through 
 reaction m_i a_i(boundary) dt is the impulse on the static world, added to the ledger. On top,
 a particle within s/2 of the collider (M_static through wp.Mesh queries, or the ablation's plane)
 and moving inward gets the SDF impulse rule of supplement S6.1 (restitution, Coulomb friction),
-and one that comes too close is put back (``wall_reset``). WCSPH: closer than s/4, back at s/2,
-the fluid lattice's rest distance from a wall (onto the surface, among the dummy particles, the
-Tait pressure made impacts splash energetically, and a light sauce on a dense donut blew up).
-DFSPH: only one that ended inside, onto the surface. Lifting it to s/2 put potential energy in
-from nothing every substep a particle rested within s/4 of a wall, which the density solve turned
-into motion: a dam break of 30 particles across gained 4.5 % within 0.08 s (0.9 % with this
-rule). Without any reset, the pressure of two dummy layers alone let
+and one that ended inside is put back onto the surface (``wall_reset``), both variants. Lifting
+a particle within s/4 of a wall to s/2, as WCSPH did, put potential energy in from nothing every
+substep one rested there: under DFSPH a dam break of 30 particles across gained 4.5 % within
+0.08 s, and under WCSPH the same dam break, whose first fluid layer the domain lattice puts
+0.3 mm from the walls, blew up in its first step. Without any reset, the pressure of two dummy layers alone let
 a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
@@ -591,8 +589,8 @@ class SPHSolver(Emitting, Solver):
         self.restitution = float(getattr(contact, "restitution", 0.0))
         self.friction = float(getattr(contact, "friction", 0.0))
         self.softness = float(softness)
-        # (reset below, reset to) of the wall rule, m: see the module docstring
-        self.wall_reset = (0.0, 0.0) if variant == "dfsph" else (0.25 * self.s, 0.5 * self.s)
+        # (reset below, reset to) of the wall rule, m: onto the surface once inside (module docstring)
+        self.wall_reset = (0.0, 0.0)
         # moving bodies: the SDF impulse within s/2, and the same wall rule
         self.body_rule = BodyRule(0.5 * self.s, *self.wall_reset, self.softness)
         if self.collider not in _INTEGRATE:
