@@ -7,7 +7,6 @@ import pytest
 import trimesh
 
 from raf.engine.build import build_world
-from raf.engine.world import World
 from raf.abstraction.lattices import fluid_block
 from raf.solvers.sph import SPHSolver
 from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data
