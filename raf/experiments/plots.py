@@ -98,6 +98,7 @@ def slope_guide(ax, x, y, order: float, text: str) -> None:
     ax.plot(xs, np.exp(c) * xs**order * 0.6, "k--", lw=0.8)
     ax.annotate(text, (xs[-1], np.exp(c) * xs[-1] ** order * 0.6), textcoords="offset points", xytext=(-4, -10),
                 ha="right", fontsize=8)
+    ax.plot([xs[-1]], [np.exp(c) * xs[-1] ** order * 0.35], alpha=0.0)  # room below for the label
 
 
 def legend_outside(ax, below: bool = False) -> None:
