@@ -66,7 +66,8 @@ def scene_frame(scene: str, args) -> tuple[float, int]:
     import tempfile
     from types import SimpleNamespace
 
-    from raf.render.cli import RunFrames, cameras_for
+    from raf.render.cli import cameras_for
+    from raf.render.frames import RunFrames
 
     with tempfile.TemporaryDirectory(prefix=f"raf-bench-render-{scene}-") as tmp:
         run = Path(tmp) / "run"
