@@ -9,10 +9,10 @@
 Each frame draws every dynamic asset's Gaussians of that frame (``frames/<asset>_NNNNN.ply``),
 its fluids and blocks as particle splats, its cloths and soft-body meshes as surface splats,
 and the static captures the scene renders (``static/<name>.ply``) or else its static collision
-mesh in grey (raf/render/frames.py), with the standard 3DGS rasteriser (raf/render/rasterize.py, Warp: the same code on the CPU and on CUDA). It writes
-``frame_NNNNN.png`` for every frame and ``video.mp4`` at the run's frame rate. With several runs
-(an ablation sweep), each image holds them side by side, left to right in the order given, seen
-from the same camera, each panel labelled with what differs between the runs (their swept
+mesh in grey (raf/render/frames.py), with the standard 3DGS rasteriser (raf/render/rasterize.py,
+Warp: the same code on the CPU and on CUDA). It writes ``frame_NNNNN.png`` for every frame and
+``video.mp4`` at the run's frame rate. With several runs (an ablation sweep), each image holds
+them side by side, left to right in the order given, seen from the same camera, each panel labelled with what differs between the runs (their swept
 overrides, e.g. ``ablation=no_coupling``; ``--labels`` to name them yourself).
 """
 
