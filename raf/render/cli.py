@@ -12,8 +12,9 @@ and the static captures the scene renders (``static/<name>.ply``) or else its st
 mesh in grey (raf/render/frames.py), with the standard 3DGS rasteriser (raf/render/rasterize.py,
 Warp: the same code on the CPU and on CUDA). It writes ``frame_NNNNN.png`` for every frame and
 ``video.mp4`` at the run's frame rate. With several runs (an ablation sweep), each image holds
-them side by side, left to right in the order given, seen from the same camera, each panel labelled with what differs between the runs (their swept
-overrides, e.g. ``ablation=no_coupling``; ``--labels`` to name them yourself).
+them side by side, left to right in the order given, seen from the same camera, each panel
+labelled with what differs between the runs (their swept overrides, e.g.
+``ablation=no_coupling``; ``--labels`` to name them yourself).
 """
 
 from __future__ import annotations
