@@ -64,11 +64,11 @@ def test_a_strip_between_two_supports_hangs_as_a_catenary():
 def test_a_box_half_as_dense_as_water_floats_at_half_its_height():
     """Archimedes: a rigid box of 500 kg/m^3, 8 cm tall, dropped into a slab of WCSPH water
     (10 mm particles), heaves about a draft of (rho_b / rho_f) H = 40 mm, measured against the
-    water level its displaced volume sets. At 10 mm particles the fitted draft is 5.7 % short
-    (the water stays about s/4 farther from the box's bottom than the free surface is from the
-    top particles; at 5 mm it is within 1 %, results/validation/); bound 10 %. The buoyancy is
-    the fluid's pressure on the body's boundary particles: half of it would sink the box to the
-    floor."""
+    water level its displaced volume sets. Fitted over its first 0.8 s (one heave period after
+    the first trough) the draft is 5.7 % short; fitted over 2 s (results/validation/) it is
+    1.2 mm deep at 10 mm particles and 2.0 mm at 5 mm (+3.0 %, +5.0 %). Bound 10 %.
+    The buoyancy is the fluid's pressure on the body's boundary particles: half of it sinks the
+    box to the floor."""
     r = floating_box(0.01, duration=0.8)
     assert r["measured_draft"] == pytest.approx(r["draft"], rel=0.10)
     assert r["heave"] < 0.01  # it is settling, not bouncing
