@@ -71,7 +71,7 @@ def scene_frame(scene: str, args) -> tuple[float, int]:
 
     with tempfile.TemporaryDirectory(prefix=f"raf-bench-render-{scene}-") as tmp:
         run = Path(tmp) / "run"
-        subprocess.run([str(Path(sys.executable).parent / "raf-sim"), f"scene={scene}", "accuracy=draft",
+        subprocess.run([sys.executable, "-m", "raf.app", f"scene={scene}", "accuracy=draft",
                         f"scene.duration={args.duration}", "output.rerun=false", "output.usd=false",
                         f"hydra.run.dir={run}"], cwd=ROOT, check=True, capture_output=True)
         frames = RunFrames(run)
