@@ -81,8 +81,7 @@ def device_info(device: str) -> dict | None:
     import warp as wp
 
     d = wp.get_device(device)
-    runtime = getattr(wp.context, "runtime", None)
-    drv = getattr(runtime, "driver_version", None)  # (major, minor) of the CUDA driver
+    drv = wp.get_cuda_driver_version()  # (major, minor) of the CUDA driver
     return {"name": d.name, "compute_capability": f"{d.arch // 10}.{d.arch % 10}",
             "cuda_driver": ".".join(map(str, drv)) if drv else None,
             "memory_bytes": int(getattr(d, "total_memory", 0) or 0)}
