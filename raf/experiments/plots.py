@@ -86,8 +86,10 @@ def fit_r2(x, y) -> float | None:
     return float(1.0 - (res**2).sum() / tot) if tot > 0 else None
 
 
-def slope_guide(ax, x, y, order: float, text: str) -> None:
-    """A dashed line of the fitted slope through the data's geometric centre, labelled."""
+def slope_guide(ax, x, y, order: float, text: str, colour: str = "k", at_start: bool = False) -> None:
+    """A dashed line of the fitted slope below the data (0.6 x its fit), labelled in the series'
+    ``colour`` at its right end, or at its left end with ``at_start`` (so that two guides'
+    labels do not meet)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     ok = (x > 0) & (y > 0)
     if ok.sum() < 2:
@@ -95,10 +97,12 @@ def slope_guide(ax, x, y, order: float, text: str) -> None:
     lx, ly = np.log(x[ok]), np.log(y[ok])
     c = ly.mean() - order * lx.mean()
     xs = np.exp(np.linspace(lx.min(), lx.max(), 2))
-    ax.plot(xs, np.exp(c) * xs**order * 0.6, "k--", lw=0.8)
-    ax.annotate(text, (xs[-1], np.exp(c) * xs[-1] ** order * 0.6), textcoords="offset points", xytext=(-4, -10),
-                ha="right", fontsize=8)
-    ax.plot([xs[-1]], [np.exp(c) * xs[-1] ** order * 0.35], alpha=0.0)  # room below for the label
+    ax.plot(xs, np.exp(c) * xs**order * 0.6, "--", color=colour, lw=0.8)
+    end = xs[0] if at_start else xs[-1]
+    ax.annotate(text, (end, np.exp(c) * end ** order * 0.6), textcoords="offset points",
+                xytext=(4, -10) if at_start else (-4, -10), ha="left" if at_start else "right", fontsize=8,
+                color=colour)
+    ax.plot([end], [np.exp(c) * end ** order * 0.35], alpha=0.0)  # room below for the label
 
 
 def legend_outside(ax, below: bool = False) -> None:

@@ -233,8 +233,9 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
             xs_all += list(xv)
             ax.plot(xv, yv, marker + "-", color=plots.CYCLE[0 if k == "chamfer_mean_m" else 1], label=label(k), ms=5)
             # each point named by its preset, or by its dx where the ladder keeps one preset
+            # (on the first measure only: the second's points share them)
             names = t["accuracy"] if t["accuracy"].nunique() > 1 else [f"{d * 1e3:.3g} mm" for d in t["dx_m"]]
-            for xx, yy, a in zip(xv, yv, names):
+            for xx, yy, a in zip(xv, yv, names) if k == "chamfer_mean_m" else ():
                 ax.annotate(a, (xx, yy), textcoords="offset points", xytext=(4, 4), fontsize=7)
             # an order needs the measure's x to vary: substeps capped by a solver's largest dt
             # (pbd_max_dt, rigid_max_dt) hardly change along a dx ladder
@@ -244,7 +245,8 @@ def accuracy_layout(table, jobs: list[Job], reference: Path | None, out: Path, t
                 p = plots.observed_order(xv, yv)
                 if p is not None:
                     orders[(k, x)] = (p if x == "dx_m" else -p, plots.fit_r2(xv, yv))
-                    plots.slope_guide(ax, xv, yv, p, f"order {orders[(k, x)][0]:.2f}")
+                    plots.slope_guide(ax, xv, yv, p, f"order {orders[(k, x)][0]:.2f}",
+                                      plots.CYCLE[0 if k == "chamfer_mean_m" else 1], at_start=k == "com_max_m")
         if len(ref_row):  # the reference has no error against itself: where it stands, as a line
             rx = float(ref_row[x].iloc[0]) * (1e3 if x == "dx_m" else 1.0)
             ref_name = ref_row["accuracy"].iloc[0] if table["accuracy"].nunique() > 1 else \
