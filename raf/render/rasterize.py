@@ -183,7 +183,8 @@ def _uploaded(g: GaussianData, cam: Camera, device: str):
     touched = wp.zeros(n, dtype=int, device=device)
     wp.launch(_project, dim=n, inputs=[means, cov3, wp.mat33(*f32(cam.R).ravel()), wp.vec3(*f32(cam.t)),
                                        float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), float(cam.width),
-                                       float(cam.height), tiles_x, tiles_y, mean2d, conic, depth, rect, touched], device=device)
+                                       float(cam.height), tiles_x, tiles_y, mean2d, conic, depth, rect, touched],
+              device=device)
     return opacity, colour, mean2d, conic, depth, rect, touched
 
 

@@ -24,8 +24,8 @@ and one that ended inside is put back onto the surface (``wall_reset``), both va
 a particle within s/4 of a wall to s/2, as WCSPH did, put potential energy in from nothing every
 substep one rested there: under DFSPH a dam break of 30 particles across gained 4.5 % within
 0.08 s, and under WCSPH the same dam break, whose first fluid layer the domain lattice puts
-0.3 mm from the walls, blew up in its first step. Without any reset, the pressure of two dummy layers alone let
-a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
+0.3 mm from the walls, blew up in its first step. Without any reset, the pressure of two dummy
+layers alone let a falling viscous sauce be pushed through a thin plate in our tests. Neighbour
 search uses wp.HashGrid sized to the domain divided by h (no wrap-around). Speed of sound: 10x
 the largest expected speed unless given, so density errors stay ~1 %.
 Viscosity and cohesion are compiled in only when the scene sets them (wp.static). The
