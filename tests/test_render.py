@@ -48,6 +48,17 @@ def test_the_nearer_gaussian_is_composited_first():
         assert np.allclose(img[23, 31], expect, atol=1e-5)
 
 
+def _composite_over(C, T, done, a, ok, colour):
+    """One Gaussian behind what is composited (C, transmittance T, pixels ``done``) where ``ok``:
+    the 3DGS rule, a pixel stops before the Gaussian that would take T below 1e-4."""
+    t_next = T * (1 - a)
+    stop = ok & (t_next < 1e-4)
+    done |= stop
+    ok = ok & ~stop
+    C[ok] += (a * T)[ok, None] * colour
+    T[ok] = t_next[ok]
+
+
 def _reference(g, cam, bg):
     """Brute force in float64: Gaussians by depth, each over every pixel its 3-sigma footprint's
     tiles touch, with the rasteriser's rules written out again."""
@@ -78,13 +89,7 @@ def _reference(g, cam, bg):
         power = -0.5 * (inv[0, 0] * dx * dx + inv[1, 1] * dy * dy) - inv[0, 1] * dx * dy
         a = np.minimum(0.99, op[i] * np.exp(power))
         inside = (xs >= tx[0] * 16) & (xs < tx[1] * 16) & (ys >= ty[0] * 16) & (ys < ty[1] * 16)
-        ok = inside & (power <= 0) & (a >= 1 / 255) & ~done
-        t_next = T * (1 - a)
-        stop = ok & (t_next < 1e-4)
-        done |= stop
-        ok &= ~stop
-        C[ok] += (a * T)[ok, None] * col[i]
-        T[ok] = t_next[ok]
+        _composite_over(C, T, done, a, inside & (power <= 0) & (a >= 1 / 255) & ~done, col[i])
     return C + T[..., None] * np.asarray(bg)
 
 
@@ -142,13 +147,7 @@ def _gsplat_rendering(g, cam, bg):
         dx, dy = xs - mean2d[i, 0], ys - mean2d[i, 1]
         power = -0.5 * (conic[i, 0] * dx * dx + conic[i, 2] * dy * dy) - conic[i, 1] * dx * dy
         a = np.minimum(0.99, op[i] * np.exp(power))
-        ok = (power <= 0) & (a >= 1 / 255) & ~done
-        t_next = Tr * (1 - a)
-        stop = ok & (t_next < 1e-4)
-        done |= stop
-        ok &= ~stop
-        C[ok] += (a * Tr)[ok, None] * rgb[i]
-        Tr[ok] = t_next[ok]
+        _composite_over(C, Tr, done, a, (power <= 0) & (a >= 1 / 255) & ~done, rgb[i])
     return C + Tr[..., None] * np.asarray(bg), {"mean2d": mean2d, "conic": conic, "depth": depth, "colour": rgb}
 
 
