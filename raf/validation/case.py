@@ -47,6 +47,18 @@ class Check:
 
 CASES: dict[str, Callable[[str], list[Check]]] = {}
 
+_DEVICE = ["cpu"]
+
+
+def use_device(name: str) -> None:
+    """Build every following case on ``name`` (raf-validate --device; "cpu" or "cuda:N")."""
+    _DEVICE[0] = str(name)
+
+
+def device() -> str:
+    """The device the cases build on."""
+    return _DEVICE[0]
+
 
 def case(name: str):
     """Register a case under ``name`` (what ``raf-validate cases=`` lists)."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
 
 SUPPORT_Z = 0.40  # m: the supports' height, well above cloth_on_statue's floor
 
@@ -59,7 +59,7 @@ def hanging_strip(length: float = 0.30, span: float = 0.24, width: float = 0.06,
                 if abs(abs(p[0]) - span / 2) < 1e-9]
         # cloth_on_statue's sheet and floor, without the statue; bending made soft (1e-7 N m) so
         # the sheet is the flexible one the catenary assumes
-        cfg = compose(["scene=cloth_on_statue", "~scene.static.statue", f"accuracy={accuracy}",
+        cfg = compose([f"device={device()}", "scene=cloth_on_statue", "~scene.static.statue", f"accuracy={accuracy}",
                        f"scene.dynamic.cloth.source={mesh}", "scene.dynamic.cloth.transform.position=[0,0,0]",
                        "scene.dynamic.cloth.transform.rotation_deg=[0,0,0]", f"scene.dynamic.cloth.pin_points={ends}",
                        f"scene.dynamic.cloth.pin_radius={0.2 * spacing}", "scene.dynamic.cloth.material.bend_compliance=1e7",

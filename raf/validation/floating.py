@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
 
 TANK = (0.24, 0.05)  # m: inner length and depth of the slab
 WATER_DEPTH = 0.10  # m
@@ -29,7 +29,7 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
     L, W = TANK
     H = WATER_DEPTH
     # the dam_break scene's tank with its right wall moved in to x = L
-    cfg = compose(["scene=dam_break", f"scene.fps={fps}", f"scene.duration={duration}", f"accuracy.dx={2 * spacing}",
+    cfg = compose([f"device={device()}", "scene=dam_break", f"scene.fps={fps}", f"scene.duration={duration}", f"accuracy.dx={2 * spacing}",
                    f"accuracy.sph_variant={variant}", f"scene.dynamic.water.size=[{L},{W},{H}]",
                    f"scene.dynamic.water.transform.position=[{L / 2},{W / 2},{H / 2}]",
                    f"scene.dynamic.water.material.viscosity={viscosity}",

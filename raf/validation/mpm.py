@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
 
 
 
@@ -23,7 +23,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     from raf.engine.build import build_world
     c = np.sqrt(youngs / density)
     period = 2 * length / c
-    cfg = compose(["scene=block_drop", "~scene.static.slab", "scene.gravity=[0,0,0]", f"scene.fps={fps}",
+    cfg = compose([f"device={device()}", "scene=block_drop", "~scene.static.slab", "scene.gravity=[0,0,0]", f"scene.fps={fps}",
                    f"scene.duration={periods * period}", f"accuracy.dx={dx}",
                    f"scene.dynamic.block.size=[{length},{side},{side}]", "scene.dynamic.block.transform.position=[0,0,0.15]",
                    f"scene.dynamic.block.material.youngs_modulus={youngs}", "scene.dynamic.block.material.poisson_ratio=0.0",

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case
+from raf.validation.case import Check, Curve, Stopwatch, case, device
 from raf.validation.sph import G, KO_COLUMN, KO_DATA, RHO0, dam_break, energy_rise, front_error, ko_data, open_box
 
 
@@ -18,12 +18,12 @@ def pbf_in_tank(inner, block_lo, block_hi, s: float, iterations: int, viscosity:
     from raf.geometry import StaticWorld, collider_kwargs
     from raf.solvers.pbf import PBFSolver
 
-    tank = StaticWorld(open_box(inner, (0.0, 0.0), wall), "cpu")
+    tank = StaticWorld(open_box(inner, (0.0, 0.0), wall), device())
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(tank, lo, hi, s, 2 * s)
     x = fluid_block(block_lo, block_hi, s, lo)
-    pbf = PBFSolver(x, np.zeros_like(x), s, RHO0, xb, lo, hi, [0.0, 0.0, -G], "cpu", iterations=iterations,
+    pbf = PBFSolver(x, np.zeros_like(x), s, RHO0, xb, lo, hi, [0.0, 0.0, -G], device(), iterations=iterations,
                     viscosity=viscosity, **collider_kwargs(tank))
     pbf.tank = tank  # the StaticWorld holds the wp.Mesh the solver queries
     return pbf

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from omegaconf import OmegaConf, open_dict
 
-from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
 
 G = 9.81
 SLAB_TOP = 0.0275  # block_drop's slab top, m
@@ -22,9 +22,8 @@ def world_with(bodies: dict, extra=()):
     """block_drop at draft accuracy with its MPM block replaced by the given rigid bodies."""
     from raf.config import BodyConfig, compose
     from raf.engine.build import build_world
-    from raf.engine.world import World
 
-    cfg = compose(["scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
+    cfg = compose([f"device={device()}", "scene=block_drop", "accuracy=draft", "~scene.dynamic.block"] + list(extra))
     with open_dict(cfg):
         cfg.scene.bodies = {k: OmegaConf.merge(OmegaConf.structured(BodyConfig), v) for k, v in bodies.items()}
     return build_world(cfg, log=quiet)

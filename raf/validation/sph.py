@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from raf.validation.case import Check, Curve, Stopwatch, case, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
 
 G = 9.81
 RHO0 = 1000.0
@@ -39,9 +39,9 @@ def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     tank = open_box(inner, (0.0, 0.0), wall)
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
-    xb = boundary_particles(StaticWorld(tank, "cpu"), lo, hi, s, 2 * s)
+    xb = boundary_particles(StaticWorld(tank, device()), lo, hi, s, 2 * s)
     x = fluid_block([0, 0, 0], column, s, lo)
-    return SPHSolver(x, np.zeros_like(x), s, RHO0, mu, tension, c, xb, lo, hi, [0, 0, -G], "cpu", **kw)
+    return SPHSolver(x, np.zeros_like(x), s, RHO0, mu, tension, c, xb, lo, hi, [0, 0, -G], device(), **kw)
 
 
 def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float) -> dict:
@@ -92,7 +92,7 @@ def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: flo
     wall = 3 * s
     depth = layers * s
     lo, hi = np.array([-wall, -wall, -wall]), np.array([L + wall, depth + wall, L + wall])
-    xb = boundary_particles(StaticWorld(open_box([L, depth, L], (0.0, 0.0), wall), "cpu"), lo, hi, s, 2 * s)
+    xb = boundary_particles(StaticWorld(open_box([L, depth, L], (0.0, 0.0), wall), device()), lo, hi, s, 2 * s)
     xb = np.concatenate([xb, lattice([-wall, -wall, L], [L + wall, depth + wall, L + 2 * s], s, lo)])  # the lid
     x = fluid_block([0, 0, 0], [L, depth, L], s, lo)
     k = np.pi / L
@@ -100,7 +100,7 @@ def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: flo
     v[:, 0] = u0 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 2])
     v[:, 2] = -u0 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 2])
     kw = {"variant": variant, "tolerance": 1e-4} if variant == "dfsph" else {}
-    sph = SPHSolver(x, v, s, RHO0, mu, 0.0, 100 * u0, xb, lo, hi, [0, 0, 0], "cpu", **kw)
+    sph = SPHSolver(x, v, s, RHO0, mu, 0.0, 100 * u0, xb, lo, hi, [0, 0, 0], device(), **kw)
     dt = sph.stable_dt(0.4, u0)
     times, energy = [], []
     with Stopwatch() as sw:
@@ -135,7 +135,7 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
     s = KO_COLUMN / n_across
     solver = "pbf" if variant == "pbf" else "sph"
     chosen = ["scene.dynamic.water.solver=pbf"] if solver == "pbf" else [f"accuracy.sph_variant={variant}"]
-    cfg = compose(["scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
+    cfg = compose([f"device={device()}", "scene=dam_break", "scene.fps=240", f"scene.duration={duration}", f"accuracy.dx={2 * s}",
                    f"accuracy.sph_tolerance={tolerance}", *chosen, *extra])
     w = build_world(cfg, log=quiet)
     sph = w.solvers[solver]

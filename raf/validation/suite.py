@@ -18,7 +18,7 @@ from pathlib import Path
 
 from raf.io.atomic import atomic_path
 from raf.validation import cloth, floating, mpm, pbf, rigid, sph  # noqa: F401  (each registers its cases)
-from raf.validation.case import CASES, SIZES, Check
+from raf.validation.case import CASES, SIZES, Check, use_device
 
 COLUMNS = ["case", "solver", "quantity", "reference", "value", "expected", "error", "tolerance", "holds",
            "resolution", "device", "wall_s", "commit", "date", "note"]
@@ -49,7 +49,7 @@ def write_table(out: Path, table: list[dict], size: str) -> None:
     lines = ["# Validation", "",
              f"RAF against analytic solutions, conservation laws and published experiments ({size} size). "
              "What each case checks and why its tolerance: docs/validation.md. Reproduce with "
-             f"`raf-validate --size {size}`. GPU: not measured on a GPU (the cases build on the CPU).", "",
+             f"`raf-validate --size {size}` (`--device cuda:0` for the GPU's rows, whose plots end in `_cuda`).", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for r in table:
         lines.append("| " + " | ".join(_fmt(r[k]).replace("|", "/") for k in COLUMNS) + " |")
@@ -61,7 +61,7 @@ def write_table(out: Path, table: list[dict], size: str) -> None:
         w.writerows(table)
 
 
-def plot(out: Path, name: str, checks: list[Check]) -> list[str]:
+def plot(out: Path, name: str, checks: list[Check], suffix: str = "") -> list[str]:
     """One figure per case with a curve: RAF's series, the reference and its tolerance band."""
     import matplotlib
 
@@ -87,7 +87,7 @@ def plot(out: Path, name: str, checks: list[Check]) -> list[str]:
         ax.legend(fontsize=7, loc="best", framealpha=0.9)
         ax.set_title(name.replace("_", " "), fontsize=10)
         fig.tight_layout()
-        stem = name if len(curves) == 1 else f"{name}_{i}"
+        stem = (name if len(curves) == 1 else f"{name}_{i}") + suffix
         for ext in ("png", "svg"):
             fig.savefig(out / f"{stem}.{ext}")
             written.append(f"{stem}.{ext}")
@@ -100,6 +100,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", default="all", help=f"comma-separated, or all: {', '.join(CASES)}")
     ap.add_argument("--size", default="full", choices=SIZES)
     ap.add_argument("--out", default="results/validation")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda:N: where the cases build and step")
     args = ap.parse_args(argv)
     names = list(CASES) if args.cases == "all" else [c.strip() for c in args.cases.split(",") if c.strip()]
     unknown = [n for n in names if n not in CASES]
@@ -114,12 +115,19 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     g = git_state()
     commit = (g["commit"] or "unknown")[:10] + ("+dirty" if g["dirty"] else "")
-    device = f"CPU ({cpu_model()})"
+    use_device(args.device)
+    if args.device.startswith("cuda"):
+        device = wp.get_device(args.device).name  # the card, by name
+    else:
+        device = f"CPU ({cpu_model()})"
+    suffix = "" if args.device == "cpu" else "_cuda"
     table, failed = [], []
     kept = out / "validation.csv"  # rows of cases not run this time stay in the table
     if kept.is_file():
         with open(kept, newline="") as f:
-            table = [r for r in csv.DictReader(f) if r.get("case") not in names and set(r) == set(COLUMNS)]
+            # rows of other cases, or of these cases on another device, stay in the table
+            table = [r for r in csv.DictReader(f) if set(r) == set(COLUMNS)
+                     and (r.get("case") not in names or r.get("device") != device)]
         for r in table:  # numbers back to numbers, so the table formats them as it did
             for k in ("value", "expected"):
                 try:
@@ -130,7 +138,7 @@ def main(argv=None) -> int:
         print(f"[raf-validate] {name} ({args.size}) ...", flush=True)
         checks = CASES[name](args.size)
         table += rows(checks, device, commit, utc_now()[:10])
-        plot(out, name, checks)
+        plot(out, name, checks, suffix)
         write_table(out, table, args.size)
         for c in checks:
             print(f"  {c.solver:6s} {c.quantity}: error {c.error:+.4g} (tolerance {c.tolerance:g}) "
