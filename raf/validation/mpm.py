@@ -39,11 +39,18 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     v = np.zeros_like(x0)
     v[:, 0] = amplitude * shape
     mpm.v.assign(wp.array(v.astype(np.float32), dtype=wp.vec3, device=mpm.x.device))
-    m = mpm.mass.numpy().astype(np.float64)
+
+    def by_id(a):
+        """A particle array in the particles' original order: on CUDA the World sorts them by
+        grid cell every step (MPMSolver.reorder), and ``ids`` says who is where."""
+        out = np.empty_like(a)
+        out[mpm.ids.numpy()] = a
+        return out
 
     def kinetic():
         """APIC's kinetic energy: sum_p m_p (|v_p|^2 + tr(C_p D C_p^T)) / 2 with D = dx^2 / 4 I for
         the quadratic B-spline (Jiang et al. 2015); the affine part holds what C carries."""
+        m = mpm.mass.numpy().astype(np.float64)
         v = mpm.v.numpy().astype(np.float64)
         c = mpm.C.numpy().astype(np.float64)
         return 0.5 * float((m * ((v ** 2).sum(1) + 0.25 * dx * dx * (c ** 2).sum((1, 2)))).sum())
@@ -52,7 +59,7 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
     with Stopwatch() as sw:
         for _ in range(w.n_steps):
             w.step()
-            u = mpm.x.numpy()[:, 0].astype(np.float64) - x0[:, 0]
+            u = by_id(mpm.x.numpy()[:, 0].astype(np.float64)) - x0[:, 0]
             q.append(float((u * shape).sum() / (shape**2).sum()))
             t.append(w.time)
             ke.append(kinetic())
