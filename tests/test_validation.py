@@ -67,8 +67,8 @@ def test_a_box_half_as_dense_as_water_floats_at_half_its_height():
     water level its displaced volume sets. Fitted over its first 0.8 s (one heave period after
     the first trough) the draft is 5.7 % short; fitted over 2 s (results/validation/) it is
     1.2 mm deep at 10 mm particles and 2.0 mm at 5 mm (+3.0 %, +5.0 %). Bound 10 %.
-    The buoyancy is the fluid's pressure on the body's boundary particles: half of it sinks the
-    box to the floor."""
+    The buoyancy is the fluid's pressure on the body's boundary particles: with half of it passed
+    to the body the test fails (scripts/mutants.py, sph_body_reaction_halved)."""
     r = floating_box(0.01, duration=0.8)
     assert r["measured_draft"] == pytest.approx(r["draft"], rel=0.10)
     assert r["heave"] < 0.01  # it is settling, not bouncing
