@@ -2,7 +2,7 @@
 synthetic donut of the shipped scenes, seen whole from an orbit camera; with ``--scenes``, each
 named shipped scene run at draft for ``--duration`` s and its last frame drawn as raf-render
 draws it (Gaussians, particle and surface splats, the static world; raf/render/cli.py's
-RunFrames), from raf-render's default orbit.
+RunFrames), from raf-render's fixed camera at its default angles.
 
     python scripts/bench_render.py --device cpu [--frames 5]
     python scripts/bench_render.py --device cpu --scenes gs_drop,dam_break,cloth_on_statue
@@ -64,9 +64,7 @@ def scene_frame(scene: str, args) -> tuple[float, int]:
     import subprocess
     import sys
     import tempfile
-    from types import SimpleNamespace
-
-    from raf.render.cli import cameras_for
+    from raf.render.cli import cameras_for, parser
     from raf.render.frames import RunFrames
 
     with tempfile.TemporaryDirectory(prefix=f"raf-bench-render-{scene}-") as tmp:
@@ -76,8 +74,8 @@ def scene_frame(scene: str, args) -> tuple[float, int]:
                         f"hydra.run.dir={run}"], cwd=ROOT, check=True, capture_output=True)
         frames = RunFrames(run)
         n = frames.numbers[-1]
-        opts = SimpleNamespace(camera="fixed", width=args.width, height=args.height, fov=45.0, elevation=25.0,
-                               azimuth=-60.0, distance=None)
+        opts = parser().parse_args([str(run), "--camera", "fixed", "--width", str(args.width), "--height",
+                                    str(args.height)])  # raf-render's own defaults for the rest
         cam = cameras_for(opts, frames.span([frames.numbers[0], n]), 1)[0]
         g = frames.frame(n, cam)
         render(g, cam, (1, 1, 1), args.device)  # compile and warm up

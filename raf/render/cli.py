@@ -31,15 +31,6 @@ import numpy as np
 from raf.errors import RafError
 from raf.render.frames import RenderError, RunFrames
 
-def _fps(run: Path) -> float:
-    """The run's output frame rate (30 where its trajectory does not say)."""
-    from raf.io.trajectory import Trajectory
-
-    try:
-        return float(Trajectory.read_meta(run).get("fps") or 30.0)
-    except (RafError, OSError, KeyError, ValueError):
-        return 30.0
-
 
 def _recording(run: Path, out: Path):
     """A Rerun recording stream into ``out/render.rrd`` under the run's own recording id."""
@@ -94,7 +85,10 @@ def labelled(img: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(Image.alpha_composite(pic, layer).convert("RGB"))
 
 
-def cameras_for(args, points: np.ndarray, n_frames: int, run: Path | None = None, numbers=()):
+def cameras_for(args, points: np.ndarray, n_frames: int, run: Path | None = None, numbers=(), fps: float = 30.0):
+    """``n_frames`` cameras as ``args`` asks (raf-render's options), framing ``points`` for an
+    orbit or a fixed camera; the scene's camera path is read from ``run`` and sampled at the
+    frames ``numbers``, ``fps`` apart."""
     from raf.render.cameras import inria_cameras, keyframed, look_at, orbit
 
     if args.camera == "scene":  # the run's own scene.camera_path, at each frame's simulated time
@@ -104,7 +98,7 @@ def cameras_for(args, points: np.ndarray, n_frames: int, run: Path | None = None
         if not saved.is_file():
             raise RenderError(f"--camera scene: {saved} is missing; the camera path is read from it")
         keys = OmegaConf.to_container(OmegaConf.load(saved)).get("scene", {}).get("camera_path") or []
-        return keyframed(keys, [n / _fps(run) for n in numbers], args.width, args.height)
+        return keyframed(keys, [n / fps for n in numbers], args.width, args.height)
     if args.camera not in ("orbit", "fixed"):
         cams = inria_cameras(Path(args.camera), args.width, args.height)
         if not 0 <= args.camera_index < len(cams):
@@ -121,7 +115,7 @@ def cameras_for(args, points: np.ndarray, n_frames: int, run: Path | None = None
     return orbit(target, distance, args.elevation, n_frames, args.fov, args.width, args.height, args.azimuth, args.turns)
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="raf-render", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("runs", nargs="+", type=Path, help="run directories (several: side by side)")
     ap.add_argument("--out", type=Path, help="output folder (default: <run>/render)")
@@ -148,7 +142,11 @@ def main(argv=None) -> int:
     ap.add_argument("--rerun", action="store_true",
                     help="also write render.rrd: the images on the run's timelines, under the run's recording id, "
                          "so that `rerun <run>/recording.rrd <out>/render.rrd` shows them beside the scene")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
     try:
         return _render(args)
     except RafError as exc:
@@ -185,14 +183,17 @@ def _render(args) -> int:
     span = content[0].span([numbers[0], numbers[-1]])
     if not len(span):
         raise RenderError(f"{runs[0]}: nothing to draw in frames {numbers[0]} and {numbers[-1]}")
-    cams = cameras_for(args, span, len(numbers), runs[0], numbers)
+    fps = content[0].fps
+    cams = cameras_for(args, span, len(numbers), runs[0], numbers, fps)
     rec = _recording(runs[0], out) if args.rerun else None
-    fps = _fps(runs[0])
+
+    def panel(c: RunFrames, n: int, cam, text: str) -> np.ndarray:
+        rgb = render(c.frame(n, cam, ghost=not args.no_ghost), cam, bg, args.device)
+        return labelled((np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8), text)
+
     images, t0 = [], time.perf_counter()
     for k, n in enumerate(numbers):
-        row = [labelled((np.clip(render(c.frame(n, cams[k], ghost=not args.no_ghost), cams[k], bg, args.device), 0.0, 1.0) * 255.0
-                         + 0.5).astype(np.uint8), text) for c, text in zip(content, labels)]
-        img = np.concatenate(row, axis=1)
+        img = np.concatenate([panel(c, n, cams[k], text) for c, text in zip(content, labels)], axis=1)
         iio.imwrite(out / f"frame_{n:05d}.png", img)
         images.append(img)
         if rec is not None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from raf.errors import RafError
-from raf.render.splats import PALETTE, STATIC_COLOUR, SurfaceSamples, ghost_occluders, particle_splats
+from raf.render.splats import PALETTE, STATIC_COLOUR, SurfaceSamples, facing, ghost_occluders, particle_splats
 
 _FRAME = re.compile(r"^(.+)_(\d{5,})\.ply$")
 
@@ -38,6 +38,7 @@ class RunFrames:
         except (RafError, OSError, KeyError, ValueError):  # no trajectory: every frame file is Gaussians
             meta = {}
         assets = meta.get("assets") or []
+        self.fps = float(meta.get("fps") or 30.0)  # the run's output frame rate
         kinds = {a["name"]: a["kind"] for a in assets}
         self.colour = {a["name"]: PALETTE[i % len(PALETTE)] for i, a in enumerate(assets)}  # one per asset
         scene = (meta.get("config") or {}).get("scene") or {}
@@ -58,11 +59,11 @@ class RunFrames:
             else:
                 self.gaussians.setdefault(n, []).append(f)
         # assets drawn from their particles: those with neither Gaussian nor mesh frames
-        self.particle_assets = {i: PALETTE[i % len(PALETTE)] for i, a in enumerate(assets)
+        self.particle_assets = {i: self.colour[a["name"]] for i, a in enumerate(assets)
                                 if a["kind"] not in ("gaussians", "cloth", "mesh")}
         self.spacing = min([a["spacing_m"] for a in assets if a.get("spacing_m")] or [0.005])
         self.static = [read_gaussian_ply(p) for p in sorted((run / "static").glob("*.ply"))]
-        self.static_mesh = None
+        self.static_mesh = None  # its splats, both sides: each frame draws those facing the camera
         if static_mesh == "on" or (static_mesh == "auto" and not self.static):
             if (run / MESH_FILE).is_file():
                 import trimesh
@@ -71,7 +72,7 @@ class RunFrames:
                 v, fc = np.asarray(mesh.vertices), np.asarray(mesh.faces)
                 if len(fc):
                     spacing = max(self.spacing, float(np.linalg.norm(np.ptp(v, axis=0))) / 400)
-                    self.static_mesh = (v, fc, SurfaceSamples.on(v, fc, spacing))
+                    self.static_mesh = SurfaceSamples.on(v, fc, spacing).splats(v, fc, STATIC_COLOUR)
             elif static_mesh == "on":
                 raise RenderError(f"--static-mesh on: {run / MESH_FILE} is missing")
         self._samples: dict[str, SurfaceSamples] = {}
@@ -84,8 +85,7 @@ class RunFrames:
         pts = [self.frame(n, static=False).means for n in numbers]
         fixed = [g.means for g in self.static]
         if self.static_mesh is not None:
-            v, fc, samples = self.static_mesh
-            fixed.append(samples.splats(v, fc, STATIC_COLOUR).means)
+            fixed.append(self.static_mesh.means)
         for x in fixed:
             if self.domain is not None:
                 x = x[np.all((x >= self.domain[0]) & (x <= self.domain[1]), axis=1)]
@@ -118,8 +118,7 @@ class RunFrames:
             moving = [p for p in parts if len(p)]
             parts += self.static
             if self.static_mesh is not None and cam is not None:
-                v, fc, samples = self.static_mesh
-                mesh = samples.splats(v, fc, STATIC_COLOUR, cam.centre)
+                mesh = facing(self.static_mesh, cam.centre)
                 if ghost and moving:
                     mesh = ghost_occluders(mesh, GaussianData.concatenate(moving), cam)
                 parts.append(mesh)

@@ -32,9 +32,14 @@ STATIC_COLOUR = np.array([0.78, 0.77, 0.74])
 LIGHT = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
 
 
-def _from_colours(x, scales, quats, opacity, rgb) -> GaussianData:
+def _from_colours(x, scales, quats, opacity, rgb, normals=None) -> GaussianData:
     return GaussianData.from_activated(np.asarray(x, np.float32), scales, quats, np.full(len(x), opacity),
-                                       ((np.asarray(rgb, np.float64) - 0.5) / C0).astype(np.float32))
+                                       ((np.asarray(rgb, np.float64) - 0.5) / C0).astype(np.float32), normals=normals)
+
+
+def facing(g: GaussianData, eye) -> GaussianData:
+    """The discs of ``g`` (surface splats, which carry their normals) that face ``eye``."""
+    return g.subset(np.einsum("nd,nd->n", g.normals.astype(np.float64), np.asarray(eye, np.float64) - g.means) > 0.0)
 
 
 def particle_splats(x: np.ndarray, radius: np.ndarray, colour) -> GaussianData:
@@ -69,16 +74,14 @@ class SurfaceSamples:
         return cls(face, np.stack([1.0 - u - w, u, w], axis=1), spacing)
 
     def splats(self, vertices, faces, colour, eye=None) -> GaussianData:
-        """Disc splats at the samples on the mesh as it is now; with ``eye``, only the discs whose
-        triangle faces it (one-sided)."""
+        """Disc splats at the samples on the mesh as it is now, each with its triangle's normal;
+        with ``eye``, only the discs whose triangle faces it (one-sided, ``facing``)."""
         v = np.asarray(vertices, np.float64)
         tri = v[np.asarray(faces)[self.face]]
         x = np.einsum("nk,nkd->nd", self.bary, tri)
         e1 = tri[:, 1] - tri[:, 0]
         nrm = np.cross(e1, tri[:, 2] - tri[:, 0])
         keep = np.linalg.norm(nrm, axis=1) > 1e-15  # a collapsed triangle has no plane
-        if eye is not None:
-            keep &= np.einsum("nd,nd->n", nrm, np.asarray(eye, np.float64) - x) > 0.0
         x, e1, nrm = x[keep], e1[keep], nrm[keep]
         nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
         t1 = e1 - np.einsum("nd,nd->n", e1, nrm)[:, None] * nrm
@@ -86,7 +89,8 @@ class SurfaceSamples:
         rot = np.stack([t1, np.cross(nrm, t1), nrm], axis=2)  # columns: the disc's axes
         scales = np.tile([self.spacing, self.spacing, 0.05 * self.spacing], (len(x), 1))
         shade = 0.35 + 0.65 * np.abs(nrm @ LIGHT)
-        return _from_colours(x, scales, matrix_to_quat_wxyz(rot), 0.95, shade[:, None] * np.asarray(colour)[None])
+        g = _from_colours(x, scales, matrix_to_quat_wxyz(rot), 0.95, shade[:, None] * np.asarray(colour)[None], nrm)
+        return g if eye is None else facing(g, eye)
 
 
 def ghost_occluders(static: GaussianData, moving: GaussianData, cam, opacity: float = 0.06, cell: int = 8) -> GaussianData:
