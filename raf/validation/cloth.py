@@ -26,22 +26,17 @@ def catenary_sag(length: float, span: float) -> tuple[float, float]:
 
 def strip_mesh(length: float, span: float, width: float, spacing: float, path: Path) -> np.ndarray:
     """A strip folded into a V between its supports (each half straight, vertices ``spacing``
-    apart along it), written to ``path`` (OBJ). Returns its vertices."""
-    import trimesh
+    apart along it; the cloth sheet's own grid, raf.abstraction.lattices.cloth_grid), written to
+    ``path`` (OBJ). Returns its vertices."""
+    from raf.abstraction.lattices import cloth_grid
 
-    nx, ny = int(round(length / spacing)), max(1, int(round(width / spacing)))
-    s = np.linspace(0.0, length, nx + 1)
+    sheet = cloth_grid([length, width], spacing)
+    s = sheet.vertices[:, 0] + length / 2  # arc length from the first support
     depth = np.sqrt((length / 2) ** 2 - (span / 2) ** 2)
-    x = -span / 2 + s * span / length
-    z = SUPPORT_Z - depth * (1 - np.abs(s - length / 2) / (length / 2))
-    ys = np.linspace(-width / 2, width / 2, ny + 1)
-    v = np.array([[x[i], y, z[i]] for i in range(nx + 1) for y in ys])
-    f = []
-    for i in range(nx):
-        for j in range(ny):
-            a, b, c, d = i * (ny + 1) + j, (i + 1) * (ny + 1) + j, (i + 1) * (ny + 1) + j + 1, i * (ny + 1) + j + 1
-            f += [[a, b, c], [a, c, d]] if (i + j) % 2 == 0 else [[a, b, d], [b, c, d]]
-    trimesh.Trimesh(v, np.array(f), process=False).export(str(path))
+    v = np.column_stack([-span / 2 + s * span / length, sheet.vertices[:, 1],
+                         SUPPORT_Z - depth * (1 - np.abs(s - length / 2) / (length / 2))])
+    sheet.vertices = v
+    sheet.export(str(path))
     return v
 
 
