@@ -177,7 +177,7 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
 
 def test_a_particle_midway_between_two_walls_is_outside_them():
     """Warp's normal-based sign calls a point inside a mesh when it lies exactly as near two
-    faces whose normals cancel (the mid-plane between two walls; Warp issue 1836). A slab of
+    faces whose normals cancel (the mid-plane between two walls). A slab of
     water 5 particles deep has its middle layer there: each of its particles was put 'back' on a
     wall's far side, 30 mm into the wall, and the water at rest blew up within one frame. Two
     walls 50 mm apart, one particle on their mid-plane and one 1 mm off it: one substep moves

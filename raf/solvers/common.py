@@ -47,8 +47,8 @@ def mesh_distance(mesh: wp.uint64, x: wp.vec3, max_dist: float):
     q = wp.mesh_query_point_sign_normal(mesh, x, max_dist)
     if q.result and q.sign < 0.0:
         # the normal test calls a point inside when it lies as near two faces whose normals
-        # cancel (the mid-plane between two walls; Warp issue 1836): inside is rare, so the
-        # ray-parity test confirms it
+        # cancel (the mid-plane between two walls, where Warp's normal-based sign fails):
+        # inside is rare, so the ray-parity test confirms it
         q = wp.mesh_query_point_sign_parity(mesh, x, max_dist)
     if q.result:
         cp = wp.mesh_eval_position(mesh, q.face, q.u, q.v)
