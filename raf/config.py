@@ -16,23 +16,23 @@ from typing import Any, Dict, List, Optional
 from omegaconf import MISSING
 
 from raf.errors import ConfigError
+from raf.kinds import (MODELS_OF, AssetKind, BodyKind, BodyShape, FluidShape, MaterialModel, SelectKind, SolverName,
+                       SPHVariant, StaticKind)
 from raf.solvers.registry import SOLVER_CLASSES
 
-MPM_MODELS = ("fixed_corotated", "neo_hookean", "von_mises")
-SPH_MODELS = ("newtonian",)
-PBD_MODELS = ("xpbd_cloth", "xpbd_soft")
-PBD_MODEL_OF_KIND = {"cloth": "xpbd_cloth", "mesh": "xpbd_soft"}
-DYNAMIC_KINDS = ("gaussians", "box", "fluid", "cloth", "mesh")
-STATIC_KINDS = ("box", "cylinder", "mesh", "gaussians")
-BODY_KINDS = ("kinematic", "rigid", "robot", "articulated")
-BODY_SHAPES = ("box", "sphere", "mesh")
-FLUID_SHAPES = ("box", "sphere", "nozzle")
-SELECT_KINDS = ("box", "ellipsoid", "labels", "component")  # how an object is split out of a capture
+PBD_MODEL_OF_KIND = {AssetKind.CLOTH: MaterialModel.XPBD_CLOTH, AssetKind.MESH: MaterialModel.XPBD_SOFT}
+DYNAMIC_KINDS = tuple(map(str, AssetKind))
+STATIC_KINDS = tuple(map(str, StaticKind))
+BODY_KINDS = tuple(map(str, BodyKind))
+BODY_SHAPES = tuple(map(str, BodyShape))
+FLUID_SHAPES = tuple(map(str, FluidShape))
+SELECT_KINDS = tuple(map(str, SelectKind))  # how an object is split out of a capture
 SYNTHETIC_ASSETS = ("donut", "sphere", "tabletop", "basket", "statue", "garden")  # raf/assets/synthetic.py's
-SOLVERS = ("mpm", "sph", "pbd", "pbf")
-SOLVER_ORDER = tuple(SOLVER_CLASSES)  # every registered solver, in the paper's order (rigid, mpm, sph, pbd, pbf)
-SOLVERS_OF_KIND = {"fluid": ("sph", "pbf"), "cloth": ("pbd",), "mesh": ("mpm", "pbd")}  # every other kind: mpm
-MODELS_OF = {"mpm": MPM_MODELS, "sph": SPH_MODELS, "pbd": PBD_MODELS, "pbf": SPH_MODELS}
+SOLVERS = tuple(str(s) for s in SOLVER_CLASSES if s != SolverName.RIGID)  # those assets name; rigid moves bodies
+SOLVER_ORDER = tuple(map(str, SOLVER_CLASSES))  # every registered solver, in the paper's order (rigid, mpm, sph, pbd, pbf)
+SOLVERS_OF_KIND = {AssetKind.FLUID: (SolverName.SPH, SolverName.PBF), AssetKind.CLOTH: (SolverName.PBD,),
+                   AssetKind.MESH: (SolverName.MPM, SolverName.PBD)}  # every other kind: mpm
+SPH_VARIANTS = tuple(map(str, SPHVariant))
 
 
 def _v3(x=0.0, y=0.0, z=0.0):
@@ -41,7 +41,7 @@ def _v3(x=0.0, y=0.0, z=0.0):
 
 @dataclass
 class MaterialConfig:
-    model: str = "fixed_corotated"  # one of MPM_MODELS (solver mpm) or SPH_MODELS (solver sph)
+    model: str = "fixed_corotated"  # a raf.kinds.MaterialModel of the asset's solver (MODELS_OF)
     density: float = 1000.0  # kg/m^3
     youngs_modulus: float = 1.0e5  # Pa
     poisson_ratio: float = 0.3
@@ -394,8 +394,8 @@ def _check_run(cfg) -> None:
     dev = str(cfg.device)
     if not (dev == "cpu" or dev.startswith("cuda")):
         raise ConfigError(f"device: '{dev}' is not a device; expected 'cpu' or 'cuda:N'")
-    if cfg.accuracy.sph_variant not in ("wcsph", "dfsph"):
-        raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected 'wcsph' or 'dfsph'")
+    if cfg.accuracy.sph_variant not in SPH_VARIANTS:
+        raise ConfigError(f"accuracy.sph_variant: '{cfg.accuracy.sph_variant}'; expected one of {list(SPH_VARIANTS)}")
     if cfg.accuracy.pbd_iterations < 1 or cfg.accuracy.pbf_iterations < 1:
         raise ConfigError(f"accuracy.pbd_iterations / pbf_iterations: {cfg.accuracy.pbd_iterations} / "
                           f"{cfg.accuracy.pbf_iterations}; need at least 1 each")
@@ -423,7 +423,7 @@ def _check_run(cfg) -> None:
     order = list(sc.solver_order)
     if len(set(order)) != len(order) or any(o not in SOLVER_ORDER for o in order):
         raise ConfigError(f"scene.solver_order: {order}; expected distinct names from {list(SOLVER_ORDER)}")
-    used = {a.solver for a in sc.dynamic.values()} | {"rigid" for b in sc.bodies.values() if b.kind in ("rigid", "articulated")}
+    used = {a.solver for a in sc.dynamic.values()} | {"rigid" for b in sc.bodies.values() if b.kind in (BodyKind.RIGID, BodyKind.ARTICULATED)}
     missing = sorted(used - set(order))
     if missing:
         raise ConfigError(f"scene.solver_order: {order} leaves out {missing}, which the scene's assets or bodies use")
@@ -439,33 +439,33 @@ def _check_dynamic(sc, name: str, a) -> None:
         raise ConfigError(f"{key}.kind: unknown asset kind '{a.kind}'; expected one of {list(DYNAMIC_KINDS)}")
     if a.solver not in SOLVERS:
         raise ConfigError(f"{key}.solver: unknown solver '{a.solver}'; expected one of {list(SOLVERS)}")
-    if a.solver not in SOLVERS_OF_KIND.get(a.kind, ("mpm",)):
+    if a.solver not in SOLVERS_OF_KIND.get(a.kind, (SolverName.MPM,)):
         raise ConfigError(f"{key}: kind '{a.kind}' with solver '{a.solver}'; fluids use solver 'sph' or 'pbf', "
                           "cloth solver 'pbd', meshes solver 'mpm' or 'pbd' (a soft body), gaussians and boxes "
                           "solver 'mpm'")
-    if a.kind == "fluid" and a.shape not in FLUID_SHAPES:
+    if a.kind == AssetKind.FLUID and a.shape not in FLUID_SHAPES:
         raise ConfigError(f"{key}.shape: '{a.shape}'; expected one of {list(FLUID_SHAPES)}")
     m = a.material
-    if a.solver == "pbd" and m.model != PBD_MODEL_OF_KIND[a.kind]:
+    if a.solver == SolverName.PBD and m.model != PBD_MODEL_OF_KIND[a.kind]:
         raise ConfigError(f"{key}.material.model: '{m.model}'; a {a.kind} with solver pbd has model "
                           f"'{PBD_MODEL_OF_KIND[a.kind]}'")
     if m.model not in MODELS_OF[a.solver]:
         raise ConfigError(f"{key}.material.model: unknown material '{m.model}' for solver {a.solver}; "
-                          f"expected one of {list(MODELS_OF[a.solver])}")
+                          f"expected one of {list(map(str, MODELS_OF[a.solver]))}")
     if m.density <= 0 or m.youngs_modulus <= 0 or not (-1.0 < m.poisson_ratio < 0.5) or m.surface_tension < 0 \
             or m.speed_of_sound < 0:
         raise ConfigError(f"{key}.material: need density > 0, youngs_modulus > 0, -1 < poisson_ratio < 0.5, "
                           "surface_tension >= 0, speed_of_sound >= 0")
     if m.viscosity < 0:
         raise ConfigError(f"{key}.material.viscosity must be >= 0 (Pa s)")
-    if a.solver == "pbf" and m.surface_tension > 0:
+    if a.solver == SolverName.PBF and m.surface_tension > 0:
         raise ConfigError(f"{key}.material.surface_tension: {m.surface_tension}; solver pbf has no cohesion term "
                           "(set it to 0, or use solver sph)")
-    if a.solver == "pbf" and (m.xsph < 0 or m.xsph > 1 or m.vorticity_confinement < 0 or m.scorr_k < 0):
+    if a.solver == SolverName.PBF and (m.xsph < 0 or m.xsph > 1 or m.vorticity_confinement < 0 or m.scorr_k < 0):
         raise ConfigError(f"{key}.material: pbf needs 0 <= xsph <= 1, vorticity_confinement >= 0 (m/s), scorr_k >= 0")
-    if m.model == "von_mises" and m.yield_stress <= 0:
+    if m.model == MaterialModel.VON_MISES and m.yield_stress <= 0:
         raise ConfigError(f"{key}.material.yield_stress: von_mises needs yield_stress > 0 (Pa)")
-    if a.kind == "gaussians" and a.source.startswith("capture:"):
+    if a.kind == AssetKind.GAUSSIANS and a.source.startswith("capture:"):
         cap = a.source.split(":", 1)[1]
         if cap not in sc.static or name not in sc.static[cap].split:
             raise ConfigError(f"{key}.source: '{a.source}' needs a static gaussians source '{cap}' whose split "
@@ -474,13 +474,13 @@ def _check_dynamic(sc, name: str, a) -> None:
                 or a.transform.scale != 1.0:
             raise ConfigError(f"{key}.transform: an object split out of a capture stays where the capture has it; "
                               f"transform the capture (scene.static.{cap}.transform) instead")
-    elif a.kind == "gaussians":
+    elif a.kind == AssetKind.GAUSSIANS:
         _check_source(f"{key}.source", a.source)
-    if a.kind == "cloth" and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
+    if a.kind == AssetKind.CLOTH and (m.areal_density <= 0 or m.stretch_compliance < 0 or m.bend_compliance < 0):
         raise ConfigError(f"{key}.material: cloth needs areal_density > 0, stretch_compliance >= 0, bend_compliance >= 0")
-    if a.kind == "mesh" and not (a.source and resolve_path(a.source).is_file()):
+    if a.kind == AssetKind.MESH and not (a.source and resolve_path(a.source).is_file()):
         raise ConfigError(f"{key}.source: mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
-    if a.kind == "cloth" and a.source and not resolve_path(a.source).is_file():
+    if a.kind == AssetKind.CLOTH and a.source and not resolve_path(a.source).is_file():
         raise ConfigError(f"{key}.source: cloth mesh file '{a.source}' not found (resolved to {resolve_path(a.source)})")
     if a.ghost_particles not in ("auto", "on", "off") or a.ghost_ratio <= 0 or a.particle_spacing_dx < 0:
         raise ConfigError(f"{key}: ghost_particles '{a.ghost_particles}' (expected auto, on or off), ghost_ratio "
@@ -495,9 +495,9 @@ def _check_static(sc, name: str, s) -> None:
     key = f"scene.static.{name}"
     if s.kind not in STATIC_KINDS:
         raise ConfigError(f"{key}.kind: unknown static source kind '{s.kind}'; expected one of {list(STATIC_KINDS)}")
-    if s.kind in ("mesh", "gaussians"):
+    if s.kind in (StaticKind.MESH, StaticKind.GAUSSIANS):
         _check_source(f"{key}.path", s.path)
-    if s.split and s.kind != "gaussians":
+    if s.split and s.kind != StaticKind.GAUSSIANS:
         raise ConfigError(f"{key}.split: only a gaussians capture can be split (kind is '{s.kind}')")
     if s.split and (s.close_margin_cells < 1 or s.footprint_radius < 0):
         raise ConfigError(f"{key}: close_margin_cells must be >= 1 and footprint_radius >= 0 "
@@ -509,9 +509,9 @@ def _check_static(sc, name: str, s) -> None:
         if obj not in sc.dynamic or sc.dynamic[obj].source != f"capture:{name}":
             raise ConfigError(f"{key}.split.{obj}: no dynamic asset takes this object; add scene.dynamic.{obj} "
                               f"with kind gaussians and source 'capture:{name}'")
-        if sel.kind == "labels" and not sel.label:
+        if sel.kind == SelectKind.LABELS and not sel.label:
             raise ConfigError(f"{key}.split.{obj}.label: list the label values that make up the object")
-        if sel.kind == "component" and (sel.dx <= 0 or sel.erode_cells < 0):
+        if sel.kind == SelectKind.COMPONENT and (sel.dx <= 0 or sel.erode_cells < 0):
             raise ConfigError(f"{key}.split.{obj}: a component selection needs dx > 0 and erode_cells >= 0")
 
 def _check_body(name: str, b) -> None:
@@ -519,15 +519,15 @@ def _check_body(name: str, b) -> None:
     key = f"scene.bodies.{name}"
     if b.kind not in BODY_KINDS:
         raise ConfigError(f"{key}.kind: unknown body kind '{b.kind}'; expected one of {list(BODY_KINDS)}")
-    if b.kind in ("robot", "articulated"):
+    if b.kind in (BodyKind.ROBOT, BodyKind.ARTICULATED):
         return  # the URDF, its joints and limits are checked when it is loaded
     if b.shape not in BODY_SHAPES:
         raise ConfigError(f"{key}.shape: '{b.shape}'; expected one of {list(BODY_SHAPES)}")
     if b.shape == "mesh" and not resolve_path(b.path).is_file():
         raise ConfigError(f"{key}.path: file '{b.path}' not found (resolved to {resolve_path(b.path)})")
-    if b.kind == "kinematic" and not b.keyframes:
+    if b.kind == BodyKind.KINEMATIC and not b.keyframes:
         raise ConfigError(f"{key}.keyframes: a kinematic body needs at least one keyframe (t, position, rotation_deg)")
-    if b.kind == "rigid" and (b.density <= 0 or (b.friction is not None and b.friction < 0)
+    if b.kind == BodyKind.RIGID and (b.density <= 0 or (b.friction is not None and b.friction < 0)
                               or (b.restitution is not None and not 0 <= b.restitution <= 1)):
         raise ConfigError(f"{key}: a rigid body needs density > 0, friction >= 0, 0 <= restitution <= 1")
 

@@ -30,7 +30,8 @@ import warp as wp
 
 from raf.abstraction.particles import Material
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
-from raf.solvers.mpm import GPU_TRANSFER, RUN, TRANSFERS, VECTOR_ATOMICS, Collider, MPMSolver
+from raf.solvers.mpm import GPU_TRANSFER, RUN, TRANSFERS, VECTOR_ATOMICS, Collider, MPMConfig, MPMSolver
+from raf.solvers.options import Domain
 
 # Least DRAM traffic of one substep (float32/int32), counted from the kernels' loads and stores:
 #   P2G reads x, v, C, F, mass, vol, mu, lam, model         12+12+36+36+4*5 = 116
@@ -67,9 +68,10 @@ def setup(n_target: int, device: str, ppc: int = 8, transfer: str | None = None,
     nodes = MPMSolver.node_positions(lo, hi, dx)
     col = Collider("ground_plane", nodes[..., 2] - (margin - 0.5 * dx), np.broadcast_to([0.0, 0.0, 1.0], nodes.shape).copy())
     contact = SimpleNamespace(restitution=0.0, friction=0.5, softness_dx=0.25)
-    s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), lo, hi, dx,
-                  [0, 0, -9.81], contact, col, device, transfer=transfer, run=run or RUN,
-                  vector_atomics=VECTOR_ATOMICS if vector_atomics is None else vector_atomics)
+    config = MPMConfig(dx=dx, transfer=transfer, run=run or RUN,
+                       vector_atomics=VECTOR_ATOMICS if vector_atomics is None else vector_atomics)
+    s = MPMSolver(x, np.zeros_like(x), vol * 1000.0, vol, [mat], np.zeros(n, np.int32), config=config,
+                  domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -9.81], device=device, contact=contact, collider=col)
     return s
 
 

@@ -29,7 +29,8 @@ import warp as wp
 
 from raf.benchmark import bandwidth_fraction, device_label, device_memory_used, ms_per_call
 from raf.abstraction.lattices import fluid_block, lattice
-from raf.solvers.sph import SPHSolver
+from raf.solvers.options import Domain, Walls
+from raf.solvers.sph import SPHConfig, SPHSolver
 
 
 # Least DRAM traffic of one WCSPH step per particle (each pass reads and writes the particle arrays
@@ -57,8 +58,10 @@ def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"
     if order != "lattice":  # a fluid that has mixed: memory order unrelated to space
         x = x[np.random.default_rng(0).permutation(len(x))]
     before = device_memory_used(device)
-    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10 * np.sqrt(2 * 9.81 * side * s), xb, lo, hi,
-                    [0, 0, -9.81], device, plane_z=0.0, variant=variant, neighbour_lists=lists)
+    config = SPHConfig(spacing=s, density=1000.0, speed_of_sound=10 * np.sqrt(2 * 9.81 * side * s), variant=variant,
+                       neighbour_lists=lists)
+    sph = SPHSolver(x, np.zeros_like(x), xb, config=config, domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -9.81],
+                    device=device, walls=Walls(plane_z=0.0))
     if order == "sorted":
         sph.reorder()  # as the World does on CUDA once a step
     mem = None if before is None else (device_memory_used(device) - before) / sph.n
@@ -72,12 +75,12 @@ def bench_raf(n_target: int, device: str, seconds: float, variant: str = "wcsph"
 
 def bench_pbf(n_target: int, device: str, seconds: float, iterations: int = 4):
     """The same resting block and ground as bench_raf, as PBF at its own substep rule."""
-    from raf.solvers.pbf import PBFSolver
+    from raf.solvers.pbf import PBFConfig, PBFSolver
 
     s, _, x, xb, lo, hi = resting_block(n_target)
     before = device_memory_used(device)
-    pbf = PBFSolver(x, np.zeros_like(x), s, 1000.0, xb, lo, hi, [0, 0, -9.81], device, iterations=iterations,
-                    plane_z=0.0)
+    pbf = PBFSolver(x, np.zeros_like(x), xb, config=PBFConfig(spacing=s, density=1000.0, iterations=iterations),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -9.81], device=device, walls=Walls(plane_z=0.0))
     mem = None if before is None else (device_memory_used(device) - before) / pbf.n
     dt = pbf.stable_dt(0.4, 1.0)
     ms = ms_per_call(lambda: pbf.substep(dt), device, seconds)

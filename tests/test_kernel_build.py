@@ -117,11 +117,12 @@ def test_turning_viscosity_off_removes_its_kernels(compose_cfg):
 def test_registries_and_config_name_the_same_solvers_and_materials():
     """The config schema accepts exactly the registered solvers and MPM materials (the schema is
     Warp-free, so it lists the material names itself)."""
-    from raf.config import MPM_MODELS, SOLVER_ORDER, SOLVERS
+    from raf.config import SOLVER_ORDER, SOLVERS
+    from raf.kinds import MODELS_OF, SolverName
     from raf.solvers.mpm_materials import MATERIALS
     from raf.solvers.registry import SOLVER_CLASSES, solver_class
 
     assert SOLVER_ORDER == tuple(SOLVER_CLASSES) and set(SOLVERS) < set(SOLVER_CLASSES)
-    assert set(MPM_MODELS) == set(MATERIALS) and len({m.id for m in MATERIALS.values()}) == len(MATERIALS)
+    assert set(MODELS_OF[SolverName.MPM]) == set(MATERIALS) and len({m.id for m in MATERIALS.values()}) == len(MATERIALS)
     for name in SOLVER_CLASSES:
         assert solver_class(name).name == name

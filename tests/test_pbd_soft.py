@@ -11,7 +11,8 @@ from raf.abstraction.tetrahedra import bind_to_tets, signed_volume, tetrahedrali
 from raf.config import DynamicAssetConfig, validate
 from raf.engine.build import build_world
 from raf.errors import ConfigError
-from raf.solvers.pbd import PBDSolver
+from raf.solvers.options import Domain, Walls
+from raf.solvers.pbd import PBDConfig, PBDSolver
 from raf.validation.case import quiet
 
 G = 9.81
@@ -23,12 +24,14 @@ def _cube(side=0.06, z=0.2):
     return box
 
 
-def _soft(x, tets, youngs=1.0e5, nu=0.45, iterations=10, gravity=(0, 0, -G), rest=None, **kw):
+def _soft(x, tets, youngs=1.0e5, nu=0.45, iterations=10, gravity=(0, 0, -G), rest=None, plane_z=None):
     n = len(x)
     mass = np.full(n, 1000.0 * abs(signed_volume(x[tets]).sum()) / n)
-    pbd = PBDSolver(x, np.zeros_like(x), mass, np.zeros((0, 3), np.int32), np.zeros(n, bool), 0.0, 0.0, 0.005,
-                    iterations, list(gravity), [-0.5, -0.5, -0.1], [0.5, 0.5, 0.5], "cpu", 0.5,
-                    soft=(tets, np.full(len(tets), youngs), np.full(len(tets), nu)), **kw)
+    pbd = PBDSolver(x, np.zeros_like(x), mass, np.zeros((0, 3), np.int32), np.zeros(n, bool),
+                    config=PBDConfig(radius=0.005, iterations=iterations),
+                    domain=Domain(lower=[-0.5, -0.5, -0.1], upper=[0.5, 0.5, 0.5]), gravity=list(gravity), device="cpu",
+                    walls=Walls(plane_z=plane_z, friction=0.5),
+                    soft=(tets, np.full(len(tets), youngs), np.full(len(tets), nu)))
     return pbd, mass
 
 

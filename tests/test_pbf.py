@@ -112,12 +112,14 @@ def test_vorticity_confinement_is_in_the_ledger():
     """Confinement adds momentum by design; with it on, a swirling blob in free space (no gravity,
     no walls in reach) changes momentum by exactly what the ledger's entry says."""
     from raf.abstraction.lattices import fluid_block
-    from raf.solvers.pbf import PBFSolver
+    from raf.solvers.options import Domain
+    from raf.solvers.pbf import PBFConfig, PBFSolver
 
     s = 0.01
     x = fluid_block([-0.04] * 3, [0.04] * 3, s, [-0.5] * 3)
     v = np.random.default_rng(0).normal(0.0, 0.2, x.shape)  # a random swirl: confinement does not cancel
-    pbf = PBFSolver(x, v, s, RHO0, np.zeros((0, 3)), [-0.5] * 3, [0.5] * 3, [0.0, 0.0, 0.0], "cpu", vorticity=0.5)
+    pbf = PBFSolver(x, v, np.zeros((0, 3)), config=PBFConfig(spacing=s, density=RHO0, vorticity=0.5),
+                    domain=Domain(lower=[-0.5] * 3, upper=[0.5] * 3), gravity=[0.0, 0.0, 0.0], device="cpu")
     p0 = pbf.m * pbf.v.numpy().astype(np.float64).sum(0)
     for _ in range(20):
         pbf.substep(2e-3)

@@ -1,6 +1,5 @@
 """WCSPH against hydrostatics and the Koshizuka & Oka (1996) dam-break experiment (CPU)."""
 
-from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
@@ -8,7 +7,9 @@ import trimesh
 
 from raf.engine.build import build_world
 from raf.abstraction.lattices import fluid_block
-from raf.solvers.sph import SPHSolver
+from raf.kinds import SPHVariant
+from raf.solvers.options import Domain, Walls
+from raf.solvers.sph import SPHConfig, SPHSolver
 from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data
 
 G = 9.81
@@ -87,8 +88,9 @@ def test_dfsph_leaves_two_distant_droplets_alone():
     s = 0.01
     x = np.array([[0.5, 0.5, 0.5], [0.5 + 0.9 * 2 * s, 0.5, 0.5]])
     v = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
-    sph = SPHSolver(x, v, s, 1000.0, 0.0, 0.0, 20.0, np.zeros((0, 3)), np.zeros(3), np.ones(3), [0, 0, 0], "cpu",
-                    variant="dfsph")
+    sph = SPHSolver(x, v, np.zeros((0, 3)), config=SPHConfig(spacing=s, density=1000.0, speed_of_sound=20.0,
+                                                            variant=SPHVariant.DFSPH),
+                    domain=Domain(lower=np.zeros(3), upper=np.ones(3)), gravity=[0, 0, 0], device="cpu")
     sph.substep(1e-3)
     assert np.allclose(sph.v.numpy(), v, atol=1e-6)
 
@@ -165,8 +167,8 @@ def test_particle_deep_inside_the_static_mesh_is_pushed_out():
                    indices=wp.array(np.asarray(slab.faces, np.int32).ravel(), dtype=int))
     x = np.array([[0.01, -0.02, -0.04], [0.0, 0.0, 0.3]])
     lo, hi = np.array([-0.3, -0.3, -0.2]), np.array([0.3, 0.3, 0.5])
-    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10.0, np.zeros((0, 3)), lo, hi, [0, 0, -G], "cpu",
-                    mesh_id=mesh.id, contact=NS(restitution=0.0, friction=0.0))
+    sph = SPHSolver(x, np.zeros_like(x), np.zeros((0, 3)), config=SPHConfig(spacing=s, density=1000.0, speed_of_sound=10.0),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -G], device="cpu", walls=Walls(mesh_id=mesh.id))
     assert sph.reach < 0.04  # the particle lies beyond the bounded search
     sph.substep(1e-4)
     xs, vs = sph.x.numpy(), sph.v.numpy()
@@ -191,8 +193,8 @@ def test_a_particle_midway_between_two_walls_is_outside_them():
                    indices=wp.array(np.asarray(walls.faces, np.int32).ravel(), dtype=int))
     x = np.array([[0.0, 0.0, 0.0], [0.03, 0.001, 0.0]])
     lo, hi = np.array([-0.3, -0.3, -0.3]), np.array([0.3, 0.3, 0.3])
-    sph = SPHSolver(x, np.zeros_like(x), s, 1000.0, 0.0, 0.0, 10.0, np.zeros((0, 3)), lo, hi, [0, 0, -G], "cpu",
-                    mesh_id=mesh.id, contact=NS(restitution=0.0, friction=0.0))
+    sph = SPHSolver(x, np.zeros_like(x), np.zeros((0, 3)), config=SPHConfig(spacing=s, density=1000.0, speed_of_sound=10.0),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -G], device="cpu", walls=Walls(mesh_id=mesh.id))
     assert sph.reach > 0.025  # both walls are within the search
     sph.substep(1e-4)
     moved = sph.x.numpy() - x - np.array([0.0, 0.0, -G * 1e-8])
@@ -216,8 +218,9 @@ def test_dfsph_thrown_into_a_corner_of_the_domain_box_gains_no_energy(walls):
     x = fluid_block([0.02, 0.02, 0.03], [0.06, 0.06, 0.07], s, lo)
     v = np.tile([-1.0, -3.0, 0.0], (len(x), 1))
     xb = domain_wall_particles(None, lo, hi, s, 2 * s) if walls else np.zeros((0, 3))
-    sph = SPHSolver(x, v, s, 1000.0, 0.05, 0.0, 20.0, xb, lo, hi, [0, 0, -G], "cpu", variant="dfsph",
-                    tolerance=5e-4)
+    sph = SPHSolver(x, v, xb, config=SPHConfig(spacing=s, density=1000.0, speed_of_sound=20.0, viscosity=0.05,
+                                               variant=SPHVariant.DFSPH, tolerance=5e-4),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -G], device="cpu")
 
     def energy():
         xx, vv = sph.x.numpy().astype(np.float64), sph.v.numpy().astype(np.float64)

@@ -25,10 +25,13 @@ def run(cfg, graphs: bool, steps: int, reorder: bool = False):
 
 @pytest.mark.parametrize("scene,reorder", [("sauce_on_donut", False), ("cloth_on_statue", False),
                                            ("fluid_in_bowl", False), ("stir_in_bowl", False),
-                                           ("sauce_on_donut", True), ("stir_in_bowl", True)])
+                                           ("sauce_on_donut", True), ("stir_in_bowl", True),
+                                           ("fruits_in_basket", False), ("robot_arm_cube", False)])
 def test_graph_replay_matches_eager_substeps(compose_cfg, scene, reorder):
     # sauce_on_donut: MPM + WCSPH + the grid exchange; cloth_on_statue: XPBD cloth on M_static;
     # fluid_in_bowl: a nozzle emitting between substeps; stir_in_bowl: that and a keyframed spoon;
+    # fruits_in_basket: Newton's rigid bodies in a captured basket; robot_arm_cube: a keyframed
+    # robot's links pushing a Newton cube (the frames of both kinds of body set on the device);
     # reorder: the arrays the graphs hold are also sorted in place between steps, as on CUDA
     cfg = compose_cfg([f"scene={scene}", "accuracy=draft", "accuracy.sph_variant=wcsph"])
     eager = run(cfg, False, 4, reorder)
@@ -46,6 +49,11 @@ def test_graph_replay_matches_eager_substeps(compose_cfg, scene, reorder):
             for key in ("impulse", "moment"):
                 assert np.array_equal(j[key], replay.bodies.impulses()[name][key]), (name, key)
         assert all(np.array_equal(a, b) for a, b in zip(eager.bodies.poses(), replay.bodies.poses()))
+    if "rigid" in eager.solvers:  # Newton's state itself, and the impulses inferred from it
+        for a, b in zip(eager.solvers["rigid"].frames(), replay.solvers["rigid"].frames()):
+            assert np.array_equal(a, b)
+        assert np.array_equal(eager.solvers["rigid"].contact_impulse.numpy(),
+                              replay.solvers["rigid"].contact_impulse.numpy())
 
 
 def test_a_nozzle_gets_a_graph_per_particle_count(compose_cfg):

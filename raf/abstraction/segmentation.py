@@ -58,6 +58,7 @@ from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.assets.gaussians import GaussianData
 from raf.config import SELECT_KINDS
 from raf.errors import AssetError, ConfigError
+from raf.kinds import SelectKind
 
 
 def labels_path(capture_path: str | Path, labels: str = "") -> Path:
@@ -123,14 +124,14 @@ def _grow_by_neighbours(x: np.ndarray, mask: np.ndarray, rounds: int, k: int = 8
 def select(g: GaussianData, sel, capture_path: str, device: str, where: str) -> np.ndarray:
     """Boolean mask of the Gaussians the selection ``sel`` takes out of capture ``g``."""
     x = g.means.astype(np.float64)
-    if sel.kind == "box":
+    if sel.kind == SelectKind.BOX:
         return np.all((x >= np.asarray(sel.lower)) & (x <= np.asarray(sel.upper)), axis=1)
-    if sel.kind == "ellipsoid":
+    if sel.kind == SelectKind.ELLIPSOID:
         radii = np.asarray(sel.radii, np.float64)
         if np.any(radii <= 0):
             raise ConfigError(f"{where}.radii: {list(sel.radii)}; need three radii > 0")
         return (((x - np.asarray(sel.center)) / radii) ** 2).sum(1) <= 1.0
-    if sel.kind == "labels":
+    if sel.kind == SelectKind.LABELS:
         path = labels_path(capture_path, sel.labels)
         if not path.is_file():
             raise AssetError(f"{where}.labels: label file {path} not found (one integer per Gaussian, .npy)")
@@ -139,7 +140,7 @@ def select(g: GaussianData, sel, capture_path: str, device: str, where: str) -> 
             raise AssetError(f"{path}: expected a 1-D integer array of {len(g)} labels (one per Gaussian of the "
                              f"capture), got dtype {lab.dtype} and shape {lab.shape}")
         return np.isin(lab, np.asarray(sel.label, lab.dtype))
-    if sel.kind == "component":
+    if sel.kind == SelectKind.COMPONENT:
         return _component(g, sel, device, where)
     raise ConfigError(f"{where}.kind: unknown selection '{sel.kind}'; expected one of {list(SELECT_KINDS)}")
 

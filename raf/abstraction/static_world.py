@@ -16,6 +16,7 @@ import warp as wp
 from raf.abstraction.opacity_field import GridSpec, opacity_field, solid_cells
 from raf.assets.gaussians import GaussianData, euler_xyz_deg_to_matrix, transform_gaussians
 from raf.errors import AssetError, StaticWorldError
+from raf.kinds import StaticKind
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -90,17 +91,17 @@ def _transform_matrix(tcfg) -> np.ndarray:
 def source_mesh(name: str, s, device: str, seed: int, split=None) -> trimesh.Trimesh:
     """``split``: the SplitCapture of this source when objects were taken out of it."""
     where = f"scene.static.{name}"
-    if s.kind == "box":
+    if s.kind == StaticKind.BOX:
         mesh = trimesh.creation.box(extents=list(s.size))
-    elif s.kind == "cylinder":
+    elif s.kind == StaticKind.CYLINDER:
         mesh = trimesh.creation.cylinder(radius=s.radius, height=s.height, sections=64)
-    elif s.kind == "mesh":
+    elif s.kind == StaticKind.MESH:
         from raf.assets.meshes import read_mesh
         from raf.config import resolve_path
 
         path = resolve_path(s.path)
         mesh, where = read_mesh(path), f"{where} ({path})"
-    elif s.kind == "gaussians":
+    elif s.kind == StaticKind.GAUSSIANS:
         if split is not None:  # the capture's rest after its objects were taken out
             removed = split.removed if s.close_removed else None
             return extract_mesh_from_gaussians(split.rest, s.extraction_dx, s.opacity_threshold, device,

@@ -18,6 +18,8 @@ with a lag of one substep.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import trimesh
 import warp as wp
@@ -26,6 +28,7 @@ from raf.assets.gaussians import euler_xyz_deg_to_matrix, matrix_to_quat_wxyz, q
 from raf.bodies.forward_only import forward_only_modules
 from raf.bodies.kinematic import ArticulatedLink, KinematicBody, RigidBody  # noqa: F401 (specs)
 from raf.errors import ConfigError, SimulationBlowUp
+from raf.kinds import SolverName
 from raf.solvers.base import Solver
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -74,15 +77,107 @@ def _infer_contacts(qd_after: wp.array(dtype=wp.spatial_vector), qd_before: wp.a
     total[k] = total[k] + wp.vec3d(wp.float64(j[0]), wp.float64(j[1]), wp.float64(j[2]))
 
 
+@wp.kernel
+def _kinematic_into_newton(k: wp.array(dtype=int), q_s: wp.array(dtype=wp.transform),
+                           qd_s: wp.array(dtype=wp.spatial_vector), newton_body: wp.array(dtype=int), n: int,
+                           body_q: wp.array(dtype=wp.transform), body_qd: wp.array(dtype=wp.spatial_vector)):
+    # kinematic body j's Newton frame for substep k[0] of the step (schedule row-major: substep, body)
+    j = wp.tid()
+    i = k[0] * n + j
+    body_q[newton_body[j]] = q_s[i]
+    body_qd[newton_body[j]] = qd_s[i]
+
+
+@wp.kernel
+def _next_substep(k: wp.array(dtype=int)):
+    k[0] = k[0] + 1
+
+
+@wp.kernel
+def _frames_from_newton(body_q: wp.array(dtype=wp.transform), body_qd: wp.array(dtype=wp.spatial_vector),
+                        com: wp.array(dtype=wp.vec3d), newton_body: wp.array(dtype=int),
+                        raf_body: wp.array(dtype=int), rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3),
+                        vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3)):
+    # a dynamic body's frame for the colliders: R from Newton's unit quaternion, the velocity of the
+    # frame origin v_com - w x (R c) (Newton's linear velocity is the centre of mass's). In float64,
+    # term by term as the host computed it before (RigidBodies.frames), so the colliders get the
+    # same float32 values
+    j = wp.tid()
+    k = newton_body[j]
+    b = raf_body[j]
+    tf = body_q[k]
+    qd = body_qd[k]
+    x = wp.float64(tf[3])
+    y = wp.float64(tf[4])
+    z = wp.float64(tf[5])
+    w = wp.float64(tf[6])
+    norm = wp.sqrt(((w * w + x * x) + y * y) + z * z)
+    w = w / norm
+    x = x / norm
+    y = y / norm
+    z = z / norm
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    r00 = one - two * (y * y + z * z)
+    r01 = two * (x * y - w * z)
+    r02 = two * (x * z + w * y)
+    r10 = two * (x * y + w * z)
+    r11 = one - two * (x * x + z * z)
+    r12 = two * (y * z - w * x)
+    r20 = two * (x * z - w * y)
+    r21 = two * (y * z + w * x)
+    r22 = one - two * (x * x + y * y)
+    c = com[k]
+    cx = (r00 * c[0] + r01 * c[1]) + r02 * c[2]
+    cy = (r10 * c[0] + r11 * c[1]) + r12 * c[2]
+    cz = (r20 * c[0] + r21 * c[1]) + r22 * c[2]
+    wx = wp.float64(qd[3])
+    wy = wp.float64(qd[4])
+    wz = wp.float64(qd[5])
+    rot[b] = wp.mat33(float(r00), float(r01), float(r02), float(r10), float(r11), float(r12), float(r20), float(r21),
+                      float(r22))
+    pos[b] = wp.vec3(tf[0], tf[1], tf[2])
+    vlin[b] = wp.vec3(float(wp.float64(qd[0]) - (wy * cz - wz * cy)), float(wp.float64(qd[1]) - (wz * cx - wx * cz)),
+                      float(wp.float64(qd[2]) - (wx * cy - wy * cx)))
+    wang[b] = wp.vec3(qd[3], qd[4], qd[5])
+
+
+@wp.kernel
+def _count_nonfinite_bodies(body_q: wp.array(dtype=wp.transform), body_qd: wp.array(dtype=wp.spatial_vector),
+                            out: wp.array(dtype=int)):
+    k = wp.tid()
+    ok = True
+    for i in range(7):
+        ok = ok and wp.isfinite(body_q[k][i])
+    for i in range(6):
+        ok = ok and wp.isfinite(body_qd[k][i])
+    if not ok:
+        wp.atomic_add(out, 0, 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigidConfig:
+    """Newton's XPBD solver as RAF steps it."""
+
+    iterations: int = 10  # XPBD iterations a substep (accuracy.rigid_iterations)
+    # accuracy.cfl x accuracy.dt_scale: what a body may move in one substep in its half-sizes
+    # (``stable_dt``), for the contact gap when ``contact.gap`` is null
+    cfl_scale: float = 1.0
+    max_dt: float = 2.0e-3  # s, the largest substep of Newton's contact solver (accuracy.rigid_max_dt)
+    schedule_capacity: int = 1  # the most substeps a step may take (accuracy.max_substeps_per_step)
+
+    def __post_init__(self):
+        if self.iterations < 1 or self.max_dt <= 0 or self.cfl_scale <= 0:
+            raise ValueError(f"RigidConfig: iterations >= 1, max_dt > 0 and cfl_scale > 0 ({self})")
+
+
 class RigidBodies(Solver):
     """The scene's bodies in one Newton model. Body order is RAF's (``bodies``): kinematic and
     rigid bodies as the scene lists them, then the links of dynamic articulations. As a solver
     of the unified kernel (``rigid``) it has no particles: its substep moves the bodies, sets
     the colliders the particle solvers see, and takes their reaction (raf/coupling/body_contact.py)."""
 
-    name = "rigid"
-    graph_safe = False  # the bodies' frames go through the host every substep
-    max_dt = 2.0e-3  # s: the largest substep of Newton's contact solver (accuracy.rigid_max_dt)
+    name = SolverName.RIGID
     colliders = None
 
     @classmethod
@@ -95,9 +190,10 @@ class RigidBodies(Solver):
             return None
         static = scene.static_mesh if cfg.ablation.static_mesh else None
         plane = None if cfg.ablation.static_mesh else sc.ground_plane_z
-        rigid = cls(scene.bodies, static, plane, scene.gravity, sc.contact, scene.device, acc.rigid_iterations,
-                    scene.articulations, acc.cfl * acc.dt_scale)
-        rigid.max_dt = float(acc.rigid_max_dt)
+        config = RigidConfig(iterations=acc.rigid_iterations, cfl_scale=acc.cfl * acc.dt_scale,
+                             max_dt=acc.rigid_max_dt, schedule_capacity=acc.max_substeps_per_step)
+        rigid = cls(scene.bodies, config=config, gravity=scene.gravity, device=scene.device, contact=sc.contact,
+                    static_mesh=static, plane_z=plane, articulations=scene.articulations)
         against = "M_static" if static is not None else ("the ground plane" if plane is not None else "nothing")
         scene.log(f"[kernel] rigid (Newton XPBD): {sum(rigid.dynamic)} dynamic, "
                   f"{len(rigid.bodies) - sum(rigid.dynamic)} kinematic bodies against {against}, "
@@ -105,14 +201,18 @@ class RigidBodies(Solver):
         return rigid
 
     @forward_only_modules()  # its imports, model and collision pipeline
-    def __init__(self, bodies: list, static_mesh: trimesh.Trimesh | None, plane_z: float | None, gravity, contact,
-                 device: str, iterations: int = 10, articulations: list | None = None,
-                 cfl_scale: float = 1.0):
-        """``articulations``: (name, key, cfg) of ``kind: articulated`` bodies (URDF, base transform,
-        initial joint_q, floating). ``cfl_scale``: accuracy.cfl x accuracy.dt_scale, what a body may move
-        in one substep in its half-sizes (``stable_dt``), for the contact gap when ``contact.gap`` is null."""
+    def __init__(self, bodies: list, *, config: RigidConfig, gravity, device: str, contact,
+                 static_mesh: trimesh.Trimesh | None = None, plane_z: float | None = None, articulations=()):
+        """``bodies``: kinematic and rigid bodies (raf/bodies/kinematic.py); ``contact``: the static
+        world's restitution, friction and contact gap (``scene.contact``); ``static_mesh`` (M_static)
+        or ``plane_z`` (the ablation's ground) what they land on; ``articulations``: (name, key, cfg)
+        of ``kind: articulated`` bodies (URDF, base transform, initial joint_q, floating)."""
         import newton
 
+        iterations, cfl_scale = config.iterations, config.cfl_scale
+        self.config = config
+        self.max_dt = float(config.max_dt)
+        self.schedule_capacity = int(config.schedule_capacity)
         self.newton = newton
         self.device = device
         self.bodies = list(bodies)
@@ -125,31 +225,8 @@ class RigidBodies(Solver):
             b.add_ground_plane(height=float(plane_z), cfg=static_cfg)
         self.index = []  # RAF body -> Newton body
         self.dynamic = []
-        for body in bodies:
-            rigid = isinstance(body, RigidBody)
-            if rigid:
-                rot, pos = body.rotation, body.position
-                cfg = newton.ModelBuilder.ShapeConfig(density=float(body.density), mu=float(body.friction),
-                                                      restitution=float(body.restitution))
-            else:  # kinematic
-                rot, pos = body.pose(0.0)
-                cfg = newton.ModelBuilder.ShapeConfig(density=1000.0, mu=float(contact.friction),
-                                                      restitution=float(contact.restitution))
-            k = b.add_body(xform=_wp_transform(rot, pos), is_kinematic=not rigid, label=body.name)
-            prim = body.primitive if rigid else None
-            if prim is not None and prim[0] == "box":
-                b.add_shape_box(k, hx=prim[1][0], hy=prim[1][1], hz=prim[1][2], cfg=cfg)
-            elif prim is not None and prim[0] == "sphere":
-                b.add_shape_sphere(k, radius=prim[1], cfg=cfg)
-            else:
-                nm = newton.Mesh(np.asarray(body.mesh.vertices, np.float32), np.asarray(body.mesh.faces, np.int32).ravel())
-                if body.mesh.is_convex:  # convex-vs-mesh contact: ~30x cheaper on CPU than mesh-vs-mesh (measured)
-                    b.add_shape_convex_hull(k, mesh=nm, cfg=cfg)
-                else:
-                    b.add_shape_mesh(k, mesh=nm, cfg=cfg)
-            self.index.append(k)
-            self.dynamic.append(rigid)
-        joint_q0 = self._add_articulations(b, articulations or [], contact)
+        self._add_bodies(b, bodies, contact)
+        joint_q0 = self._add_articulations(b, list(articulations), contact)
         self._half_sizes = [0.5 * float(np.min(b.mesh.extents)) for b, d in zip(self.bodies, self.dynamic) if d]
         # one detection distance for every pair (Newton sums the two shapes' gaps)
         self.gap = float(contact.gap) if contact.gap is not None else self._closable_gap(cfl_scale)
@@ -176,8 +253,16 @@ class RigidBodies(Solver):
             newton.eval_fk(self.model, self.model.joint_q, self.model.joint_qd, self.state0)
         self.newton_index = wp.array(np.array([k if d else -1 for k, d in zip(self.index, self.dynamic)], np.int32),
                                      dtype=int, device=device)
+        ints = lambda a: wp.array(np.asarray(a, np.int32), dtype=int, device=device)
+        self._kinematic = [i for i, d in enumerate(self.dynamic) if not d]  # RAF indices
+        self._kinematic_newton = ints([self.index[i] for i in self._kinematic])
+        self._dynamic_raf = ints([i for i, d in enumerate(self.dynamic) if d])
+        self._dynamic_newton = ints([k for k, d in zip(self.index, self.dynamic) if d])
+        self._schedule = None  # the kinematic bodies' Newton frames for a step's substeps (begin_step)
+        self._substep = wp.zeros(1, dtype=int, device=device)  # which of them the next substep takes
         self.pending = wp.zeros(self.model.body_count, dtype=wp.spatial_vector, device=device)  # impulses, N s
         self.com = self.model.body_com.numpy().astype(np.float64)
+        self._com64 = wp.array(self.com, dtype=wp.vec3d, device=device)
         # a dynamic body's lever arm for its surface speed: its farthest vertex from the centre of
         # mass, which Newton's linear velocity is of (a URDF link's inertial origin may lie outside
         # its collision hull, where the hull's extents would not bound it); a kinematic body's
@@ -189,6 +274,35 @@ class RigidBodies(Solver):
         self.applied = wp.zeros_like(self.pending)  # the pending impulses the last step took
         self.qd_before = wp.zeros_like(self.state0.body_qd)
         self.contact_impulse = wp.zeros(self.model.body_count, dtype=wp.vec3d, device=device)  # N s, inferred
+
+    def _add_bodies(self, b, bodies: list, contact) -> None:
+        """Each rigid body (its primitive, convex hull or triangle mesh, its own material) and each
+        kinematic body (with the static world's material) into the builder."""
+        newton = self.newton
+        for body in bodies:
+            rigid = isinstance(body, RigidBody)
+            if rigid:
+                rot, pos = body.rotation, body.position
+                cfg = newton.ModelBuilder.ShapeConfig(density=float(body.density), mu=float(body.friction),
+                                                      restitution=float(body.restitution))
+            else:  # kinematic
+                rot, pos = body.pose(0.0)
+                cfg = newton.ModelBuilder.ShapeConfig(density=1000.0, mu=float(contact.friction),
+                                                      restitution=float(contact.restitution))
+            k = b.add_body(xform=_wp_transform(rot, pos), is_kinematic=not rigid, label=body.name)
+            prim = body.primitive if rigid else None
+            if prim is not None and prim[0] == "box":
+                b.add_shape_box(k, hx=prim[1][0], hy=prim[1][1], hz=prim[1][2], cfg=cfg)
+            elif prim is not None and prim[0] == "sphere":
+                b.add_shape_sphere(k, radius=prim[1], cfg=cfg)
+            else:
+                nm = newton.Mesh(np.asarray(body.mesh.vertices, np.float32), np.asarray(body.mesh.faces, np.int32).ravel())
+                if body.mesh.is_convex:  # convex-vs-mesh contact: ~30x cheaper on CPU than mesh-vs-mesh (measured)
+                    b.add_shape_convex_hull(k, mesh=nm, cfg=cfg)
+                else:
+                    b.add_shape_mesh(k, mesh=nm, cfg=cfg)
+            self.index.append(k)
+            self.dynamic.append(rigid)
 
     def _add_articulations(self, b, articulations: list, contact) -> list:
         """Each articulation's URDF or MJCF into the builder, its links as RAF bodies (their hulls);
@@ -265,21 +379,47 @@ class RigidBodies(Solver):
     def max_speed(self, t: float, t_next: float) -> float:
         return float(self.colliders.surface_speeds(t, t_next).max())
 
-    def prepare(self, t: float, dt: float, first: bool) -> None:
-        if not first:  # the particle solvers before it see the bodies where they are; first, its stage sets them
-            self.colliders.set_frames(*self.body_frames(t, t + dt))
+    def begin_step(self, t: float, dt: float, n_sub: int) -> None:
+        """The kinematic bodies' Newton frames for every substep of the step from t, uploaded at
+        once: substep k holds a body at its pose at t + (k+1) dt with the velocity of its segment
+        from t + k dt (``KinematicBody.substep_state``), Newton's linear velocity being its centre
+        of mass's. The substeps then read them on the device, so they can be replayed as a graph
+        (the colliders take the same frames from their own schedule, BodyColliders.schedule_step)."""
+        if not self._kinematic:
+            return
+        n = len(self._kinematic)
+        q = np.zeros((n_sub, n, 7), np.float32)
+        qd = np.zeros((n_sub, n, 6), np.float32)
+        for k in range(n_sub):
+            t0 = t + k * dt  # the step loop's own expression, to the bit
+            for j, i in enumerate(self._kinematic):
+                rot, pos, v, w = self.bodies[i].substep_state(t0, t0 + dt)
+                tr = _wp_transform(rot, pos)
+                q[k, j] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
+                qd[k, j, :3] = v + np.cross(w, rot @ self.com[self.index[i]])
+                qd[k, j, 3:] = w
+        if self._schedule is None:  # allocated once: a captured graph holds their addresses
+            size = max(self.schedule_capacity, n_sub) * n
+            self._schedule = (wp.zeros(size, dtype=wp.transform, device=self.device),
+                              wp.zeros(size, dtype=wp.spatial_vector, device=self.device))
+        for table, rows, dtype in zip(self._schedule, (q, qd), (wp.transform, wp.spatial_vector)):
+            wp.copy(table, wp.array(rows.reshape(n_sub * n, -1), dtype=dtype, device=self.device), count=n_sub * n)
+        self._substep.zero_()
 
     def stage(self, dt: float, t0: float, phases) -> None:
-        self.step(dt, t0)
-        self.colliders.set_frames(*self.body_frames(t0, t0 + dt))
+        self.step(dt)
+        if len(self._dynamic_raf):  # the colliders' kinematic frames come from their own schedule
+            c = self.colliders
+            wp.launch(_frames_from_newton, dim=len(self._dynamic_raf),
+                      inputs=[self.state0.body_q, self.state0.body_qd, self._com64, self._dynamic_newton,
+                              self._dynamic_raf, c.rot, c.pos, c.vlin, c.wang], device=self.device)
         phases.after_solver(self, dt, t0)
 
     def check_state(self, step: int, time: float) -> None:
-        q = self.state0.body_q.numpy()
-        qd = self.state0.body_qd.numpy()
-        bad = ~(np.isfinite(q).all(1) & np.isfinite(qd).all(1))
-        if bad.any():
-            raise SimulationBlowUp(self.name, step, time, f"{int(bad.sum())} of {len(q)} bodies have non-finite state")
+        n = self.model.body_count
+        bad = self._count(_count_nonfinite_bodies, [self.state0.body_q, self.state0.body_qd], n)[0]
+        if bad:
+            raise SimulationBlowUp(self.name, step, time, f"{bad} of {n} bodies have non-finite state")
 
     def report(self) -> dict:
         # inferred from each body's momentum change: Newton's XPBD reports none
@@ -296,31 +436,26 @@ class RigidBodies(Solver):
                 out[i] = np.linalg.norm(qd[k, :3]) + np.linalg.norm(qd[k, 3:]) * self._lever_arm[i]
         return out
 
-    def step(self, dt: float, t: float) -> None:
-        """One substep from t: kinematic bodies to their pose at t + dt with the velocity of their
-        segment from t (``KinematicBody.substep_state``; Newton holds them there through its solve,
-        so it resolves contacts against the pose the frames show), the wrench of the last
-        substep's particle contacts on the dynamic ones, Newton's contacts and step."""
-        if not all(self.dynamic):
-            q = self.state0.body_q.numpy()
-            qd = self.state0.body_qd.numpy()
-            for body, k, d in zip(self.bodies, self.index, self.dynamic):
-                if d:
-                    continue
-                rot, pos, v, w = body.substep_state(t, t + dt)
-                tr = _wp_transform(rot, pos)
-                q[k] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
-                qd[k, :3] = v + np.cross(w, rot @ self.com[k])  # Newton's linear velocity is the centre of mass's
-                qd[k, 3:] = w
-            self.state0.body_q.assign(q)
-            self.state0.body_qd.assign(qd)
+    def step(self, dt: float) -> None:
+        """One substep: kinematic bodies to their frame of this substep from the step's schedule
+        (``begin_step``; Newton holds them there through its solve, so it resolves contacts against
+        the pose the colliders show), the wrench of the last substep's particle contacts on the
+        dynamic ones, Newton's contacts and step. Device launches only."""
+        if self._kinematic:
+            wp.launch(_kinematic_into_newton, dim=len(self._kinematic),
+                      inputs=[self._substep, *self._schedule, self._kinematic_newton, len(self._kinematic),
+                              self.state0.body_q, self.state0.body_qd], device=self.device)
+            wp.launch(_next_substep, dim=1, inputs=[self._substep], device=self.device)
         self.state0.clear_forces()
         wp.copy(self.qd_before, self.state0.body_qd)
         wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f, self.applied],
                   device=self.device)
         self.pipeline.collide(self.state0, self.contacts)
         self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
-        self.state0, self.state1 = self.state1, self.state0
+        # copied back rather than swapped, so that every substep reads and writes the same arrays
+        # (a captured graph holds their addresses)
+        wp.copy(self.state0.body_q, self.state1.body_q)
+        wp.copy(self.state0.body_qd, self.state1.body_qd)
         wp.launch(_infer_contacts, dim=len(self.pending),
                   inputs=[self.state0.body_qd, self.qd_before, self.applied, self.model.body_mass,
                           wp.vec3(*self.gravity.astype(np.float32)), dt, self.contact_impulse], device=self.device)

@@ -20,6 +20,7 @@ import functools
 import numpy as np
 import warp as wp
 
+from raf.bodies.kinematic import KinematicBody
 from raf.coupling.base import Coupling
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance
 
@@ -99,12 +100,14 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
 
 @wp.kernel
 def _pose_from_schedule(k: wp.array(dtype=int), rot_s: wp.array(dtype=wp.mat33), pos_s: wp.array(dtype=wp.vec3),
-                        vlin_s: wp.array(dtype=wp.vec3), wang_s: wp.array(dtype=wp.vec3), n: int,
-                        rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), vlin: wp.array(dtype=wp.vec3),
-                        wang: wp.array(dtype=wp.vec3)):
-    """Body b's frame for substep k[0] of the step, from the step's schedule (row-major: substep, body)."""
-    b = wp.tid()
-    i = k[0] * n + b
+                        vlin_s: wp.array(dtype=wp.vec3), wang_s: wp.array(dtype=wp.vec3), keyframed: wp.array(dtype=int),
+                        n: int, rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3),
+                        vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3)):
+    """Keyframed body j's frame for substep k[0] of the step, from the step's schedule (row-major:
+    substep, keyframed body); it is body keyframed[j] of the colliders."""
+    j = wp.tid()
+    i = k[0] * n + j
+    b = keyframed[j]
     rot[b] = rot_s[i]
     pos[b] = pos_s[i]
     vlin[b] = vlin_s[i]
@@ -172,9 +175,12 @@ class BodyColliders:
         self.moment = wp.zeros(self.n, dtype=wp.vec3, device=dev)
         self.impulse_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
         self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
+        # the bodies that follow keyframes (the others are the driver's): their frames are known ahead
+        self.keyframed = [i for i, b in enumerate(self.bodies) if isinstance(b, KinematicBody)]
+        self._keyframed = wp.array(np.array(self.keyframed, np.int32), dtype=int, device=dev)
         self._schedule = None  # a step's frames (schedule_step), allocated on first use
         self._substep = None  # which of them next_frame() sets
-        if all(hasattr(b, "substep_state") for b in self.bodies):  # kinematic only
+        if len(self.keyframed) == self.n:  # kinematic only
             self.set_time(0.0, 0.0)
 
     @functools.cached_property
@@ -189,21 +195,24 @@ class BodyColliders:
         self.set_frames(*zip(*(b.substep_state(t, t_next) for b in self.bodies)))
 
     def schedule_step(self, t: float, dt: float, n_sub: int, capacity: int) -> None:
-        """Kinematic bodies only: the frames of all ``n_sub`` substeps of the step from t, as
+        """The keyframed bodies' frames for all ``n_sub`` substeps of the step from t, as
         ``set_time`` gives them (substep k: pose at t + (k+1) dt, velocity from t + k dt), uploaded
         at once; ``next_frame()`` then sets them one substep at a time on the device. Nothing the
         host does between substeps then changes, so the substeps can be replayed as a graph.
         ``capacity``: the most substeps a step may take (the tables are allocated once, since a
         captured graph holds their addresses)."""
+        if not self.keyframed:
+            return
         f32 = lambda a: np.asarray(a, np.float32)
+        m = len(self.keyframed)
         t0 = np.array([t + k * dt for k in range(n_sub)])  # the step loop's own expression, to the bit
-        frames = [b.poses(t0 + dt) + b.velocities(t0) for b in self.bodies]  # all substeps at once
-        # row-major (substep, body)
-        rs, ps, vs, ws = (np.stack([f[i] for f in frames], axis=1).reshape((n_sub * self.n,) + frames[0][i].shape[1:])
+        frames = [self.bodies[i].poses(t0 + dt) + self.bodies[i].velocities(t0) for i in self.keyframed]
+        # row-major (substep, keyframed body)
+        rs, ps, vs, ws = (np.stack([f[i] for f in frames], axis=1).reshape((n_sub * m,) + frames[0][i].shape[1:])
                           for i in range(4))
         dev = self.device
         if self._schedule is None:
-            size = max(int(capacity), n_sub) * self.n
+            size = max(int(capacity), n_sub) * m
             self._schedule = (wp.zeros(size, dtype=wp.mat33, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev),
                               wp.zeros(size, dtype=wp.vec3, device=dev), wp.zeros(size, dtype=wp.vec3, device=dev))
             self._substep = wp.zeros(1, dtype=int, device=dev)
@@ -212,10 +221,13 @@ class BodyColliders:
         self._substep.zero_()
 
     def next_frame(self) -> None:
-        """The next substep's frames from the schedule (device launches only)."""
+        """The keyframed bodies' frames of the next substep from the schedule (device launches only)."""
+        if not self.keyframed:
+            return
         rot_s, pos_s, vlin_s, wang_s = self._schedule
-        wp.launch(_pose_from_schedule, dim=self.n, inputs=[self._substep, rot_s, pos_s, vlin_s, wang_s, self.n, self.rot,
-                                                          self.pos, self.vlin, self.wang], device=self.device)
+        m = len(self.keyframed)
+        wp.launch(_pose_from_schedule, dim=m, inputs=[self._substep, rot_s, pos_s, vlin_s, wang_s, self._keyframed, m,
+                                                      self.rot, self.pos, self.vlin, self.wang], device=self.device)
         wp.launch(_next_substep, dim=1, inputs=[self._substep], device=self.device)
 
     def set_frames(self, rs, ps, vs, ws) -> None:
@@ -260,9 +272,8 @@ class BodyColliders:
         """Per body, its fastest surface point (m/s): a keyframed one's over [t, t_next], from its
         keyframes, a dynamic one's now, from the driver (the solver that moves it)."""
         speeds = self.driver.surface_speeds() if self.driver is not None else np.zeros(self.n)
-        for i, b in enumerate(self.bodies):
-            if hasattr(b, "surface_speed"):  # keyframed (KinematicBody)
-                speeds[i] = b.surface_speed(t, t_next)
+        for i in self.keyframed:
+            speeds[i] = self.bodies[i].surface_speed(t, t_next)
         return speeds
 
 
@@ -271,7 +282,8 @@ class BodyContact(Coupling):
     at the MPM nodes after the grid update and at every solver's particles after its substep
     (each solver's ``body_rule`` gives the band and the wall rule), the reaction summed per body,
     passed to the solver that moves the bodies (Newton) and folded into the run's ledger. Keyframed
-    bodies without such a solver get their frames from a per-step schedule on the device."""
+    bodies get their frames from a per-step schedule on the device, dynamic ones from that solver
+    after its substep (RigidBodies.stage): every phase is device work."""
 
     name = "body_contact"
     order = 0
@@ -290,24 +302,16 @@ class BodyContact(Coupling):
         self.colliders, self.driver, self.contact = colliders, driver, contact
         self.capacity = int(capacity)
         self._labels = list(labels)
-        # keyframed bodies only: every substep's frames are known ahead (schedule_step)
-        self.scheduled = driver is None
-
-    @property
-    def graph_safe(self) -> bool:
-        return self.scheduled
 
     @property
     def labels(self) -> list[str]:
         return self._labels
 
     def begin_step(self, t: float, dt: float, n_sub: int) -> None:
-        if self.scheduled:
-            self.colliders.schedule_step(t, dt, n_sub, self.capacity)
+        self.colliders.schedule_step(t, dt, n_sub, self.capacity)
 
     def begin_substep(self, t0: float, dt: float) -> None:
-        if self.scheduled:
-            self.colliders.next_frame()
+        self.colliders.next_frame()
 
     def after_grid(self, solver) -> None:
         self.colliders.grid(solver, self.contact)

@@ -28,6 +28,7 @@ import numpy as np
 import warp as wp
 
 from raf.coupling.base import Coupling
+from raf.kinds import AssetKind
 from raf.solvers.common import fold_ledger
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -158,7 +159,7 @@ def _cloth_and_touchers(solvers: dict, scene):
     for a in sorted(set(asset_of_slot.tolist())):
         slots = np.flatnonzero(asset_of_slot == a)
         asset = ps.assets[a]
-        if asset.kind == "cloth":
+        if asset.kind == AssetKind.CLOTH:
             faces.append(scene.cloth_faces[asset.name] + sum(len(c) for c in cloth_slots))
             cloth_slots.append(slots)
         else:

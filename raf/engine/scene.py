@@ -31,6 +31,7 @@ from raf.bodies.articulated import KinematicArm
 from raf.bodies.kinematic import kinematic_body, rigid_body
 from raf.config import resolve_path
 from raf.errors import ConfigError
+from raf.kinds import AssetKind, BodyKind, SolverName, StaticKind
 from raf.solvers.mpm import WALL_CELLS
 
 
@@ -74,7 +75,7 @@ class Scene:
         """Objects taken out of static 3DGS captures (scene.static.<name>.split)."""
         self.captures = {}
         for name, s in cfg.scene.static.items():
-            if s.kind != "gaussians" or not s.split:
+            if s.kind != StaticKind.GAUSSIANS or not s.split:
                 continue
             where = f"scene.static.{name}"
             g = load_capture(s, cfg.seed)
@@ -88,7 +89,7 @@ class Scene:
     def _ghost_spacing(cfg, a, r_asset: float) -> float:
         """Spacing of an asset's ghost particles, 0 for none: the fluid's particle spacing, when a
         fluid shares the scene and the asset's particles are sparser than ghost_ratio times it."""
-        fluid = any(d.kind == "fluid" for d in cfg.scene.dynamic.values())
+        fluid = any(d.kind == AssetKind.FLUID for d in cfg.scene.dynamic.values())
         s_fluid = cfg.accuracy.sph_spacing_dx * cfg.accuracy.dx
         if a.ghost_particles == "off" or (a.ghost_particles == "auto" and not fluid):
             return 0.0
@@ -105,7 +106,7 @@ class Scene:
                            m.surface_tension, m.speed_of_sound)
             rot = euler_xyz_deg_to_matrix(a.transform.rotation_deg)
             pos = np.asarray(a.transform.position, np.float64)
-            if a.kind == "gaussians":
+            if a.kind == AssetKind.GAUSSIANS:
                 if a.source.startswith("capture:"):  # already in place in the world (validate() checks)
                     g = self.captures[a.source.split(":", 1)[1]].objects[name]
                 else:
@@ -119,7 +120,7 @@ class Scene:
 
                 def cache_fn(asset, g=g, a=a, x=x):
                     return bind_gaussians(g, x, asset.start, a.binding_neighbors, acc.dx, a.rest_covariance, asset.spacing)
-            elif a.kind == "fluid":  # emitted on the domain's lattice of the fluid spacing
+            elif a.kind == AssetKind.FLUID:  # emitted on the domain's lattice of the fluid spacing
                 sp = acc.sph_spacing_dx * acc.dx
                 if a.shape == "nozzle":
                     nz = make_nozzle(f"scene.dynamic.{name}", pos, a.velocity, a.rate, a.start, a.pour_duration, sp)
@@ -134,12 +135,12 @@ class Scene:
                     x = fluid_block(pos - half, pos + half, sp, sc.domain_lower)
                 vtot = len(x) * sp**3
                 cache_fn = None
-            elif a.kind == "mesh":  # a virtual mesh soft body: particles inside, the template skinned back
+            elif a.kind == AssetKind.MESH:  # a virtual mesh soft body: particles inside, the template skinned back
                 template = read_mesh(resolve_path(a.source))
                 template.apply_scale(a.transform.scale)
                 template.apply_transform(np.block([[rot, pos[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]]))
                 where = f"scene.dynamic.{name}.source ({a.source})"
-                if a.solver == "pbd":  # XPBD tetrahedra; the render mesh by barycentric coordinates
+                if a.solver == SolverName.PBD:  # XPBD tetrahedra; the render mesh by barycentric coordinates
                     x, tets = tetrahedralise(template, acc.cloth_spacing_dx * acc.dx, self.device, where)
                     vtot = float(template.volume)
                     self.soft_tets[name] = tets
@@ -148,7 +149,7 @@ class Scene:
                     x, vtot = particles_in_mesh(template, acc.dx, r_min, cfg.seed + i, self.device, where)
                     self.skins[name] = bind_skin(template, x, a.binding_neighbors)
                 cache_fn = None
-            elif a.kind == "cloth":  # its vertices are its particles; the mesh rides along for output
+            elif a.kind == AssetKind.CLOTH:  # its vertices are its particles; the mesh rides along for output
                 sp = acc.cloth_spacing_dx * acc.dx
                 if a.source:
                     sheet = read_mesh(resolve_path(a.source))
@@ -169,7 +170,7 @@ class Scene:
                 raise ConfigError(f"scene.dynamic.{name}: abstraction produced no particles at dx={acc.dx}")
             v0 = np.zeros(3) if name in self.nozzles else a.velocity  # nozzle particles wait at rest
             asset = self.particles.add(name, a.kind, a.solver, mat, x, v0, vtot, cache_fn,
-                                       ghosts if a.kind == "gaussians" else None)
+                                       ghosts if a.kind == AssetKind.GAUSSIANS else None)
             log(f"[abstraction] {name}: {asset.count} particles (V_total = {vtot:.4g} m^3, spacing {asset.spacing * 1e3:.2f} mm)"
                 + (f", {len(asset.cache.gaussians)} Gaussians bound" if asset.cache else "")
                 + (f", {asset.ghosts} of them ghost particles (density homogenisation)" if asset.ghosts else "")
@@ -190,11 +191,11 @@ class Scene:
         bodies, articulations = [], []
         for name, b in sc.bodies.items():
             key = f"scene.bodies.{name}"
-            if b.kind == "articulated":
+            if b.kind == BodyKind.ARTICULATED:
                 articulations.append((name, key, b))
-            elif b.kind == "kinematic":
+            elif b.kind == BodyKind.KINEMATIC:
                 bodies.append(kinematic_body(name, key, b))
-            elif b.kind == "rigid":
+            elif b.kind == BodyKind.RIGID:
                 bodies.append(rigid_body(name, key, b, sc.contact))
             else:  # robot: one kinematic body per link, posed by the robot's forward kinematics
                 arm = KinematicArm(name, key, b)

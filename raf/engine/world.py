@@ -3,8 +3,9 @@
 ``build_world`` (raf/engine/build.py) makes the scene's Stage 1 (raf/engine/scene.py) and only
 the solvers and couplings it calls for. ``World.step`` advances one kernel step (one output frame
 of 1/fps s) in CFL-limited substeps: the smallest stable dt of all solvers is taken by all, and
-no body moves further in a substep than a solver resolves it. Each substep: every solver's host
-preparation (a nozzle's emission, the bodies' frames), the couplings' ``begin_substep`` phase,
+no body moves further in a substep than a solver resolves it. Each step first uploads what its
+substeps will read (every solver's ``begin_step`` and the couplings': keyframed bodies' frames).
+Each substep: every solver's host preparation (a nozzle's emission), the couplings' ``begin_substep`` phase,
 the solvers' stages in ``scene.solver_order`` (the paper's rigid/articulated -> MPM -> SPH -> PBD
 by default; couplings act inside and after each), then ``end_substep``. After the step every
 solver checks its own state for blow-up on the device, before anything of the step can be written
@@ -22,6 +23,7 @@ import warp as wp
 from raf.abstraction.static_world import load_capture
 from raf.coupling.base import Phases
 from raf.errors import SimulationBlowUp
+from raf.kinds import StaticKind
 
 GRAPH_CACHE = 16  # substep graphs kept per World (keyed by substep count and active particles)
 
@@ -79,6 +81,8 @@ class World:
         if self.solvers:
             n_sub = self._substep_count()
             dt = self.frame_dt / n_sub
+            for s in self.solvers.values():
+                s.begin_step(self.time, dt, n_sub)
             self.phases.begin_step(self.time, dt, n_sub)
             first = self.order[0]
             for k in range(n_sub):
@@ -140,10 +144,9 @@ class World:
         launch overhead (results/performance/README.md); a graph replays the same launches for a
         few microseconds each. A substep can be replayed when every solver and coupling says it
         depends on nothing the host changes between substeps (``graph_safe``): kinematic bodies
-        take their frames from the step's schedule on the device, a nozzle emits on the host
-        between substeps (each new particle count gets its graph), but Newton's rigid bodies
-        (their frames go through the host) and DFSPH (its solves read their error on the host)
-        are launched one by one. Graphs are kept per substep count, which fixes dt, and per number
+        and Newton's take their frames from the step's schedule on the device (uploaded in
+        ``begin_step``), a nozzle emits on the host between substeps (each new particle count gets
+        its graph), but DFSPH (its solves read their error on the host) is launched one by one. Graphs are kept per substep count, which fixes dt, and per number
         of active particles; the first step (of a run, or after a resume: ``eager_until``) always
         runs eagerly, so every kernel is loaded before any capture."""
         if not self.substep_graphs or self.step_index <= self.eager_until or not self._graph_safe:
@@ -174,7 +177,7 @@ class World:
         or without the removed objects' footprints (``keep_footprint``)."""
         out = {}
         for name, s in self.cfg.scene.static.items():
-            if s.kind == "gaussians" and s.render:
+            if s.kind == StaticKind.GAUSSIANS and s.render:
                 out[name] = (self.captures[name].render_rest(s.keep_footprint) if name in self.captures
                              else load_capture(s, self.cfg.seed))
         return out

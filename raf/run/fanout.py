@@ -19,6 +19,7 @@ from raf.io.background import BackgroundWriter
 from raf.io.frame_files import save_mesh
 from raf.io.sink_process import SinkProcess, mesh_arrays
 from raf.io.trajectory import BODIES_DIR, MESH_FILE
+from raf.kinds import AssetKind
 from raf.run.frame import Frame
 
 STATIC_DIR = "static"
@@ -107,9 +108,9 @@ class SinkFanout:
         for name, (verts, faces) in f.meshes.items():
             usd.mesh(name, step, verts, faces)
         for a in self.world.particles.assets:
-            if a.kind in ("cloth", "mesh"):
+            if a.kind in (AssetKind.CLOTH, AssetKind.MESH):
                 continue
-            elif a.kind == "fluid":
+            elif a.kind == AssetKind.FLUID:
                 usd.fluid(a.name, step, f.x[a.slice][f.shown[a.slice]], a.spacing)
             else:
                 usd.particles(a.name, step, f.x[a.real], a.spacing)
@@ -126,7 +127,7 @@ class SinkFanout:
         for name, g in f.displays.items():
             rec.splats(name, g)
         for ai, a in enumerate(self.world.particles.assets):
-            if a.kind == "fluid":  # a fluid's particles are its visual form
+            if a.kind == AssetKind.FLUID:  # a fluid's particles are its visual form
                 rec.fluid(a.name, x[a.slice][f.shown[a.slice]], 0.5 * a.spacing)
             elif self.cfg.output.log_particles:
                 rec.particles(a.name, x[a.real], 0.5 * a.spacing, ai)

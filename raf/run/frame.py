@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from raf.assets.gaussians import covariance_from_scale_rotation
+from raf.kinds import AssetKind
 from raf.recoupling.gaussians import particle_splats
 
 
@@ -95,7 +96,7 @@ class FrameMaker:
         meshes = {}  # a cloth's vertices are its particles; a soft body's template is skinned to them
         with timer("recoupling"):
             for a in ps.assets:
-                if a.kind == "cloth":
+                if a.kind == AssetKind.CLOTH:
                     meshes[a.name] = (x[a.slice], w.cloth_faces[a.name])
                 elif a.name in w.skins:
                     sk = w.skins[a.name]

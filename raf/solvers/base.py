@@ -69,7 +69,7 @@ class Solver(ABC):
     name: ClassVar[str]
     # True when a substep depends on nothing the host changes between substeps, so that the
     # World may capture it once as a graph and replay it (DFSPH reads its solver error on the
-    # host; Newton's bodies go through the host)
+    # host)
     graph_safe: ClassVar[bool] = True
     # steps between spatial sorts of the particle arrays (0: never); the builder sets it
     reorder_every: int = 0
@@ -144,6 +144,11 @@ class Solver(ABC):
     @property
     def restitution_effect(self) -> bool:
         return False
+
+    def begin_step(self, t: float, dt: float, n_sub: int) -> None:
+        """Host work once a step, before its ``n_sub`` substeps of ``dt`` from ``t``: what the
+        substeps will read uploaded at once, so that they touch the host no more (keyframed
+        bodies' frames)."""
 
     def prepare(self, t: float, dt: float, first: bool) -> None:
         """Host work before a substep of ``dt`` starting at ``t``, outside any graph (a nozzle's

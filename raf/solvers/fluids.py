@@ -11,6 +11,7 @@ import warp as wp
 from raf.abstraction.emitters import schedule
 from raf.abstraction.lattices import boundary_particles, domain_wall_particles
 from raf.errors import ConfigError
+from raf.kinds import BodyKind
 
 
 @dataclass
@@ -60,7 +61,7 @@ def fluid_inputs(scene, solver: str, spacing: float, domain_walls: bool) -> Flui
     v_fast = max([1.0, float(np.sqrt(2 * np.linalg.norm(scene.gravity) * (hi[2] - lo[2])))]
                  + [float(np.linalg.norm(nz.velocity)) for nz in scene.nozzles.values()]
                  + [float(np.linalg.norm(ps.v[idx], axis=1).max())]
-                 + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == "rigid"])
+                 + [float(np.linalg.norm(b.velocity)) for b in sc.bodies.values() if b.kind == BodyKind.RIGID])
     return FluidInputs(idx, ps.x[idx], ps.v[idx], emission if poured else None, fluids[0].material,
                        sc.dynamic[fluids[0].name].material, float(spacing),
                        lo, hi, xb, v_fast)

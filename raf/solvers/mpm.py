@@ -28,10 +28,12 @@ import numpy as np
 import warp as wp
 
 from raf.errors import SimulationBlowUp
+from raf.kinds import P2GTransfer, SolverName
 from raf.solvers.base import Solver
 from raf.solvers.binning import BlockBins, invert, permute_in_place
 from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger
 from raf.solvers.mpm_materials import MATERIALS, energy_of, return_mapping_of, stress_of
+from raf.solvers.options import Domain
 from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -43,12 +45,12 @@ WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spl
 # GPU's). Tiled (shared-memory) and gather (per-node) variants, chunks aligned to cells and one
 # thread for all three node planes were measured slower on an H100 and removed
 # (results/performance/README.md, "MLS-MPM step"; the git history has them).
-TRANSFERS = ("atomic", "runs")
+TRANSFERS = tuple(map(str, P2GTransfer))
 RUN = 8  # particles per thread of the runs P2G: 8 was faster than 16 on an H200 (whole substep, 1M and 4M)
 # with the particle arrays sorted by cell once a step (MPMSolver.reorder_every), the runs P2G was the
 # fastest measured: 2.73e9 particle-substeps/s at 1M particles on an H100 (3 node planes per chunk,
 # each on its own thread)
-GPU_TRANSFER = "runs"
+GPU_TRANSFER = P2GTransfer.RUNS
 # P2G adds a node's (m v, m) with one 16-byte vector reduction (red.global.add.v4.f32) where the
 # card has it (sm_90: H100, H200) instead of four float atomics; elsewhere it is Warp's atomic_add
 VECTOR_ATOMICS = True
@@ -388,10 +390,26 @@ def _check_mpm(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), f: wp.arr
         out[2] = escaped[0]
 
 
+@dataclass(frozen=True, kw_only=True)
+class MPMConfig:
+    """An MPMSolver's grid and transfer (the materials are per asset, raf/solvers/mpm_materials.py)."""
+
+    dx: float  # m, the grid spacing
+    transfer: P2GTransfer | None = None  # how P2G accumulates; None: GPU_TRANSFER on CUDA, atomic on the CPU
+    run: int = RUN  # particles per thread of the runs P2G
+    vector_atomics: bool = VECTOR_ATOMICS  # one 16-byte reduction per node where the card has it
+
+    def __post_init__(self):
+        if self.transfer is not None:
+            object.__setattr__(self, "transfer", P2GTransfer(self.transfer))  # ValueError names a wrong one
+        if self.dx <= 0:
+            raise ValueError(f"MPMConfig: dx must be > 0 ({self})")
+
+
 class MPMSolver(Solver):
     """Owns the MPM particle and grid arrays of one scene on one device."""
 
-    name = "mpm"
+    name = SolverName.MPM
     body_coupling = "body_sdf_impulse_mpm"
     owns_grid = True
 
@@ -412,7 +430,8 @@ class MPMSolver(Solver):
         assets = [a for a in ps.assets if a.solver == cls.name]
         mat_index = np.searchsorted([ps.assets.index(a) for a in assets], ps.asset_id[idx])
         mpm = cls(ps.x[idx], ps.v[idx], ps.mass[idx], ps.volume[idx], [a.material for a in assets], mat_index,
-                  sc.domain_lower, sc.domain_upper, scene.dx, scene.gravity, sc.contact, collider, scene.device)
+                  config=MPMConfig(dx=scene.dx), domain=Domain(lower=sc.domain_lower, upper=sc.domain_upper),
+                  gravity=scene.gravity, device=scene.device, contact=sc.contact, collider=collider)
         mpm.scene_index = idx
         # on CUDA the arrays are sorted by cell once a step, so that every pass reads them
         # coalesced; the CPU gains nothing from it
@@ -421,12 +440,14 @@ class MPMSolver(Solver):
                   f"collider {scene.collider_kind or 'none'}")
         return mpm
 
-    def __init__(self, x, v, mass, volume, materials, material_index, domain_lower, domain_upper, dx: float,
-                 gravity, contact, collider: Collider | None, device: str, transfer: str | None = None,
-                 run: int = RUN, vector_atomics: bool = VECTOR_ATOMICS):
+    def __init__(self, x, v, mass, volume, materials, material_index, *, config: MPMConfig, domain: Domain, gravity,
+                 device: str, contact, collider: Collider | None = None):
         """``materials``: the distinct materials; ``material_index[p]``: which one particle p has.
-        ``transfer``: how P2G accumulates (TRANSFERS); default GPU_TRANSFER on CUDA and "atomic"
-        on the CPU. ``run``: particles per thread of the runs P2G."""
+        ``contact``: the static collider's restitution, friction and softness (``scene.contact``);
+        ``collider``: its signed distance at the grid nodes, or None."""
+        dx, transfer = config.dx, config.transfer
+        domain_lower, domain_upper = domain.lower, domain.upper
+        self.config = config
         self.device = device
         self.dx = float(dx)
         self.inv_dx = 1.0 / self.dx
@@ -474,14 +495,12 @@ class MPMSolver(Solver):
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        self.p2g, self.p2g_sources, self.p2g_runs, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous, bool(vector_atomics))
+        self.p2g, self.p2g_sources, self.p2g_runs, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous, bool(config.vector_atomics))
         if transfer is None:
-            transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else "atomic"
-        if transfer not in TRANSFERS:
-            raise ValueError(f"MPM transfer '{transfer}'; expected one of {TRANSFERS}")
-        self.transfer = transfer if n else "atomic"
-        self.run = max(1, int(run))
-        if self.transfer == "runs":
+            transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else P2GTransfer.ATOMIC
+        self.transfer = transfer if n else P2GTransfer.ATOMIC
+        self.run = max(1, int(config.run))
+        if self.transfer == P2GTransfer.RUNS:
             self.src_x = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.src_mv = wp.zeros(n, dtype=wp.vec4, device=dev)
             self.src_affine = wp.zeros(n, dtype=wp.mat33, device=dev)
@@ -576,7 +595,7 @@ class MPMSolver(Solver):
         o = wp.vec3(*self.origin.astype(np.float32))
         particles = [self.x, self.v, self.C, self.F, self.mass, self.vol, self.mu, self.lam, self.model, self.visc,
                      o, self.inv_dx, dt]
-        if self.transfer == "runs":
+        if self.transfer == P2GTransfer.RUNS:
             self.grid.zero_()
             wp.launch(self.p2g_sources, dim=self.n, inputs=particles + [
                 wp.vec3i(*self.shape), self.src_x, self.src_mv, self.src_affine], device=dev)

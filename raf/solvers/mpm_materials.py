@@ -12,8 +12,8 @@ a scene uses into its kernels, so a scene with one model compiles no branch for 
                    after each G2P (Klar et al. 2016)
 psi is the stored energy per unit rest volume (J/m^3), tau = (d psi / dF) F^T the Kirchhoff stress.
 
-Adding a model: a class here with a new ``id``, its name in raf/config.py (``MPM_MODELS``), its
-equations in docs/solvers/mpm.md and a test against an analytic stress or wave speed.
+Adding a model: a class here with a new ``id``, its name in raf/kinds.py (a ``MaterialModel``
+listed in ``MODELS_OF[SolverName.MPM]``), its equations in docs/solvers/mpm.md and a test against an analytic stress or wave speed.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ from __future__ import annotations
 from typing import ClassVar
 
 import warp as wp
+
+from raf.kinds import MaterialModel
 
 wp.set_module_options({"enable_backward": False})
 
@@ -102,7 +104,7 @@ class MPMMaterial:
     array, its stress tau(F, mu, lam) and, for a plastic model, its return mapping
     F_e <- Z(F_e, mu, yield_stress) after G2P."""
 
-    name: ClassVar[str]
+    name: ClassVar[MaterialModel]
     id: ClassVar[int]
     stress: ClassVar = None
     energy: ClassVar = None  # psi(F, mu, lam), J per m^3 of rest volume
@@ -114,15 +116,15 @@ class MPMMaterial:
 
 
 class FixedCorotated(MPMMaterial):
-    name, id, stress, energy = "fixed_corotated", 0, _fixed_corotated, _fixed_corotated_energy
+    name, id, stress, energy = MaterialModel.FIXED_COROTATED, 0, _fixed_corotated, _fixed_corotated_energy
 
 
 class NeoHookean(MPMMaterial):
-    name, id, stress, energy = "neo_hookean", 1, _neo_hookean, _neo_hookean_energy
+    name, id, stress, energy = MaterialModel.NEO_HOOKEAN, 1, _neo_hookean, _neo_hookean_energy
 
 
 class VonMises(MPMMaterial):
-    name, id, stress, energy, return_mapping = "von_mises", 2, _hencky, _hencky_energy, _von_mises_return
+    name, id, stress, energy, return_mapping = MaterialModel.VON_MISES, 2, _hencky, _hencky_energy, _von_mises_return
 
 
 MATERIALS = {m.name: m for m in (FixedCorotated, NeoHookean, VonMises)}

@@ -29,14 +29,17 @@ Each velocity change of a collision, m_i (v_i - (p_i - x_i)/dt before it), is ad
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import trimesh
 import warp as wp
 
 from raf.errors import ConfigError
-from raf.geometry import collider_kwargs
+from raf.kinds import AssetKind, SolverName
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.common import collider_args, fold_ledger
+from raf.solvers.options import Domain, Walls
+from raf.solvers.common import fold_ledger
 from raf.solvers.pbd_particles import (BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel,
                                        pushes_to_ledger)
 from raf.solvers.pbd_soft import SoftTets
@@ -127,10 +130,25 @@ def colour(constraints: np.ndarray, n_vertices: int) -> list[np.ndarray]:
     return [np.array(c, np.int32) for c in colours]
 
 
+@dataclass(frozen=True, kw_only=True)
+class PBDConfig:
+    """A PBDSolver's cloth material and method (SI units)."""
+
+    radius: float  # m, the collision radius of a vertex (half the cloth spacing)
+    iterations: int = 10  # XPBD iterations a substep (accuracy.pbd_iterations)
+    max_dt: float = 1.0e-3  # s, the largest substep (accuracy.pbd_max_dt)
+    stretch_compliance: float = 0.0  # m/N, of the distance constraints
+    bend_compliance: float = 0.0  # 1/(N m), of the isometric bending constraints
+
+    def __post_init__(self):
+        if self.radius <= 0 or self.iterations < 1 or self.max_dt <= 0:
+            raise ValueError(f"PBDConfig: radius and max_dt must be > 0 and iterations >= 1 ({self})")
+
+
 class PBDSolver(Solver):
     """The cloths (one material) and soft bodies of a scene as one XPBD particle system on one device."""
 
-    name = "pbd"
+    name = SolverName.PBD
     body_coupling = "body_position_correction_pbd"
     exchanges_on_grid = True
 
@@ -144,7 +162,7 @@ class PBDSolver(Solver):
         if not len(idx):
             return None
         mine = [a for a in ps.assets if a.solver == cls.name]
-        cloths = [a for a in mine if a.kind == "cloth"]
+        cloths = [a for a in mine if a.kind == AssetKind.CLOTH]
         if len({(a.material.density, sc.dynamic[a.name].material.stretch_compliance,
                  sc.dynamic[a.name].material.bend_compliance) for a in cloths}) > 1:
             raise ConfigError("scene.dynamic: all cloth assets of a scene share one cloth material for now")
@@ -152,7 +170,7 @@ class PBDSolver(Solver):
         pinned, start = np.zeros(len(idx), bool), 0
         for a in mine:
             ac = sc.dynamic[a.name]
-            if a.kind == "cloth":
+            if a.kind == AssetKind.CLOTH:
                 faces.append(scene.cloth_faces[a.name] + start)
                 xa = ps.x[a.slice]
                 for pt in ac.pin_points:
@@ -164,13 +182,14 @@ class PBDSolver(Solver):
                 poisson.append(np.full(len(t), ac.material.poisson_ratio))
             start += a.count
         m = sc.dynamic[cloths[0].name].material if cloths else None
-        coll = collider_kwargs(scene.collider_world)
         sp = cfg.accuracy.cloth_spacing_dx * scene.dx
         soft = (np.concatenate(tets), np.concatenate(youngs), np.concatenate(poisson)) if youngs else None
-        pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, m.stretch_compliance if m else 0.0,
-                  m.bend_compliance if m else 0.0, 0.5 * sp, cfg.accuracy.pbd_iterations, scene.gravity,
-                  sc.domain_lower, sc.domain_upper, scene.device, sc.contact.friction, max_dt=cfg.accuracy.pbd_max_dt,
-                  soft=soft, **coll)
+        config = PBDConfig(radius=0.5 * sp, iterations=cfg.accuracy.pbd_iterations, max_dt=cfg.accuracy.pbd_max_dt,
+                           stretch_compliance=m.stretch_compliance if m else 0.0,
+                           bend_compliance=m.bend_compliance if m else 0.0)
+        pbd = cls(ps.x[idx], ps.v[idx], ps.mass[idx], np.concatenate(faces), pinned, config=config,
+                  domain=Domain(lower=sc.domain_lower, upper=sc.domain_upper), gravity=scene.gravity,
+                  device=scene.device, walls=Walls.of(scene.collider_world, sc.contact), soft=soft)
         pbd.scene_index = idx
         scene.log(f"[kernel] pbd (XPBD): {pbd.n} particles ({int(pinned.sum())} pinned), {len(pbd.edges_np)} "
                   f"distance and {pbd.n_bend} bending constraints of cloth"
@@ -179,11 +198,12 @@ class PBDSolver(Solver):
                   + f", {cfg.accuracy.pbd_iterations} iterations, collision radius {pbd.radius * 1e3:.1f} mm")
         return pbd
 
-    def __init__(self, x, v, mass, faces, pinned, stretch_compliance: float, bend_compliance: float, radius: float,
-                 iterations: int, gravity, domain_lower, domain_upper, device: str, friction: float,
-                 mesh_id: int | None = None, plane_z: float | None = None, max_dt: float = 1.0e-3, soft=None):
-        """``soft``: (tets (T,4) into x, Young's modulus and Poisson ratio per tetrahedron) of the
-        soft bodies, or None."""
+    def __init__(self, x, v, mass, faces, pinned, *, config: PBDConfig, domain: Domain, gravity, device: str,
+                 walls: Walls = Walls(), soft=None):
+        """``faces``: the cloth sheets' triangles into x; ``pinned``: vertices held in place;
+        ``walls``: the static collider and its friction; ``soft``: (tets (T,4) into x, Young's
+        modulus and Poisson ratio per tetrahedron) of the soft bodies, or None."""
+        self.config = config
         dev = device
         self.device = dev
         self.n = len(x)
@@ -207,8 +227,8 @@ class PBDSolver(Solver):
         self.q = wp.array(f32(q if len(q) else np.zeros((1, 4, 4))), dtype=wp.mat44, device=dev)
         self.lam_b = wp.zeros(max(len(quads), 1), dtype=float, device=dev)
         self.b_colours = [wp.array(c, dtype=int, device=dev) for c in colour(quads, self.n)] if len(quads) else []
-        self.alpha_s, self.alpha_b = float(stretch_compliance), float(bend_compliance)
-        self.radius = float(radius)
+        self.alpha_s, self.alpha_b = float(config.stretch_compliance), float(config.bend_compliance)
+        self.radius = float(config.radius)
         self.contact_radius = self.radius  # against other assets' particles (cloth_contact)
         # moving bodies after the substep: position correction within the collision radius
         self.body_rule = BodyRule(self.radius, self.radius, self.radius)
@@ -217,13 +237,13 @@ class PBDSolver(Solver):
         # query of a vertex in the air from walking the whole BVH (cloth_on_statue default, its
         # first 8 steps on the CPU: 1.46x faster a step)
         self.reach = max(REACH_RADII * self.radius, 0.01)
-        self.iterations = int(iterations)
-        self.max_dt = float(max_dt)
+        self.iterations = int(config.iterations)
+        self.max_dt = float(config.max_dt)
         self.gravity = np.asarray(gravity, np.float64)
-        self.friction = float(friction)
-        self.lo = np.asarray(domain_lower, np.float64)
-        self.hi = np.asarray(domain_upper, np.float64)
-        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
+        self.friction = walls.friction
+        self.lo = np.asarray(domain.lower, np.float64)
+        self.hi = np.asarray(domain.upper, np.float64)
+        self.collider, self.mesh_id, self.plane_z = walls.args()
         self.k_collide = collide_kernel(self.collider)
         self.k_push_out = push_out_kernel(self.collider) if self.collider else None
         self.pushed = wp.zeros(self.n, dtype=wp.vec3, device=dev)  # the in-iteration pushes of a substep

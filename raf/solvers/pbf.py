@@ -38,14 +38,16 @@ entry) and energy by design, and is off unless a scene asks for it.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from raf.errors import ConfigError
-from raf.geometry import collider_kwargs
+from raf.kinds import SolverName
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.common import collider_args, fold_ledger
+from raf.solvers.options import Domain, Walls
+from raf.solvers.common import fold_ledger
 from raf.solvers.fluids import Emitting, fluid_inputs
 from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, find_neighbours, neighbour_sum
 from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
@@ -325,10 +327,29 @@ def _confine(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp
         wp.atomic_add(ledger, 1, a.m * dv)
 
 
+@dataclass(frozen=True, kw_only=True)
+class PBFConfig:
+    """A PBFSolver's fluid and method (SI units)."""
+
+    spacing: float  # m, the particle spacing s (h = 2 s)
+    density: float  # kg/m^3, the rest density rho0
+    iterations: int = 4  # density-constraint iterations a substep (accuracy.pbf_iterations)
+    viscosity: float = 0.0  # Pa s, mu
+    xsph: float = 0.01  # XSPH's c (dimensionless)
+    vorticity: float = 0.0  # m/s, the vorticity confinement's eps_w; 0: off
+    scorr_k: float = 0.0  # the tensile correction s_corr's k; 0: off
+
+    def __post_init__(self):
+        if self.iterations < 1:
+            raise ConfigError(f"accuracy.pbf_iterations: {self.iterations}; expected at least 1")
+        if self.spacing <= 0 or self.density <= 0:
+            raise ValueError(f"PBFConfig: spacing and density must be > 0 ({self})")
+
+
 class PBFSolver(Emitting, Solver):
     """The position-based fluid particles of a scene (one fluid material) on one device."""
 
-    name = "pbf"
+    name = SolverName.PBF
     body_coupling = "body_position_correction_pbf"
     exchanges_on_grid = True
 
@@ -343,11 +364,11 @@ class PBFSolver(Emitting, Solver):
         if f is None:
             return None
         mat, opt = f.material, f.settings
-        pbf = cls(f.x, f.v, f.spacing, mat.density, f.boundary, f.lo, f.hi, scene.gravity, scene.device,
-                  iterations=acc.pbf_iterations, viscosity=mat.viscosity, xsph=opt.xsph,
-                  vorticity=opt.vorticity_confinement, scorr_k=opt.scorr_k, friction=sc.contact.friction,
-                  emission=f.emission,
-                  **collider_kwargs(scene.collider_world))
+        config = PBFConfig(spacing=f.spacing, density=mat.density, iterations=acc.pbf_iterations,
+                           viscosity=mat.viscosity, xsph=opt.xsph, vorticity=opt.vorticity_confinement,
+                           scorr_k=opt.scorr_k)
+        pbf = cls(f.x, f.v, f.boundary, config=config, domain=Domain(lower=f.lo, upper=f.hi), gravity=scene.gravity,
+                  device=scene.device, walls=Walls.of(scene.collider_world, sc.contact), emission=f.emission)
         pbf.scene_index = f.idx
         if mat.speed_of_sound > 0:
             scene.log(f"[kernel] pbf: material.speed_of_sound ({mat.speed_of_sound:g} m/s) is SPH's equation of state; "
@@ -356,16 +377,14 @@ class PBFSolver(Emitting, Solver):
                   f"{pbf.iterations} iterations, {pbf.n_static_boundary} boundary particles")
         return pbf
 
-    def __init__(self, x, v, spacing: float, rho0: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity,
-                 device: str, *, iterations: int = 4, viscosity: float = 0.0, xsph: float = 0.01, vorticity: float = 0.0,
-                 scorr_k: float = 0.0, friction: float = 0.0, emission=None, mesh_id: int | None = None,
-                 plane_z: float | None = None):
+    def __init__(self, x, v, boundary_x: np.ndarray, *, config: PBFConfig, domain: Domain, gravity, device: str,
+                 walls: Walls = Walls(), emission=None):
         """``boundary_x``: the dummy boundary particles (M_static's and the domain box's);
-        ``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the projection out of that collider;
-        ``viscosity`` mu in Pa s; ``xsph`` XSPH's c (dimensionless); ``vorticity`` the confinement's
-        eps_w (m/s, 0: off); ``scorr_k`` s_corr's k (0: off); ``emission`` as for SPHSolver."""
-        if iterations < 1:
-            raise ConfigError(f"accuracy.pbf_iterations: {iterations}; expected at least 1")
+        ``walls``: M_static (a wp.Mesh) or the ablation's plane adds the projection out of that
+        collider, with its friction; ``emission`` as for SPHSolver."""
+        spacing, rho0, iterations = config.spacing, config.density, config.iterations
+        domain_lower, domain_upper = domain.lower, domain.upper
+        self.config = config
         dev = device
         self.device = dev
         self.n = len(x)
@@ -375,12 +394,12 @@ class PBFSolver(Emitting, Solver):
         self.m = self.rho0 * self.s**3
         self._init_emission(emission)
         self.iterations = int(iterations)
-        self.mu, self.xsph, self.eps_w = float(viscosity), float(xsph), float(vorticity)
+        self.mu, self.xsph, self.eps_w = float(config.viscosity), float(config.xsph), float(config.vorticity)
         lattice_sum, grad_sum = rest_sums(self.s, self.h)
         self.k = 1.0 / lattice_sum  # K: the rest lattice has rho_0 exactly
         sigma0 = (self.k * self.m / self.rho0) ** 2 * grad_sum  # sum_k |grad_k C|^2 at rest, 1/m^2
         self.eps = RELAXATION * sigma0
-        self.scorr_k = float(scorr_k)
+        self.scorr_k = float(config.scorr_k)
         self.scorr = self.scorr_k / sigma0
         self.w_dq = float(poly6_host((S_CORR_DQ * self.h) ** 2, self.h))
         self.gravity = np.asarray(gravity, np.float64)
@@ -411,8 +430,8 @@ class PBFSolver(Emitting, Solver):
         self.nbr_count = wp.zeros(self.n, dtype=int, device=dev)
         self.bnbr = wp.zeros((BOUNDARY_LIST, self.n), dtype=int, device=dev)
         self.bnbr_count = wp.zeros(self.n, dtype=int, device=dev)
-        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
-        self.friction = float(friction)
+        self.collider, self.mesh_id, self.plane_z = walls.args()
+        self.friction = walls.friction
         self.k_collide = collide_kernel(self.collider)
         key = self.mu > 0
         if key not in _VELOCITY:

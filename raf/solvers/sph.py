@@ -36,18 +36,21 @@ h and need no square root.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from raf.abstraction.lattices import boundary_particles
-from raf.geometry import StaticWorld, collider_kwargs
+from raf.geometry import StaticWorld
+from raf.kinds import SolverName, SPHVariant
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.binning import permute_in_place
 from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, neighbour_sum
 from raf.solvers.smoothing import cubic_grad, cubic_w, morris_viscosity
 from raf.solvers.fluids import Emitting, fluid_inputs
-from raf.solvers.common import collider_args, collider_distance, contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
+from raf.solvers.options import Domain, Walls
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -493,10 +496,32 @@ def _kick(v: wp.array(dtype=wp.vec3), a: wp.array(dtype=wp.vec3), dt: float):
     a[i] = wp.vec3(0.0)
 
 
+@dataclass(frozen=True, kw_only=True)
+class SPHConfig:
+    """An SPHSolver's fluid and method (SI units)."""
+
+    spacing: float  # m, the particle spacing s (h = 2 s)
+    density: float  # kg/m^3, the rest density rho0
+    speed_of_sound: float  # m/s, WCSPH's Tait stiffness rho0 c^2 / 7 (and its time-step bound)
+    viscosity: float = 0.0  # Pa s, dynamic (Morris's term); 0: not compiled in
+    surface_tension: float = 0.0  # 1/s^2, the pairwise cohesion coefficient; 0: not compiled in
+    variant: SPHVariant = SPHVariant.WCSPH
+    tolerance: float = 1.0e-4  # DFSPH: the mean relative density error its solves stop at
+    max_iterations: int = 100  # DFSPH: per solve
+    # the passes after the density pass (WCSPH's forces; DFSPH's alpha, solves and forces) read the
+    # neighbours it found instead of querying the grids again
+    neighbour_lists: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "variant", SPHVariant(self.variant))  # ValueError names a wrong one
+        if self.spacing <= 0 or self.density <= 0 or self.speed_of_sound <= 0:
+            raise ValueError(f"SPHConfig: spacing, density and speed_of_sound must be > 0 ({self})")
+
+
 class SPHSolver(Emitting, Solver):
     """Owns the fluid particles of a scene (one fluid material) on one device."""
 
-    name = "sph"
+    name = SolverName.SPH
     body_coupling = "body_sdf_impulse_sph"
     exchanges_on_grid = True
 
@@ -508,34 +533,34 @@ class SPHSolver(Emitting, Solver):
         cfg = scene.cfg
         sc, acc = cfg.scene, cfg.accuracy
         # DFSPH needs the box's walls as a boundary too
-        f = fluid_inputs(scene, cls.name, acc.sph_spacing_dx * scene.dx, domain_walls=acc.sph_variant == "dfsph")
+        f = fluid_inputs(scene, cls.name, acc.sph_spacing_dx * scene.dx, domain_walls=acc.sph_variant == SPHVariant.DFSPH)
         if f is None:
             return None
         idx = f.idx
         mat = f.material
         c = mat.speed_of_sound or 10.0 * f.v_fast
-        coll = collider_kwargs(scene.collider_world)
-        sph = cls(f.x, f.v, f.spacing, mat.density, mat.viscosity, mat.surface_tension, c, f.boundary, f.lo, f.hi,
-                  scene.gravity, scene.device, contact=sc.contact, variant=acc.sph_variant, tolerance=acc.sph_tolerance,
-                  emission=f.emission, softness=sc.contact.fluid_softness_dx * scene.dx, **coll)
+        config = SPHConfig(spacing=f.spacing, density=mat.density, speed_of_sound=c, viscosity=mat.viscosity,
+                           surface_tension=mat.surface_tension, variant=acc.sph_variant, tolerance=acc.sph_tolerance)
+        walls = Walls.of(scene.collider_world, sc.contact, sc.contact.fluid_softness_dx * scene.dx)
+        sph = cls(f.x, f.v, f.boundary, config=config, domain=Domain(lower=f.lo, upper=f.hi), gravity=scene.gravity,
+                  device=scene.device, walls=walls, emission=f.emission)
         sph.scene_index = idx
         sph.reorder_every = 1 if wp.get_device(scene.device).is_cuda else 0  # sorted by hash cell, as MPM
         scene.log(f"[kernel] sph ({sph.variant.upper()}): {sph.n} particles at spacing {f.spacing * 1e3:.2f} mm, "
                   f"h = {sph.h * 1e3:.2f} mm, c = {c:.3g} m/s, {sph.n_boundary} boundary particles")
         return sph
 
-    def __init__(self, x, v, spacing: float, rho0: float, viscosity: float, surface_tension: float,
-                 speed_of_sound: float, boundary_x: np.ndarray, domain_lower, domain_upper, gravity, device: str,
-                 mesh_id: int | None = None, plane_z: float | None = None, contact=None, variant: str = "wcsph",
-                 tolerance: float = 1.0e-4, max_iterations: int = 100, emission=None, softness: float = 0.0,
-                 neighbour_lists: bool = True):
-        """``mesh_id`` (a wp.Mesh of M_static) or ``plane_z`` adds the SDF impulse against that
-        collider on top of the boundary particles; ``contact`` gives restitution and friction,
-        ``softness`` (m) the contact blend's length (0: the full impulse within the band).
-        ``emission`` (an EmissionSchedule) says when the last ``emission.total`` particles of ``x``
-        enter; until then they are inactive (not simulated, at rest). ``neighbour_lists``: the passes
-        after the density pass (WCSPH's forces; DFSPH's alpha, solves and forces) read the neighbours
-        it found instead of querying the grids again."""
+    def __init__(self, x, v, boundary_x: np.ndarray, *, config: SPHConfig, domain: Domain, gravity, device: str,
+                 walls: Walls = Walls(), emission=None):
+        """``x``, ``v``: the fluid particles; ``boundary_x``: the dummy boundary particles.
+        ``walls``: M_static (a wp.Mesh) or the ablation's plane adds the SDF impulse against that
+        collider on top of the boundary particles, with its restitution, friction and blend length
+        (0: the full impulse within the band). ``emission`` (an EmissionSchedule) says when the last
+        ``emission.total`` particles of ``x`` enter; until then they are inactive (not simulated, at
+        rest)."""
+        spacing, rho0, viscosity, surface_tension = config.spacing, config.density, config.viscosity, config.surface_tension
+        domain_lower, domain_upper = domain.lower, domain.upper
+        self.config = config
         self.device = device
         self.n = len(x)  # capacity: every particle this solver will ever simulate
         self.s = float(spacing)
@@ -549,7 +574,7 @@ class SPHSolver(Emitting, Solver):
         self.mass = wp.full(self.n, self.m, dtype=float, device=device)  # per particle, for the couplings
         self.mu = float(viscosity)
         self.tension = float(surface_tension)
-        self.c = float(speed_of_sound)
+        self.c = float(config.speed_of_sound)
         self.stiff = self.rho0 * self.c**2 / 7.0
         self.gravity = np.asarray(gravity, np.float64)
         self.lo = np.asarray(domain_lower, np.float64) + 0.5 * self.s
@@ -573,11 +598,11 @@ class SPHSolver(Emitting, Solver):
         self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
-        self.variant = variant
-        self.tolerance = float(tolerance)  # DFSPH: mean relative density error (and its rate x dt)
-        self.max_iterations = int(max_iterations)
+        self.variant = config.variant
+        self.tolerance = float(config.tolerance)  # DFSPH: mean relative density error (and its rate x dt)
+        self.max_iterations = int(config.max_iterations)
         self.iterations = {"divergence": 0, "density": 0, "steps": 0}
-        if variant == "dfsph":
+        if self.variant == SPHVariant.DFSPH:
             self._allocate_dfsph()
         # memory order: ids[k] is the particle (of the initial order) in slot k; reorder() sorts the
         # active slots by hash cell so that neighbour reads are coalesced
@@ -585,10 +610,10 @@ class SPHSolver(Emitting, Solver):
         self.reordered = False
         self._order = None
         self._scratch: dict = {}
-        self.collider, self.mesh_id, self.plane_z = collider_args(mesh_id, plane_z)
-        self.restitution = float(getattr(contact, "restitution", 0.0))
-        self.friction = float(getattr(contact, "friction", 0.0))
-        self.softness = float(softness)
+        self.collider, self.mesh_id, self.plane_z = walls.args()
+        self.restitution = walls.restitution
+        self.friction = walls.friction
+        self.softness = walls.softness
         # (reset below, reset to) of the wall rule, m: onto the surface once inside (module docstring)
         self.wall_reset = (0.0, 0.0)
         # moving bodies: the SDF impulse within s/2, and the same wall rule
@@ -602,7 +627,7 @@ class SPHSolver(Emitting, Solver):
         self.k_density, self.k_forces = _KERNELS[key]
         # neighbour lists (FLUID_LIST, BOUNDARY_LIST) for every particle a nozzle will emit, so that
         # a captured substep never reallocates them; WCSPH's force pass and every DFSPH pass read them
-        self.listed = bool(neighbour_lists)
+        self.listed = bool(config.neighbour_lists)
         k_f, k_b = (FLUID_LIST, BOUNDARY_LIST) if self.listed else (1, 1)
         rows = self.n if self.listed else 1
         self.nbr = wp.zeros((k_f, rows), dtype=int, device=dev)
@@ -637,7 +662,7 @@ class SPHSolver(Emitting, Solver):
 
     @property
     def graph_safe(self) -> bool:  # DFSPH's solves read their error on the host
-        return self.variant != "dfsph"
+        return self.variant != SPHVariant.DFSPH
 
     def attach_bodies(self, bodies, masses: np.ndarray) -> str:
         """Moving colliders (BodyColliders) with boundary particles in each body's frame, on a
@@ -689,7 +714,7 @@ class SPHSolver(Emitting, Solver):
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
         # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
-        dt = cfl * self.h / (vmax + 1e-3) if self.variant == "dfsph" else cfl * self.h / (self.c + vmax)
+        dt = cfl * self.h / (vmax + 1e-3) if self.variant == SPHVariant.DFSPH else cfl * self.h / (self.c + vmax)
         if self.mu > 0:
             # explicit viscosity: dt < 0.125 l^2 rho / mu with l the smoothing length (Morris et al.
             # 1997), half the support h here; with h itself a Taylor-Green vortex of 30 particles
@@ -759,7 +784,7 @@ class SPHSolver(Emitting, Solver):
     def substep(self, dt: float) -> None:
         if self.n_active == 0:
             return
-        if self.variant == "dfsph":
+        if self.variant == SPHVariant.DFSPH:
             return self._substep_dfsph(dt)
         dev = self.device
         self._update_boundary()
@@ -793,7 +818,7 @@ class SPHSolver(Emitting, Solver):
             self._order = wp.empty(self.n, dtype=int, device=dev)
         self.grid.build(self.x[:n], self.h)
         wp.launch(_grid_order, dim=n, inputs=[self.grid.id, self._order], device=dev)
-        arrays = [self.x, self.v, self.ids] + ([self.kappa_div, self.kappa_den] if self.variant == "dfsph" else [])
+        arrays = [self.x, self.v, self.ids] + ([self.kappa_div, self.kappa_den] if self.variant == SPHVariant.DFSPH else [])
         permute_in_place(arrays, self._order, n, self._scratch, dev)
         self.reordered = True
 

@@ -15,16 +15,18 @@ def pbf_in_tank(inner, block_lo, block_hi, s: float, iterations: int, viscosity:
     """A PBFSolver with a fluid block [block_lo, block_hi] in a tank of ``inner`` extents (floor at
     z = 0), held as in a scene: the tank's boundary particles and its SDF (M_static)."""
     from raf.abstraction.lattices import boundary_particles, fluid_block
-    from raf.geometry import StaticWorld, collider_kwargs
-    from raf.solvers.pbf import PBFSolver
+    from raf.geometry import StaticWorld
+    from raf.solvers.options import Domain, Walls
+    from raf.solvers.pbf import PBFConfig, PBFSolver
 
     tank = StaticWorld(open_box(inner, (0.0, 0.0), wall), device())
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(tank, lo, hi, s, 2 * s)
     x = fluid_block(block_lo, block_hi, s, lo)
-    pbf = PBFSolver(x, np.zeros_like(x), s, RHO0, xb, lo, hi, [0.0, 0.0, -G], device(), iterations=iterations,
-                    viscosity=viscosity, **collider_kwargs(tank))
+    pbf = PBFSolver(x, np.zeros_like(x), xb, config=PBFConfig(spacing=s, density=RHO0, iterations=iterations,
+                                                              viscosity=viscosity),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0.0, 0.0, -G], device=device(), walls=Walls.of(tank))
     pbf.tank = tank  # the StaticWorld holds the wp.Mesh the solver queries
     return pbf
 

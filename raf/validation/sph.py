@@ -34,14 +34,17 @@ def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     held by the tank's boundary particles (no SDF collider)."""
     from raf.geometry import StaticWorld
     from raf.abstraction.lattices import boundary_particles, fluid_block
-    from raf.solvers.sph import SPHSolver
+    from raf.solvers.options import Domain
+    from raf.solvers.sph import SPHConfig, SPHSolver
 
     tank = open_box(inner, (0.0, 0.0), wall)
     lo = np.array([-wall, -wall, -wall])
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(StaticWorld(tank, device()), lo, hi, s, 2 * s)
     x = fluid_block([0, 0, 0], column, s, lo)
-    return SPHSolver(x, np.zeros_like(x), s, RHO0, mu, tension, c, xb, lo, hi, [0, 0, -G], device(), **kw)
+    config = SPHConfig(spacing=s, density=RHO0, speed_of_sound=c, viscosity=mu, surface_tension=tension, **kw)
+    return SPHSolver(x, np.zeros_like(x), xb, config=config, domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -G],
+                     device=device())
 
 
 def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float) -> dict:
@@ -85,7 +88,8 @@ def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: flo
     fitted decay rate (from t = 0.02 s) and the analytic one."""
     from raf.abstraction.lattices import boundary_particles, fluid_block, lattice
     from raf.geometry import StaticWorld
-    from raf.solvers.sph import SPHSolver
+    from raf.solvers.options import Domain
+    from raf.solvers.sph import SPHConfig, SPHSolver
 
     L = 0.1
     s = L / n_across
@@ -100,7 +104,8 @@ def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: flo
     v[:, 0] = u0 * np.sin(k * x[:, 0]) * np.cos(k * x[:, 2])
     v[:, 2] = -u0 * np.cos(k * x[:, 0]) * np.sin(k * x[:, 2])
     kw = {"variant": variant, "tolerance": 1e-4} if variant == "dfsph" else {}
-    sph = SPHSolver(x, v, s, RHO0, mu, 0.0, 100 * u0, xb, lo, hi, [0, 0, 0], device(), **kw)
+    sph = SPHSolver(x, v, xb, config=SPHConfig(spacing=s, density=RHO0, speed_of_sound=100 * u0, viscosity=mu, **kw),
+                    domain=Domain(lower=lo, upper=hi), gravity=[0, 0, 0], device=device())
     dt = sph.stable_dt(0.4, u0)
     times, energy = [], []
     with Stopwatch() as sw:
