@@ -195,6 +195,14 @@ class ContactConfig:
 
 
 @dataclass
+class ClampConfig:
+    """A box whose MPM grid nodes are held at rest (a clamped end of a beam, a fixture)."""
+
+    lower: List[float] = MISSING  # m, world frame
+    upper: List[float] = MISSING
+
+
+@dataclass
 class SceneConfig:
     name: str = MISSING
     description: str = ""
@@ -208,6 +216,7 @@ class SceneConfig:
     static: Dict[str, StaticSourceConfig] = field(default_factory=dict)
     bodies: Dict[str, BodyConfig] = field(default_factory=dict)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    clamps: List[ClampConfig] = field(default_factory=list)  # MPM only: boxes of grid nodes held at rest
     # the order solvers run in within a substep (the paper's: rigid, MPM, SPH, PBD); solvers a
     # scene does not have are skipped, and every solver it has must be listed
     solver_order: List[str] = field(default_factory=lambda: list(SOLVER_ORDER))
@@ -416,6 +425,12 @@ def _check_run(cfg) -> None:
         raise ConfigError(f"accuracy: need dx > 0, 0 < cfl <= 1, r_min_dx > 0 (got dx={acc.dx}, cfl={acc.cfl}, r_min_dx={acc.r_min_dx})")
     if acc.dt_scale <= 0:
         raise ConfigError(f"accuracy.dt_scale: {acc.dt_scale}; need > 0 (1 = the CFL rule's step)")
+    for k, c in enumerate(sc.clamps):
+        cl, ch = list(c.lower), list(c.upper)
+        if len(cl) != 3 or len(ch) != 3 or any(h <= l for l, h in zip(cl, ch)):
+            raise ConfigError(f"scene.clamps[{k}]: lower {cl} / upper {ch} is not a box (need 3 values each, upper > lower)")
+        if not any(a.solver == SolverName.MPM for a in sc.dynamic.values()):
+            raise ConfigError(f"scene.clamps[{k}]: a clamp holds MPM grid nodes, and no asset of the scene uses solver mpm")
     if sc.contact.gap is not None and sc.contact.gap <= 0:
         raise ConfigError(f"scene.contact.gap: {sc.contact.gap} m; need > 0, or null to derive it from the substep")
     if acc.coupling_iterations < 1:

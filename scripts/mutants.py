@@ -20,6 +20,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # name: (file, exact text, replacement, tests that must fail)
 MUTANTS = {
+    "mpm_stress_halved": ("raf/solvers/mpm.py", "affine = -dt * vol[p] * 4.0 * inv_dx", "affine = -dt * vol[p] * 2.0 * inv_dx",
+                          ["tests/test_validation.py::test_a_clamped_beam_sags_and_swings_as_euler_bernoulli_says"]),
+    "mpm_clamp_as_hinge": ("raf/solvers/mpm.py", "                        vel = wp.vec3(0.0)\n",
+                           "                        vel = wp.vec3(vel[0], vel[1], 0.0)\n",
+                           ["tests/test_validation.py::test_a_clamped_beam_sags_and_swings_as_euler_bernoulli_says"]),
     "mpm_viscosity_on_rotation": ("raf/solvers/mpm.py", "visc[p] * (cp + wp.transpose(cp))", "visc[p] * (cp + cp)",
                                   ["tests/test_mpm_physics.py::test_viscous_dissipation_of_a_simple_shear_is_eta_gamma_squared"]),
     "sph_viscosity_halved": ("raf/solvers/smoothing.py", "return (10.0 * mu * m / (ri * rj))", "return (5.0 * mu * m / (ri * rj))",

@@ -51,6 +51,13 @@ def test_unknown_material_names_the_key(compose_cfg):
         validate(cfg)
 
 
+def test_a_clamp_that_is_no_box_or_has_no_mpm_names_the_key(compose_cfg):
+    with pytest.raises(ConfigError, match=r"scene.clamps\[0\]: lower .* is not a box"):
+        validate(compose_cfg(["scene=block_drop", "+scene.clamps=[{lower: [0, 0, 0], upper: [0.1, -0.1, 0.1]}]"]))
+    with pytest.raises(ConfigError, match=r"scene.clamps\[0\]: a clamp holds MPM grid nodes"):
+        validate(compose_cfg(["scene=dam_break", "+scene.clamps=[{lower: [0, 0, 0], upper: [0.1, 0.1, 0.1]}]"]))
+
+
 def test_missing_asset_file_names_the_key(compose_cfg):
     cfg = compose_cfg(["scene.dynamic.donut.source=/nonexistent/donut.ply"])
     with pytest.raises(ConfigError, match=r"scene\.dynamic\.donut\.source: file '/nonexistent/donut\.ply' not found"):

@@ -10,7 +10,7 @@ import pytest
 from raf.validation import sph
 from raf.validation.cloth import catenary_sag, hanging_strip
 from raf.validation.floating import floating_box
-from raf.validation.mpm import bar_mode
+from raf.validation.mpm import bar_mode, cantilever
 from raf.validation.suite import main
 
 
@@ -44,6 +44,22 @@ def test_bar_axial_period_is_two_lengths_over_the_bar_wave_speed():
     bound 5 %. Half the stress would lengthen it by 41 %."""
     r = bar_mode(0.3, 0.06, 0.02)
     assert r["period"] == pytest.approx(r["expected"], rel=0.05)
+
+
+def test_a_clamped_beam_sags_and_swings_as_euler_bernoulli_says():
+    """A 0.8 m beam, 0.08 m square (L/h = 10), clamped at one end and released under gravity:
+    Euler-Bernoulli gives a static tip deflection q L^4 / 8 E I = 15.7 mm (2 % of L) and a first
+    bending frequency (1.8751^2 / 2 pi) sqrt(E I / rho A L^4) = 4.90 Hz (Timoshenko's shear term
+    adds 0.8 % to the deflection here). MPM with 4 cells through the thickness: -2.0 % and
+    +2.7 %; bound 5 % each (the issue's floor for MPM beams). Half the stress doubles the
+    deflection; a clamp that holds only the normal velocity lets the beam fall."""
+    r = cantilever(0.8, 0.08, 0.02, 5.9e7, periods=1.5)
+    assert r["deflection"] == pytest.approx(r["expected"], rel=0.05)
+    assert r["frequency"] == pytest.approx(r["expected_frequency"], rel=0.05)
+    # momentum: what the clamp takes is in the ledger (the beam's momentum is gravity's impulse
+    # plus the clamp's, to float32 rounding), and the clamp carries the weight upward
+    assert r["momentum_residual"] < 1e-4
+    assert r["clamp_impulse"][2] > 0
 
 
 def test_a_strip_between_two_supports_hangs_as_a_catenary():

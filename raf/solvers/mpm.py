@@ -38,7 +38,7 @@ from raf.solvers.stencil import bspline_stencil, stencil_weight
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
-LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1}
+LEDGER_SLOTS = {"static_collider": 0, "domain_walls": 1, "clamps": 2}  # "clamps" reported where a scene has them
 WALL_CELLS = 3  # nodes this close to the domain edge are walls (keeps the B-spline stencil inside)
 # P2G variants: "atomic" (one global atomic per node and particle: the CPU's default) and "runs"
 # (runs of consecutive particles in one cell summed in registers, one atomic per node and run: the
@@ -105,7 +105,8 @@ def _cell_end(src_x: wp.array(dtype=wp.vec3), p: int, lim: int, cell: wp.vec3i, 
     return q
 
 
-def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
+def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS,
+                  clamped: bool = False):
     materials = sorted((MATERIALS[name] for name in models), key=lambda m: m.id)
     single = len(materials) == 1
     plastic = any(m.plastic() for m in materials)
@@ -217,6 +218,7 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
         gravity: wp.vec3, dt: float,
         node_sdf: wp.array3d(dtype=float), node_n: wp.array3d(dtype=wp.vec3),
         restitution: float, friction: float, softness: float, band: float,
+        origin: wp.vec3, dx: float, clamp_lo: wp.array(dtype=wp.vec3), clamp_hi: wp.array(dtype=wp.vec3),
         ledger: wp.array(dtype=wp.vec3),
     ):
         i, j, k = wp.tid()
@@ -254,6 +256,17 @@ def _make_kernels(models: frozenset, collider: bool, viscous: bool = False, vect
                 vel = wp.vec3(vel[0], vel[1], 0.0)
             if wp.length_sq(vel - before) > 0.0:
                 wp.atomic_add(ledger, 1, m * (vel - before))
+            if wp.static(clamped):
+                # a clamp holds every node inside its box at rest (a Dirichlet condition on the
+                # grid): what it takes is an external impulse, like a wall's
+                xn = origin + dx * wp.vec3(float(i), float(j), float(k))
+                for b in range(clamp_lo.shape[0]):
+                    lo = clamp_lo[b]
+                    hi = clamp_hi[b]
+                    if xn[0] >= lo[0] and xn[0] <= hi[0] and xn[1] >= lo[1] and xn[1] <= hi[1] and xn[2] >= lo[2] \
+                            and xn[2] <= hi[2]:
+                        wp.atomic_add(ledger, 2, -m * vel)
+                        vel = wp.vec3(0.0)
         grid_v[i, j, k] = vel
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
@@ -350,10 +363,11 @@ def elastic_energy_kernel(models: frozenset):
     return _ENERGY[models]
 
 
-def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS):
-    key = (models, collider, viscous, vector_atomics)
+def mpm_kernels(models: frozenset, collider: bool, viscous: bool = False, vector_atomics: bool = VECTOR_ATOMICS,
+                clamped: bool = False):
+    key = (models, collider, viscous, vector_atomics, clamped)
     if key not in _KERNELS:
-        _KERNELS[key] = _make_kernels(models, collider, viscous, vector_atomics)
+        _KERNELS[key] = _make_kernels(models, collider, viscous, vector_atomics, clamped)
     return _KERNELS[key]
 
 
@@ -398,6 +412,7 @@ class MPMConfig:
     transfer: P2GTransfer | None = None  # how P2G accumulates; None: GPU_TRANSFER on CUDA, atomic on the CPU
     run: int = RUN  # particles per thread of the runs P2G
     vector_atomics: bool = VECTOR_ATOMICS  # one 16-byte reduction per node where the card has it
+    clamps: tuple = ()  # ((lower, upper), ...): boxes whose grid nodes are held at rest (scene.clamps), m
 
     def __post_init__(self):
         if self.transfer is not None:
@@ -430,7 +445,8 @@ class MPMSolver(Solver):
         assets = [a for a in ps.assets if a.solver == cls.name]
         mat_index = np.searchsorted([ps.assets.index(a) for a in assets], ps.asset_id[idx])
         mpm = cls(ps.x[idx], ps.v[idx], ps.mass[idx], ps.volume[idx], [a.material for a in assets], mat_index,
-                  config=MPMConfig(dx=scene.dx), domain=Domain(lower=sc.domain_lower, upper=sc.domain_upper),
+                  config=MPMConfig(dx=scene.dx, clamps=tuple((tuple(c.lower), tuple(c.upper)) for c in sc.clamps)),
+                  domain=Domain(lower=sc.domain_lower, upper=sc.domain_upper),
                   gravity=scene.gravity, device=scene.device, contact=sc.contact, collider=collider)
         mpm.scene_index = idx
         # on CUDA the arrays are sorted by cell once a step, so that every pass reads them
@@ -495,7 +511,13 @@ class MPMSolver(Solver):
         self.ledger = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3, device=dev)  # this substep
         self.ledger_total = wp.zeros(len(LEDGER_SLOTS), dtype=wp.vec3d, device=dev)  # the run
         self.escaped = wp.zeros(1, dtype=int, device=dev)
-        self.p2g, self.p2g_sources, self.p2g_runs, self.grid_update, self.g2p = mpm_kernels(self.models, collider is not None, self.viscous, bool(config.vector_atomics))
+        # clamps: boxes (lower, upper corners) whose grid nodes are held at rest
+        clamps = np.asarray(config.clamps, np.float32).reshape(-1, 2, 3)
+        self.clamped = len(clamps) > 0
+        self.clamp_lo = wp.array(clamps[:, 0] if self.clamped else np.zeros((1, 3), np.float32), dtype=wp.vec3, device=dev)
+        self.clamp_hi = wp.array(clamps[:, 1] if self.clamped else np.zeros((1, 3), np.float32), dtype=wp.vec3, device=dev)
+        self.p2g, self.p2g_sources, self.p2g_runs, self.grid_update, self.g2p = mpm_kernels(
+            self.models, collider is not None, self.viscous, bool(config.vector_atomics), self.clamped)
         if transfer is None:
             transfer = GPU_TRANSFER if wp.get_device(dev).is_cuda else P2GTransfer.ATOMIC
         self.transfer = transfer if n else P2GTransfer.ATOMIC
@@ -538,7 +560,8 @@ class MPMSolver(Solver):
 
     @property
     def effects(self) -> list[str]:
-        return (["plasticity"] if self.plastic else []) + (["viscosity"] if self.viscous else [])
+        return ((["plasticity"] if self.plastic else []) + (["viscosity"] if self.viscous else [])
+                + (["clamps"] if self.clamped else []))
 
     @property
     def friction_effect(self) -> bool:  # the collider's friction acts at the grid nodes
@@ -614,7 +637,9 @@ class MPMSolver(Solver):
         band = 2.0 * soft  # beyond 2 eps, w < e^-2: the blend is cut off there
         wp.launch(self.grid_update, dim=self.shape,
                   inputs=[self.grid, self.grid_m, self.grid_v, wp.vec3(*self.gravity.astype(np.float32)), dt,
-                          self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band, self.ledger],
+                          self.node_sdf, self.node_n, float(c.restitution), float(c.friction), soft, band,
+                          wp.vec3(*self.origin.astype(np.float32)), float(self.dx), self.clamp_lo, self.clamp_hi,
+                          self.ledger],
                   device=self.device)
 
     def transfer_to_particles(self, dt: float) -> None:
@@ -652,4 +677,4 @@ class MPMSolver(Solver):
 
     def ledger_numpy(self) -> dict:
         led = self.ledger_total.numpy().astype(np.float64)
-        return {k: led[i] for k, i in LEDGER_SLOTS.items()}
+        return {k: led[i] for k, i in LEDGER_SLOTS.items() if k != "clamps" or self.clamped}

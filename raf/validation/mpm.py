@@ -92,3 +92,100 @@ def bar_case(size: str) -> list[Check]:
             Check("mpm_bar_wave", "mpm", "largest rise of kinetic + elastic energy", "energy: a free oscillation only loses energy",
                   float(total.max() - 1), 0.0, float(total.max() - 1), 0.015, resolution=res, wall_s=r["wall_s"],
                   note=f"APIC kinetic energy with its affine part; {total[-1]:.3f} E0 after {r['t'][-1] / r['expected']:.1f} periods")]
+
+
+def cantilever(length: float, thickness: float, dx: float, youngs: float, density: float = 1000.0,
+               periods: float = 2.5, fps: float = 800.0, grip: float | None = None) -> dict:
+    """A square beam of ``length`` along x, clamped at x = 0 (``scene.clamps``: the nodes of its
+    gripped end, x <= 0, held at rest; the beam runs ``grip`` into the clamp), released straight
+    under gravity. Undamped, its tip swings about the static deflection at the first bending
+    frequency (the first mode carries almost all of a uniform load's response), so a fitted
+    z(t) = z_eq + a exp(-g t) cos(w t + phi) of the tip particles' mean displacement gives both.
+    Euler-Bernoulli: w(x) = q x^2 (6 L^2 - 4 L x + x^2) / (24 E I) with q = rho g A, I = h^4 / 12,
+    and f_1 = (1.8751^2 / 2 pi) sqrt(E I / (rho A L^4))."""
+    from raf.config import compose
+    from raf.engine.build import build_world
+
+    grip = 3 * dx if grip is None else grip
+    h, L, g = thickness, length, 9.81
+    area, inertia = h * h, h**4 / 12.0
+    f1 = 1.8751**2 / (2 * np.pi) * np.sqrt(youngs * inertia / (density * area * L**4))
+    margin = 4 * dx  # beyond the domain walls' 3 cells
+    z0 = 0.5 + 0.0  # the beam's axis height, with room below for its swing
+    lo = [-(grip + margin), -(h / 2 + margin), 0.0]
+    lo[0] = -dx * np.ceil(-lo[0] / dx)  # a node plane at x = 0: the clamp ends there
+    hi = [L + margin, h / 2 + margin, z0 + h / 2 + margin]
+    cfg = compose([f"device={device()}", "scene=block_drop", "~scene.static.slab", f"scene.fps={fps}",
+                   f"scene.duration={periods / f1}", f"accuracy.dx={dx}",
+                   f"scene.dynamic.block.size=[{L + grip},{h},{h}]",
+                   f"scene.dynamic.block.transform.position=[{(L - grip) / 2},0,{z0}]",
+                   f"scene.dynamic.block.material.youngs_modulus={youngs}", "scene.dynamic.block.material.poisson_ratio=0.0",
+                   f"scene.dynamic.block.material.density={density}",
+                   f"scene.domain_lower=[{lo[0]},{lo[1]},{z0 - 0.2}]", f"scene.domain_upper=[{hi[0]},{hi[1]},{hi[2]}]",
+                   f"+scene.clamps=[{{lower: [{lo[0] - 1.0},{lo[1] - 1.0},-1.0], upper: [0.0,{hi[1] + 1.0},{hi[2] + 1.0}]}}]"])
+    w = build_world(cfg, log=quiet)
+    mpm = w.solvers["mpm"]
+
+    def by_id(a):
+        out = np.empty_like(a)
+        out[mpm.ids.numpy()] = a
+        return out
+
+    x0 = mpm.x.numpy().astype(np.float64).copy()
+    tip = x0[:, 0] >= L - dx  # the particles of the last cell
+    q = density * g * area
+    expected = float(np.mean(q * x0[tip, 0]**2 * (6 * L**2 - 4 * L * x0[tip, 0] + x0[tip, 0]**2) / (24 * youngs * inertia)))
+    t, z = [0.0], [0.0]
+    with Stopwatch() as sw:
+        for _ in range(w.n_steps):
+            w.step()
+            t.append(w.time)
+            z.append(float((by_id(mpm.x.numpy()[:, 2].astype(np.float64))[tip] - x0[tip, 2]).mean()))
+    t, z = np.array(t), np.array(z)
+    z_eq, omega = swing(t, z)
+    # the momentum the beam has against what gravity, the walls and the clamp gave it (it starts at rest)
+    m = mpm.mass.numpy().astype(np.float64)
+    ledger = w.ledger()
+    residual = (m[:, None] * mpm.v.numpy().astype(np.float64)).sum(0) - sum(ledger.values())
+    return {"t": t, "z": z, "deflection": -z_eq, "expected": expected, "frequency": omega / (2 * np.pi),
+            "expected_frequency": f1, "particles": len(x0), "wall_s": sw.s, "substeps": w.substeps,
+            "momentum_residual": float(np.linalg.norm(residual) / np.linalg.norm(ledger["gravity"])),
+            "clamp_impulse": ledger["clamps"]}
+
+
+def swing(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
+    """(z_eq, w) of z(t) = z_eq + a exp(-g t) cos(w t + phi), fitted to the whole record."""
+    from scipy.optimize import curve_fit
+
+    def model(t, z_eq, a, g, w, phi):
+        return z_eq + a * np.exp(-g * t) * np.cos(w * t + phi)
+
+    crossings = np.flatnonzero(np.diff(np.sign(z - z.mean())))
+    w0 = np.pi / max(np.diff(t[crossings]).mean(), 1e-6) if len(crossings) > 1 else 2 * np.pi / t[-1]
+    p, _ = curve_fit(model, t, z, p0=[z.mean(), -z.mean(), 0.0, w0, 0.0], maxfev=20000)
+    return float(p[0]), float(abs(p[3]))
+
+
+@case("mpm_cantilever")
+def cantilever_case(size: str) -> list[Check]:
+    # a 10:1 beam, 4 cells through its thickness at the default accuracy's dx (0.01 m); the CI
+    # version is the same beam at twice the size and dx. E puts the tip's static deflection near
+    # 2 % of the length (a small load). Timoshenko's shear term adds 0.8 % to Euler-Bernoulli's
+    # tip deflection at this slenderness (nu = 0: E / G = 2, kappa = 5/6), within the tolerance
+    runs = [(0.02, 0.08, 0.8, 5.9e7)] if size == "ci" else [(0.01, 0.04, 0.4, 2.95e7), (0.005, 0.04, 0.4, 2.95e7)]
+    out, series = [], {}
+    for dx, h, L, E in runs:
+        r = cantilever(L, h, dx, E, periods=1.5 if size == "ci" else 2.5)
+        res = f"dx = {dx * 1e3:g} mm ({h / dx:g} cells through the thickness), {r['particles']} particles"
+        note = f"fixed corotated, E = {E:.3g} Pa, nu = 0, rho = 1000 kg/m^3, {L} x {h} x {h} m, clamped at x = 0"
+        series[f"MPM, dx = {dx * 1e3:g} mm"] = (r["t"].tolist(), r["z"].tolist())
+        out.append(Check("mpm_cantilever", "mpm", "static tip deflection of a clamped beam under its weight",
+                         "Euler-Bernoulli: w(L) = q L^4 / (8 E I)", r["deflection"], r["expected"],
+                         r["deflection"] / r["expected"] - 1, 0.05, resolution=res, wall_s=r["wall_s"], note=note))
+        out.append(Check("mpm_cantilever", "mpm", "first bending frequency of the clamped beam",
+                         "Euler-Bernoulli: f1 = (1.8751^2 / 2 pi) sqrt(E I / (rho A L^4))", r["frequency"],
+                         r["expected_frequency"], r["frequency"] / r["expected_frequency"] - 1, 0.05, resolution=res,
+                         wall_s=r["wall_s"], note=note))
+    out[0].curve = Curve("time (s)", "tip displacement (m)", series,
+                         reference=("Euler-Bernoulli static deflection", [0.0, float(r["t"][-1])], [-r["expected"]] * 2))
+    return out
