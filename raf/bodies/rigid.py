@@ -30,6 +30,7 @@ from raf.bodies.kinematic import ArticulatedLink, KinematicBody, RigidBody  # no
 from raf.errors import ConfigError, SimulationBlowUp
 from raf.kinds import SolverName
 from raf.solvers.base import Solver
+from raf.solvers.common import next_substep
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -86,11 +87,6 @@ def _kinematic_into_newton(k: wp.array(dtype=int), q_s: wp.array(dtype=wp.transf
     i = k[0] * n + j
     body_q[newton_body[j]] = q_s[i]
     body_qd[newton_body[j]] = qd_s[i]
-
-
-@wp.kernel
-def _next_substep(k: wp.array(dtype=int)):
-    k[0] = k[0] + 1
 
 
 @wp.kernel
@@ -455,7 +451,7 @@ class RigidBodies(Solver):
             wp.launch(_kinematic_into_newton, dim=len(self._kinematic),
                       inputs=[self._substep, *self._schedule, self._kinematic_newton, len(self._kinematic),
                               self.state0.body_q, self.state0.body_qd], device=self.device)
-            wp.launch(_next_substep, dim=1, inputs=[self._substep], device=self.device)
+            wp.launch(next_substep, dim=1, inputs=[self._substep], device=self.device)
         self.state0.clear_forces()
         wp.copy(self.qd_before, self.state0.body_qd)
         wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f, self.applied],

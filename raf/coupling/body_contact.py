@@ -22,7 +22,7 @@ import warp as wp
 
 from raf.bodies.kinematic import KinematicBody
 from raf.coupling.base import Coupling
-from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance
+from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance, next_substep
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -112,11 +112,6 @@ def _pose_from_schedule(k: wp.array(dtype=int), rot_s: wp.array(dtype=wp.mat33),
     pos[b] = pos_s[i]
     vlin[b] = vlin_s[i]
     wang[b] = wang_s[i]
-
-
-@wp.kernel
-def _next_substep(k: wp.array(dtype=int)):
-    k[0] = k[0] + 1
 
 
 @wp.kernel
@@ -228,7 +223,7 @@ class BodyColliders:
         m = len(self.keyframed)
         wp.launch(_pose_from_schedule, dim=m, inputs=[self._substep, rot_s, pos_s, vlin_s, wang_s, self._keyframed, m,
                                                       self.rot, self.pos, self.vlin, self.wang], device=self.device)
-        wp.launch(_next_substep, dim=1, inputs=[self._substep], device=self.device)
+        wp.launch(next_substep, dim=1, inputs=[self._substep], device=self.device)
 
     def set_frames(self, rs, ps, vs, ws) -> None:
         """Every body's rotation, origin, origin velocity and angular velocity (RAF body order)."""

@@ -69,7 +69,7 @@ class Solver(ABC):
     name: ClassVar[str]
     # True when a substep depends on nothing the host changes between substeps, so that the
     # World may capture it once as a graph and replay it (DFSPH reads its solver error on the
-    # host)
+    # host; Newton's bodies are not safe in CUDA graphs)
     graph_safe: ClassVar[bool] = True
     # steps between spatial sorts of the particle arrays (0: never); the builder sets it
     reorder_every: int = 0

@@ -1,5 +1,6 @@
-"""Warp helpers shared by the solvers: the impulse-ledger fold, the Coulomb friction rule, the
-contact softness blend, the collider a solver was given and the signed distance to it."""
+"""Warp helpers shared by the solvers: the impulse-ledger fold, a schedule's substep counter, the
+Coulomb friction rule, the contact softness blend, the collider a solver was given and the signed
+distance to it."""
 
 import warp as wp
 
@@ -14,6 +15,13 @@ def fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
     s = step[i]
     total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
     step[i] = wp.vec3(0.0)
+
+
+@wp.kernel
+def next_substep(k: wp.array(dtype=int)):
+    # a per-step schedule's row counter, advanced on the device so that a captured substep
+    # replays with the next row
+    k[0] = k[0] + 1
 
 
 @wp.func
