@@ -122,7 +122,7 @@ def _run(cfg, run_dir: Path, log, t_start: float, world: World, sinks: dict, sin
 
     def emit(step: int) -> None:  # frame ``step``: recorded here, written by the sinks' threads
         f = frames.make(step)
-        traj.record(f.time, f.x, f.v, f.ledger, f.shown_cov, f.poses, f.shown_x, f.stored)
+        traj.record(f.time, f.x, f.v, f.ledger, f.shown_cov, f.poses, f.shown_x, f.stored, f.work)
         fanout.submit(f, scalars(f))
 
     def save_checkpoint() -> None:  # once every output of the frames so far is on disk

@@ -50,12 +50,18 @@ def test_bad_keyframes_are_errors(compose_cfg):
         build_world(cfg, log=quiet)
 
 
-def _history(w, solver, steps):
+def _history(w, solver, steps, energy: list | None = None):
+    """Per step: (t, mean velocity, lowest z, the bodies' impulse); into ``energy``, if given, the
+    solver's mechanical energy (kinetic + m g z, J) and the work the bodies did on it."""
     sol, out = w.solvers[solver], []
+    m = sol.mass.numpy().astype(np.float64)
     for _ in range(steps):
         w.step()
         v = sol.v.numpy().astype(np.float64)
         out.append((w.time, v.mean(0), sol.x.numpy()[:, 2].min(), w.ledger()["kinematic_bodies"].copy()))
+        if energy is not None:
+            z = sol.x.numpy()[:, 2].astype(np.float64)
+            energy.append((0.5 * float((m * (v ** 2).sum(1)).sum()) + 9.81 * float((m * z).sum()), w.body_work()))
     return out
 
 
@@ -108,7 +114,8 @@ def test_tank_holds_and_lifts_fluid(compose_cfg, tmp_path):
     w = build_world(cfg, log=quiet)
     sph = w.solvers["sph"]
     assert sph.n_moving_boundary > 0
-    h = _history(w, "sph", 24)
+    energy = []
+    h = _history(w, "sph", 24, energy)
     mass, g = sph.total_mass, 9.81
     # at rest (0.1-0.27 s): the tank carries the fluid's weight, 3 % (WCSPH density ripples)
     (ta, _, _, ja), (tb, _, _, jb) = h[2], h[7]
@@ -126,6 +133,13 @@ def test_tank_holds_and_lifts_fluid(compose_cfg, tmp_path):
         assert zmin > floor
     x = sph.x.numpy()
     assert np.abs(x[:, :2]).max() < 0.035
+    # energy: from 0.1 s after the lift starts, the fluid gains what the tank's work puts in (W =
+    # sum u . dp over its contacts: measured to 0.2 %, bound 2 %), and never more (an impulse
+    # against a body moving at u can only dissipate beyond u . dp: 1/2 m |u - v|^2 >= 0)
+    e, work = np.array(energy).T
+    k = 12  # t = 0.4 s
+    assert work[k] > 0.01 and (e[-1] - e[k]) == pytest.approx(work[-1] - work[k], rel=0.02)
+    assert np.all(np.diff(e - work)[k:] < 1e-3 * (work[-1] - work[k]))
 
 
 @pytest.mark.slow
@@ -167,6 +181,36 @@ def test_stir_in_bowl_run_exports_the_spoon(tmp_path):
     assert np.allclose(m_usd[3, :3], [0.0, 0.045, 0.085], atol=1e-5)
     assert np.allclose(m_usd[0, :3], [0, 1, 0], atol=1e-5)
     assert (run / "recording.rrd").stat().st_size > 0
+
+
+def test_a_body_does_the_work_its_impulse_carries():
+    """A particle falling at 1 m/s (and sliding at 0.3 m/s) onto a box that rises at 0.5 m/s
+    (moving 0.2 m/s sideways), e = 0, mu = 0: it leaves with the box's normal speed and its own
+    tangential slip, v' = (0.3, 0, 0.5). The box did work u . dp = u . m (v' - v) on it, and the
+    kinetic energy it gained is that less the perfectly inelastic impact's loss, 1/2 m (u_n - v_n)^2
+    (both exact; float32 rounding)."""
+    from types import SimpleNamespace as NS
+
+    import warp as wp
+
+    from raf.coupling.body_contact import BodyColliders
+
+    box = KinematicBody("box", trimesh.creation.box(extents=[0.1, 0.1, 0.1]), np.array([0.0]), np.zeros((1, 3)),
+                        np.eye(3)[None])
+    colliders = BodyColliders([box], "cpu")
+    u, v0, m = np.array([0.0, 0.2, 0.5]), np.array([0.3, 0.0, -1.0]), 0.01
+    colliders.set_frames([np.eye(3)], [np.zeros(3)], [u], [np.zeros(3)])
+    x = wp.array(np.array([[0.0, 0.0, 0.0505]], np.float32), dtype=wp.vec3, device="cpu")
+    v = wp.array(v0[None].astype(np.float32), dtype=wp.vec3, device="cpu")
+    colliders.particles(x, v, wp.array([m], dtype=float, device="cpu"), 1, 0.002, 0.0, 0.0,
+                        NS(restitution=0.0, friction=0.0))
+    colliders.fold()
+    v1 = v.numpy()[0].astype(np.float64)
+    assert np.allclose(v1, [0.3, 0.0, 0.5], atol=1e-6)
+    work = colliders.work_done()
+    assert work == pytest.approx(m * u @ (v1 - v0), rel=1e-6)
+    gained = 0.5 * m * (v1 @ v1 - v0 @ v0)
+    assert work - gained == pytest.approx(0.5 * m * 1.5 ** 2, rel=1e-6)
 
 
 def test_batched_poses_match_single_queries_and_velocities_are_their_rate():

@@ -55,7 +55,8 @@ def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)
                           centre: wp.array(dtype=wp.vec3), radius: wp.array(dtype=float),
                           vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), n_bodies: int,
                           band: float, reset_below: float, reset_to: float, restitution: float, friction: float,
-                          softness: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+                          softness: float, impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3),
+                          work: wp.array(dtype=float)):
     i = wp.tid()
     xi = x[i]
     vi = v[i]
@@ -70,6 +71,7 @@ def particle_body_contact(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3)
             dp = mass[i] * (vi - before)
             wp.atomic_add(impulse, b, dp)
             wp.atomic_add(moment, b, wp.cross(r, dp))
+            wp.atomic_add(work, b, wp.dot(u, dp))
     x[i] = xi
     v[i] = vi
 
@@ -80,7 +82,7 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
                       centre: wp.array(dtype=wp.vec3), radius: wp.array(dtype=float),
                       vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), n_bodies: int,
                       softness: float, band: float, restitution: float, friction: float,
-                      impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+                      impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3), work: wp.array(dtype=float)):
     i, j, k = wp.tid()
     m = grid_m[i, j, k]
     if m <= 0.0:
@@ -95,6 +97,7 @@ def grid_body_contact(grid_m: wp.array3d(dtype=float), grid_v: wp.array3d(dtype=
             vel = v_new
             wp.atomic_add(impulse, b, dp)
             wp.atomic_add(moment, b, wp.cross(r, dp))
+            wp.atomic_add(work, b, wp.dot(u, dp))
     grid_v[i, j, k] = vel
 
 
@@ -112,6 +115,13 @@ def _pose_from_schedule(k: wp.array(dtype=int), rot_s: wp.array(dtype=wp.mat33),
     pos[b] = pos_s[i]
     vlin[b] = vlin_s[i]
     wang[b] = wang_s[i]
+
+
+@wp.kernel
+def _fold_work(step: wp.array(dtype=float), total: wp.array(dtype=wp.float64)):
+    b = wp.tid()
+    total[b] = total[b] + wp.float64(step[b])
+    step[b] = 0.0
 
 
 @wp.kernel
@@ -170,6 +180,10 @@ class BodyColliders:
         self.moment = wp.zeros(self.n, dtype=wp.vec3, device=dev)
         self.impulse_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
         self.moment_total = wp.zeros(self.n, dtype=wp.vec3d, device=dev)
+        # the work each body did on the particles, sum u . dp with u the body's velocity where it
+        # gave the impulse dp (J; this substep's, and the run's in float64)
+        self.work = wp.zeros(self.n, dtype=float, device=dev)
+        self.work_total = wp.zeros(self.n, dtype=wp.float64, device=dev)
         # the bodies that follow keyframes (the others are the driver's): their frames are known ahead
         self.keyframed = [i for i, b in enumerate(self.bodies) if isinstance(b, KinematicBody)]
         self._keyframed = wp.array(np.array(self.keyframed, np.int32), dtype=int, device=dev)
@@ -240,25 +254,32 @@ class BodyColliders:
                   softness: float = 0.0) -> None:
         wp.launch(particle_body_contact, dim=n,
                   inputs=[x, v, mass] + self._args() + [band, reset_below, reset_to, float(contact.restitution),
-                                                        float(contact.friction), softness, self.impulse, self.moment],
+                                                        float(contact.friction), softness, self.impulse, self.moment,
+                                                        self.work],
                   device=self.device)
 
     def grid(self, mpm, contact) -> None:
         soft = contact.softness_dx * mpm.dx
         wp.launch(grid_body_contact, dim=mpm.shape,
                   inputs=[mpm.grid_m, mpm.grid_v, wp.vec3(*mpm.origin.astype(np.float32)), float(mpm.dx)] + self._args()
-                  + [soft, 2.0 * soft, float(contact.restitution), float(contact.friction), self.impulse, self.moment],
+                  + [soft, 2.0 * soft, float(contact.restitution), float(contact.friction), self.impulse, self.moment,
+                     self.work],
                   device=self.device)
 
     def fold(self) -> None:
         wp.launch(fold_ledger, dim=self.n, inputs=[self.impulse, self.impulse_total], device=self.device)
         wp.launch(fold_ledger, dim=self.n, inputs=[self.moment, self.moment_total], device=self.device)
+        wp.launch(_fold_work, dim=self.n, inputs=[self.work, self.work_total], device=self.device)
 
     def impulses(self) -> dict:
         """Per body: the impulse it gave the particles (N s) and its moment about the body origin."""
         j = self.impulse_total.numpy().astype(np.float64)
         l = self.moment_total.numpy().astype(np.float64)
         return {b.name: {"impulse": j[i], "moment": l[i]} for i, b in enumerate(self.bodies)}
+
+    def work_done(self) -> float:
+        """The work all bodies did on the particles so far (J)."""
+        return float(self.work_total.numpy().sum())
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         return self.rot.numpy().astype(np.float64), self.pos.numpy().astype(np.float64)

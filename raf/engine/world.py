@@ -216,6 +216,11 @@ class World:
             out["kinematic_bodies"] = sum(b["impulse"] for b in self.bodies.impulses().values())
         return out
 
+    def body_work(self) -> float:
+        """The work the moving bodies did on the particles so far (J): sum u . dp over their
+        contacts, u the body's velocity where it gave the impulse dp (0 without bodies)."""
+        return self.bodies.work_done() if self.bodies is not None else 0.0
+
     def stored_energy(self) -> dict:
         """Per solver, the potential energy its state stores besides gravity's (J)."""
         return {name: s.stored_energy() for name, s in self.solvers.items()}

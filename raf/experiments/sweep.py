@@ -32,6 +32,7 @@ METRICS = {
     "covariance.relative_error_mean": ("covariance consistency error, mean", "", 1.0),
     "covariance.spd_fraction": ("SPD covariances", "%", 100.0),
     "energy.max_rise_fraction": ("largest energy rise", "%", 100.0),
+    "energy.max_rise_net_fraction": ("largest energy rise beyond the bodies' work", "%", 100.0),
     "chamfer_mean_m": ("trajectory error, Chamfer mean", "mm", 1e3),
     "com_max_m": ("centre-of-mass error, largest", "mm", 1e3),
 }

@@ -60,7 +60,9 @@ def _walk(obj, path: str, out: dict, seen: set) -> None:
     if isinstance(obj, dict):
         for k, v in obj.items():
             if isinstance(k, (str, int)) and str(k) not in SKIP:
-                _walk(v, f"{path}[{k!r}]", out, seen)
+                # a StrEnum key (a solver's name) as its plain string, which the path's reader parses
+                key = str(k) if isinstance(k, str) else k
+                _walk(v, f"{path}[{key!r}]", out, seen)
     elif isinstance(obj, (list, tuple)):
         for i, v in enumerate(obj):
             _walk(v, f"{path}[{i}]", out, seen)

@@ -24,8 +24,8 @@ from raf.io.sink_process import SinkProcess, build_sink
 CHILD_UNIMPORTABLE = {"logging": ("pandas",)}
 
 # the per-frame scalars logged to Rerun (one time-series view each in the recording's blueprint)
-METRIC_NAMES = ["kinetic_energy_J", "elastic_energy_J", "mechanical_energy_J", "momentum_error", "max_penetration_m",
-                "substeps"]
+METRIC_NAMES = ["kinetic_energy_J", "elastic_energy_J", "mechanical_energy_J", "body_work_J", "momentum_error",
+                "max_penetration_m", "substeps"]
 
 
 def open_sinks(cfg, run_dir: Path, seconds: dict, resume_from: Path | None = None) -> dict:

@@ -7,9 +7,10 @@ positions and velocities, the cumulative external impulses by source; and, for u
 centre and covariance, whether a viewer draws them (opacity above the asset's threshold), and
 per frame the centre and covariance actually displayed at their place (the covariance made in
 float64 from the exported scales and rotation);
-every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``); and per
-frame the potential energy each solver's state stores besides gravity's (MPM's elastic energy),
-in the order of ``meta["stored_energy_solvers"]``.
+every body's pose per frame (its mesh, in its own frame, is ``bodies/<name>.ply``); per frame
+the potential energy each solver's state stores besides gravity's (MPM's elastic energy), in the
+order of ``meta["stored_energy_solvers"]``; and per frame the work the moving bodies did on the
+particles so far (``body_work``, J).
 """
 
 from __future__ import annotations
@@ -47,9 +48,10 @@ class Trajectory:
     body_rot: list = field(default_factory=list)  # per frame (B,3,3), order = meta["bodies"]
     body_pos: list = field(default_factory=list)  # per frame (B,3)
     stored: list = field(default_factory=list)  # per frame (S,) J, order = meta["stored_energy_solvers"]
+    work: list = field(default_factory=list)  # per frame, J: the moving bodies' work on the particles so far
 
     def record(self, t: float, x, v, impulses: dict, eval_cov=None, body_poses=None, eval_x=None,
-               stored: dict | None = None) -> None:
+               stored: dict | None = None, work: float | None = None) -> None:
         src = self.meta["impulse_sources"]
         self.times.append(float(t))
         self.x.append(np.asarray(x, np.float32))
@@ -64,10 +66,12 @@ class Trajectory:
             self.body_pos.append(np.asarray(body_poses[1], np.float64))
         if stored is not None:
             self.stored.append(np.array([stored[s] for s in self.meta.get("stored_energy_solvers", [])], np.float64))
+        if work is not None:
+            self.work.append(float(work))
 
     def resume_from(self, earlier: "Trajectory") -> None:
         """Take the frames ``earlier`` (a checkpoint's trajectory of the same run) recorded."""
-        for name in ("times", "x", "v", "impulses", "eval_cov", "eval_x", "body_rot", "body_pos", "stored"):
+        for name in ("times", "x", "v", "impulses", "eval_cov", "eval_x", "body_rot", "body_pos", "stored", "work"):
             setattr(self, name, list(getattr(earlier, name)))
 
     def save(self, run_dir: Path) -> None:
@@ -84,7 +88,8 @@ class Trajectory:
                     eval_x=np.array(self.eval_x) if self.eval_x else np.zeros((len(self.times), 0, 3), np.float32),
                     body_rot=np.array(self.body_rot) if self.body_rot else np.zeros((len(self.times), 0, 3, 3)),
                     body_pos=np.array(self.body_pos) if self.body_pos else np.zeros((len(self.times), 0, 3)),
-                    stored_energy=np.array(self.stored) if self.stored else np.zeros((len(self.times), 0)))
+                    stored_energy=np.array(self.stored) if self.stored else np.zeros((len(self.times), 0)),
+                    body_work=np.array(self.work, np.float64))
 
     @staticmethod
     def read_meta(run_dir: Path) -> dict:
@@ -112,5 +117,6 @@ class Trajectory:
                 list(d["times"]), list(d["x"]), list(d["v"]), list(d["impulses"]),
                 d["eval_asset"], d["eval_rest_centre"], d["eval_rest_cov"], frames("eval_cov"),
                 d["eval_visible"] if "eval_visible" in d else np.zeros(0, bool), frames("eval_x"),
-                frames("body_rot"), frames("body_pos"), frames("stored_energy") if "stored_energy" in d else [])
+                frames("body_rot"), frames("body_pos"), frames("stored_energy") if "stored_energy" in d else [],
+                list(d["body_work"]) if "body_work" in d else [])
         return t

@@ -180,7 +180,10 @@ def energy(traj: Trajectory) -> dict:
     starts at the kinetic plus the stored. ``max_rise_J``: the most it ever rose above its start (a
     passive scene can only lose energy: a rise is energy a solver made, or work a moving body or a
     nozzle did); ``max_rise_fraction``: that rise over the energy scale of the run (the largest of
-    the kinetic energy, of the stored energy and of the potential energy released)."""
+    the kinetic energy, of the stored energy and of the potential energy released). ``body_work_J``:
+    the moving bodies' work on the particles so far, per frame; ``max_rise_net_J`` (and its
+    fraction): the rise of the mechanical energy less that work, what no external agent put in
+    (docs/metrics.md)."""
     g = np.asarray(traj.meta["gravity"], np.float64)
     solver_of = [a.get("solver", "?") for a in traj.meta["assets"]]
     groups = {"all": np.ones(len(traj.mass), bool)}
@@ -204,7 +207,16 @@ def energy(traj: Trajectory) -> dict:
                     float(-pe.min()) if len(pe) else 0.0, 1e-30)
         out[name] = {"kinetic_J": ke.tolist(), "potential_J": pe.tolist(), "elastic_J": el.tolist(),
                      "max_rise_J": rise, "max_rise_fraction": rise / scale}
-    return {**out.pop("all"), "by_solver": out}
+    whole = out.pop("all")
+    # what is left of the rise once the moving bodies' work on the particles is taken off: energy
+    # no external agent put in (the bodies' work is counted for all particles, not per solver)
+    work = np.array(traj.work, np.float64) if len(traj.work) == len(traj.times) else np.zeros(len(traj.times))
+    ke, pe, el = (np.array(whole[k]) for k in ("kinetic_J", "potential_J", "elastic_J"))
+    e = ke + pe + el
+    net = float((e - e[0] - (work - work[0])).max()) if len(e) else 0.0
+    scale = max([1e-30] + [float(a.max()) for a in (ke, el, -pe, np.abs(work)) if len(a)])
+    return {**whole, "body_work_J": work.tolist(), "max_rise_net_J": net, "max_rise_net_fraction": net / scale,
+            "by_solver": out}
 
 
 def _emp_F(xr_nb, x_nb, centre, h):

@@ -61,6 +61,7 @@ class Frame:
     shown_cov: np.ndarray | None  # of the evaluated Gaussians, as displayed (float64)
     shown_x: np.ndarray | None
     stored: dict  # per solver, the potential energy its state stores besides gravity's (J)
+    work: float = 0.0  # the work moving bodies did on the particles so far (J)
 
 
 class FrameMaker:
@@ -104,7 +105,7 @@ class FrameMaker:
         return Frame(step, w.time, x, v, w.shown(), displays, meshes,
                      w.bodies.poses() if w.bodies is not None else None, w.ledger(),
                      np.concatenate(shown_cov) if shown_cov else None, np.concatenate(shown_x) if shown_x else None,
-                     w.stored_energy())
+                     w.stored_energy(), w.body_work())
 
 
 class FrameScalars:
@@ -141,5 +142,6 @@ class FrameScalars:
         self.pe0 = pe if self.pe0 is None else self.pe0
         stored = float(sum(f.stored.values()))
         return {"kinetic_energy_J": ke, "elastic_energy_J": stored, "mechanical_energy_J": ke + pe - self.pe0 + stored,
+                "body_work_J": f.work,
                 "momentum_error": float(np.linalg.norm(pm - self.p0 - (jsum - self.j0))) / mg if f.step and mg > 0 else 0.0,
                 "max_penetration_m": pen, "substeps": w.last_substeps}

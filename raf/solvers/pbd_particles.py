@@ -44,7 +44,8 @@ def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes:
                    rot: wp.array(dtype=wp.mat33), pos: wp.array(dtype=wp.vec3), centre: wp.array(dtype=wp.vec3),
                    radius_b: wp.array(dtype=float), inv_mass: wp.array(dtype=float), n_bodies: int, radius: float,
                    offset_in: wp.array(dtype=wp.vec3), offset_out: wp.array(dtype=wp.vec3),
-                   share: wp.array(dtype=float), pushed: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+                   share: wp.array(dtype=float), pushed: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3),
+                   vlin: wp.array(dtype=wp.vec3), wang: wp.array(dtype=wp.vec3), work: wp.array(dtype=float)):
     # vertex-body penetration as a position constraint inside the XPBD iterations, split by inverse
     # mass (vertex w, body 1/m_b; 0 for kinematic bodies): the body's share accumulates as a
     # translation of it for this substep (offset), which the next pass sees; what the particles were
@@ -68,6 +69,8 @@ def _body_contacts(p: wp.array(dtype=wp.vec3), w: wp.array(dtype=float), meshes:
             wb = inv_mass[b]
             wp.atomic_add(pushed, b, lam * n)
             wp.atomic_add(moment, b, wp.cross(pi - pb, lam * n))  # angular impulse x dt, about p_b
+            # work x dt: the body's velocity where it pushed, dotted with the push
+            wp.atomic_add(work, b, wp.dot(vlin[b] + wp.cross(wang[b], pi - pb), lam * n))
             if wb > 0.0:
                 wp.atomic_add(offset_out, b, -wb * lam * n)
                 wp.atomic_add(share, b, wb / (wi + wb))
@@ -85,16 +88,19 @@ def _apply_offsets(offset_out: wp.array(dtype=wp.vec3), share: wp.array(dtype=fl
 
 
 @wp.kernel
-def _pushes_to_impulse(pushed: wp.array(dtype=wp.vec3), moment_acc: wp.array(dtype=wp.vec3), inv_dt: float,
-                       offset: wp.array(dtype=wp.vec3), impulse: wp.array(dtype=wp.vec3), moment: wp.array(dtype=wp.vec3)):
+def _pushes_to_impulse(pushed: wp.array(dtype=wp.vec3), moment_acc: wp.array(dtype=wp.vec3), work_acc: wp.array(dtype=float),
+                       inv_dt: float, offset: wp.array(dtype=wp.vec3), impulse: wp.array(dtype=wp.vec3),
+                       moment: wp.array(dtype=wp.vec3), work: wp.array(dtype=float)):
     # the impulse each body gave the particles this substep, sum m_i dx_i / dt: the particles'
     # momentum change, so the body's reaction (its negative) balances it exactly, even where the
     # offsets were normalised; the offsets start again from zero
     b = wp.tid()
     impulse[b] = impulse[b] + pushed[b] * inv_dt
     moment[b] = moment[b] + moment_acc[b] * inv_dt
+    work[b] = work[b] + work_acc[b] * inv_dt
     pushed[b] = wp.vec3(0.0)
     moment_acc[b] = wp.vec3(0.0)
+    work_acc[b] = 0.0
     offset[b] = wp.vec3(0.0)
 
 
@@ -225,17 +231,19 @@ class BodyCorrection:
         self.share = wp.zeros(bodies.n, dtype=float, device=dev)
         self.moment = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
         self.pushed = wp.zeros(bodies.n, dtype=wp.vec3, device=dev)
+        self.work = wp.zeros(bodies.n, dtype=float, device=dev)  # the pushes' work x dt this substep
 
     def iterate(self, p, w, n: int, radius: float) -> None:
         """One pass over the first ``n`` particles (predicted positions ``p``, inverse masses ``w``)."""
         bc = self.bodies
         wp.launch(_body_contacts, dim=n,
                   inputs=[p, w, bc.mesh_ids, bc.rot, bc.pos, bc.centre, bc.radius, self.inv_mass, bc.n, radius,
-                          self.offset, self.offset_new, self.share, self.pushed, self.moment], device=self.device)
+                          self.offset, self.offset_new, self.share, self.pushed, self.moment, bc.vlin, bc.wang,
+                          self.work], device=self.device)
         wp.launch(_apply_offsets, dim=bc.n, inputs=[self.offset_new, self.share, self.offset], device=self.device)
 
     def finish(self, dt: float) -> None:
         """The particles' pushes this substep as the impulses the bodies gave them."""
         bc = self.bodies
-        wp.launch(_pushes_to_impulse, dim=bc.n, inputs=[self.pushed, self.moment, 1.0 / dt, self.offset, bc.impulse,
-                                                         bc.moment], device=self.device)
+        wp.launch(_pushes_to_impulse, dim=bc.n, inputs=[self.pushed, self.moment, self.work, 1.0 / dt, self.offset,
+                                                         bc.impulse, bc.moment, bc.work], device=self.device)

@@ -70,27 +70,32 @@ class _Bodies:
     pos: wp.array(dtype=wp.vec3)
     impulse: wp.array(dtype=wp.vec3)
     moment: wp.array(dtype=wp.vec3)
+    vel: wp.array(dtype=wp.vec3)  # each boundary particle's velocity (its body's at that point)
+    work: wp.array(dtype=float)
 
 
 @wp.func
 def _bodies(bbody: wp.array(dtype=int), pos: wp.array(dtype=wp.vec3), impulse: wp.array(dtype=wp.vec3),
-            moment: wp.array(dtype=wp.vec3)) -> _Bodies:
+            moment: wp.array(dtype=wp.vec3), vel: wp.array(dtype=wp.vec3), work: wp.array(dtype=float)) -> _Bodies:
     s = _Bodies()
     s.bbody = bbody
     s.pos = pos
     s.impulse = impulse
     s.moment = moment
+    s.vel = vel
+    s.work = work
     return s
 
 
 @wp.func
 def _react(bd: _Bodies, b: int, xb: wp.vec3, j: wp.vec3):
     """The impulse ``j`` a moving body's boundary particle b (at xb) gave the fluid: its reaction,
-    and the moment about the body's origin, go to the body."""
+    the moment about the body's origin and its work (the particle's velocity . j) go to the body."""
     k = bd.bbody[b]
     if k >= 0:
         wp.atomic_add(bd.impulse, k, j)
         wp.atomic_add(bd.moment, k, wp.cross(xb - bd.pos[k], j))
+        wp.atomic_add(bd.work, k, wp.dot(bd.vel[b], j))
 
 
 @wp.struct
@@ -194,7 +199,8 @@ def _make_kernels(viscous: bool, cohesive: bool):
                mu: float, tension: float, gravity: wp.vec3, dt: float,
                a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
                body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
-               body_moment: wp.array(dtype=wp.vec3), listed: int,
+               body_moment: wp.array(dtype=wp.vec3), body_vel: wp.array(dtype=wp.vec3),
+               body_work: wp.array(dtype=float), listed: int,
                nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
                bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
         """a_i: gravity, pressure, viscosity and cohesion, from the density pass's neighbour lists
@@ -218,7 +224,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
         fa.mu = mu
         fa.tension = tension
         fa.dt = dt
-        fa.bodies = _bodies(bbody, body_pos, body_impulse, body_moment)
+        fa.bodies = _bodies(bbody, body_pos, body_impulse, body_moment, body_vel, body_work)
         acc = force_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, fa)
         a_out[i] = acc.a
         if wp.length_sq(acc.ab) > 0.0:  # one shared address: an unconditional add serialises every thread
@@ -431,7 +437,8 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
               bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
               kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
               body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
-              body_moment: wp.array(dtype=wp.vec3), listed: int, nbr: wp.array2d(dtype=int),
+              body_moment: wp.array(dtype=wp.vec3), body_vel: wp.array(dtype=wp.vec3),
+               body_work: wp.array(dtype=float), listed: int, nbr: wp.array2d(dtype=int),
               nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # threads in the hash grid's cell order: a warp's particles are neighbours and share
     # their neighbours' cache lines (the arrays themselves stay in particle order)
@@ -448,7 +455,7 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
     da.m = m
     da.h = h
     da.dt = dt
-    da.bodies = _bodies(bbody, body_pos, body_impulse, body_moment)
+    da.bodies = _bodies(bbody, body_pos, body_impulse, body_moment, body_vel, body_work)
     acc = _apply_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
     v[i] = v[i] + acc.dv
     if wp.length_sq(acc.db) > 0.0:
@@ -594,7 +601,8 @@ class SPHSolver(Emitting, Solver):
         self.bgrid = wp.HashGrid(*dims, device=dev)
         self.n_static_boundary = len(boundary_x)
         self.bodies = None
-        self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=dev) for _ in range(3)]  # kernel args without bodies
+        # kernel args without bodies: positions, impulses, moments, velocities and work
+        self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=dev) for _ in range(4)] + [wp.zeros(1, dtype=float, device=dev)]
         self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
@@ -689,7 +697,7 @@ class SPHSolver(Emitting, Solver):
     def _body_arrays(self):
         if self.bodies is None:
             return self._no_bodies
-        return [self.bodies.pos, self.bodies.impulse, self.bodies.moment]
+        return [self.bodies.pos, self.bodies.impulse, self.bodies.moment, self.vb, self.bodies.work]
 
     def _update_boundary(self) -> None:
         if self.bodies is None or self.n_moving_boundary == 0:
