@@ -180,10 +180,10 @@ class RigidBodies(Solver):
     def graph_safe(self) -> bool:
         # every substep is device work (the bodies' frames included), and on the CPU a replayed
         # graph is bit-identical to eager launches (tests/test_substep_graphs.py). On CUDA it is
-        # not safe: with Newton's step in CUDA graphs, a floating box in WCSPH water sank to the
-        # tank's floor when its World followed the rigid_contact case's Worlds in one process
-        # (draft +108 %; +3 % alone, and +3 % after them with eager launches; measured on an
-        # H200), so on CUDA the substeps of scenes with Newton bodies are launched one by one
+        # not safe: with Newton's step in CUDA graphs, the archimedes validation case's box sank
+        # to the tank's floor (draft +108 %; +3.2 % with eager launches, measured on an H200) and
+        # fruits_in_basket's bodies ended 14 mm from where eager launches put them in 20 steps,
+        # so on CUDA the substeps of scenes with Newton bodies are launched one by one
         return not wp.get_device(self.device).is_cuda
 
     @classmethod
