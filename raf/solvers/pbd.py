@@ -38,8 +38,8 @@ import warp as wp
 from raf.errors import ConfigError
 from raf.kinds import AssetKind, SolverName
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.options import Domain, Walls
 from raf.solvers.common import fold_ledger
+from raf.solvers.options import Domain, Walls
 from raf.solvers.pbd_particles import (BodyCorrection, collide_kernel, predict, project_distance, push_out_kernel,
                                        pushes_to_ledger)
 from raf.solvers.pbd_soft import SoftTets

@@ -46,10 +46,10 @@ import warp as wp
 from raf.errors import ConfigError
 from raf.kinds import SolverName
 from raf.solvers.base import BodyRule, Solver
-from raf.solvers.options import Domain, Walls
 from raf.solvers.common import fold_ledger
 from raf.solvers.fluids import Emitting, fluid_inputs
 from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, find_neighbours, neighbour_sum
+from raf.solvers.options import Domain, Walls
 from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
 from raf.solvers.smoothing import cubic_grad, morris_viscosity, poly6, spiky_grad
 
