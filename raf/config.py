@@ -438,8 +438,9 @@ def _check_run(cfg) -> None:
     order = list(sc.solver_order)
     if len(set(order)) != len(order) or any(o not in SOLVER_ORDER for o in order):
         raise ConfigError(f"scene.solver_order: {order}; expected distinct names from {list(SOLVER_ORDER)}")
-    used = {a.solver for a in sc.dynamic.values()} | {"rigid" for b in sc.bodies.values() if b.kind in (BodyKind.RIGID, BodyKind.ARTICULATED)}
-    missing = sorted(used - set(order))
+    used = {a.solver for a in sc.dynamic.values()} | {SolverName.RIGID for b in sc.bodies.values()
+                                                   if b.kind in (BodyKind.RIGID, BodyKind.ARTICULATED)}
+    missing = sorted(map(str, used - set(order)))
     if missing:
         raise ConfigError(f"scene.solver_order: {order} leaves out {missing}, which the scene's assets or bodies use")
     cells = [int(round((h - l) / acc.dx)) for l, h in zip(lo, hi)]

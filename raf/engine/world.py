@@ -71,7 +71,7 @@ class World:
     # ------------------------------------------------------------------------------------
     @property
     def solver_names(self) -> list[str]:
-        return list(self.solvers)
+        return [str(name) for name in self.solvers]
 
     def step(self) -> None:
         """Advance one kernel step (1/fps s) in CFL substeps; raise SimulationBlowUp on bad state."""
