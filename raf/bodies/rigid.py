@@ -371,6 +371,8 @@ class RigidBodies(Solver):
     def attach_bodies(self, bodies, masses: np.ndarray) -> None:
         """The colliders the particle solvers see, set to every body's pose now."""
         self.colliders = bodies
+        if bodies.keyframed != self._kinematic:  # begin_step reads the colliders' frames in this order
+            raise RuntimeError("the colliders' keyframed bodies are not the rigid solver's kinematic ones")
         bodies.set_frames(*self.body_frames(0.0, 0.0))
 
     def body_frames(self, t: float, t_next: float):
@@ -388,18 +390,18 @@ class RigidBodies(Solver):
     def begin_step(self, t: float, dt: float, n_sub: int) -> None:
         """The kinematic bodies' Newton frames for every substep of the step from t, uploaded at
         once: substep k holds a body at its pose at t + (k+1) dt with the velocity of its segment
-        from t + k dt (``KinematicBody.substep_state``), Newton's linear velocity being its centre
-        of mass's. The substeps then read them on the device, so they can be replayed as a graph
-        (the colliders take the same frames from their own schedule, BodyColliders.schedule_step)."""
+        from t + k dt (the colliders' ``step_frames``, which their own schedule uploads too),
+        Newton's linear velocity being its centre of mass's. The substeps then read them on the
+        device, so they can be replayed as a graph."""
         if not self._kinematic:
             return
         n = len(self._kinematic)
         q = np.zeros((n_sub, n, 7), np.float32)
         qd = np.zeros((n_sub, n, 6), np.float32)
+        rs, ps, vs, ws = self.colliders.step_frames(t, dt, n_sub)  # in colliders.keyframed order = _kinematic
         for k in range(n_sub):
-            t0 = t + k * dt  # the step loop's own expression, to the bit
             for j, i in enumerate(self._kinematic):
-                rot, pos, v, w = self.bodies[i].substep_state(t0, t0 + dt)
+                rot, pos, v, w = rs[k, j], ps[k, j], vs[k, j], ws[k, j]
                 tr = _wp_transform(rot, pos)
                 q[k, j] = [tr.p[0], tr.p[1], tr.p[2], tr.q[0], tr.q[1], tr.q[2], tr.q[3]]
                 qd[k, j, :3] = v + np.cross(w, rot @ self.com[self.index[i]])

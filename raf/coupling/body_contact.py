@@ -189,6 +189,7 @@ class BodyColliders:
         self._keyframed = wp.array(np.array(self.keyframed, np.int32), dtype=int, device=dev)
         self._schedule = None  # a step's frames (schedule_step), allocated on first use
         self._substep = None  # which of them next_frame() sets
+        self._step_frames = None  # (step key, its host frames): step_frames()
         if len(self.keyframed) == self.n:  # kinematic only
             self.set_time(0.0, 0.0)
 
@@ -214,11 +215,8 @@ class BodyColliders:
             return
         f32 = lambda a: np.asarray(a, np.float32)
         m = len(self.keyframed)
-        t0 = np.array([t + k * dt for k in range(n_sub)])  # the step loop's own expression, to the bit
-        frames = [self.bodies[i].poses(t0 + dt) + self.bodies[i].velocities(t0) for i in self.keyframed]
         # row-major (substep, keyframed body)
-        rs, ps, vs, ws = (np.stack([f[i] for f in frames], axis=1).reshape((n_sub * m,) + frames[0][i].shape[1:])
-                          for i in range(4))
+        rs, ps, vs, ws = (a.reshape((n_sub * m,) + a.shape[2:]) for a in self.step_frames(t, dt, n_sub))
         dev = self.device
         if self._schedule is None:
             size = max(int(capacity), n_sub) * m
@@ -228,6 +226,19 @@ class BodyColliders:
         for table, rows, dtype in zip(self._schedule, (rs, ps, vs, ws), (wp.mat33, wp.vec3, wp.vec3, wp.vec3)):
             wp.copy(table, wp.array(f32(rows), dtype=dtype, device=dev), count=len(rows))
         self._substep.zero_()
+
+    def step_frames(self, t: float, dt: float, n_sub: int) -> tuple:
+        """(R, p, v, w) of the keyframed bodies (``keyframed`` order) for every substep of the step
+        from t, host float64, each (n_sub, bodies, ...): substep k's pose at t + (k+1) dt and the
+        velocity of its segment from t + k dt (``KinematicBody.substep_state``, batched). Kept for
+        the step, so that the colliders' schedule and Newton's (RigidBodies.begin_step) pose the
+        bodies once."""
+        key = (t, dt, n_sub)
+        if self._step_frames is None or self._step_frames[0] != key:
+            t0 = np.array([t + k * dt for k in range(n_sub)])  # the step loop's own expression, to the bit
+            frames = [self.bodies[i].poses(t0 + dt) + self.bodies[i].velocities(t0) for i in self.keyframed]
+            self._step_frames = (key, tuple(np.stack([f[i] for f in frames], axis=1) for i in range(4)))
+        return self._step_frames[1]
 
     def next_frame(self) -> None:
         """The keyframed bodies' frames of the next substep from the schedule (device launches only)."""
