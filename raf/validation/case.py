@@ -84,3 +84,21 @@ class Stopwatch:
     def __exit__(self, *exc):
         self.s = time.perf_counter() - self.t0
         return False
+
+
+def fit_damped_cosine(t, z, decay0: float = 0.0) -> tuple:
+    """(z_eq, a, g, w, phi) of z(t) = z_eq + a exp(-g t) cos(w t + phi) fitted to a record (scipy's
+    least squares), started from its mean, its first value, ``decay0`` and the angular frequency
+    its mean-crossings give."""
+    import numpy as np
+    from scipy.optimize import curve_fit
+
+    t, z = np.asarray(t), np.asarray(z)
+
+    def model(t, z_eq, a, g, w, phi):
+        return z_eq + a * np.exp(-g * t) * np.cos(w * t + phi)
+
+    crossings = np.flatnonzero(np.diff(np.sign(z - z.mean())))
+    w0 = np.pi / max(np.diff(t[crossings]).mean(), 1e-3) if len(crossings) > 1 else 2 * np.pi / max(t[-1], 1e-3)
+    p, _ = curve_fit(model, t, z, p0=[z.mean(), z[0] - z.mean(), decay0, w0, 0.0], maxfev=20000)
+    return tuple(float(v) for v in p)

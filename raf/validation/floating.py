@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, fit_damped_cosine, quiet
 
 TANK = (0.24, 0.05)  # m: inner length and depth of the slab
 WATER_DEPTH = 0.10  # m
@@ -59,18 +59,10 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
 
 def equilibrium(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
     """(z_eq, the amplitude left at the end) of a damped heave z(t), fitted from its first trough."""
-    from scipy.optimize import curve_fit
-
     first = int(np.argmax((z[1:-1] < z[:-2]) & (z[1:-1] <= z[2:]))) + 1  # the first trough
     tt, zz = t[first:] - t[first], z[first:]
-
-    def heave(t, z_eq, a, g, w, phi):
-        return z_eq + a * np.exp(-g * t) * np.cos(w * t + phi)
-
-    crossings = np.flatnonzero(np.diff(np.sign(zz - zz.mean())))
-    w0 = np.pi / max(np.diff(tt[crossings]).mean(), 1e-3) if len(crossings) > 1 else 2 * np.pi / max(tt[-1], 1e-3)
-    p, _ = curve_fit(heave, tt, zz, p0=[zz.mean(), zz[0] - zz.mean(), 1.0, w0, 0.0], maxfev=20000)
-    return float(p[0]), float(abs(p[1]) * np.exp(-p[2] * tt[-1]))
+    z_eq, a, g, _, _ = fit_damped_cosine(tt, zz, decay0=1.0)
+    return z_eq, float(abs(a) * np.exp(-g * tt[-1]))
 
 
 @case("archimedes")

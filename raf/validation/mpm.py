@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from raf.validation.case import Check, Curve, Stopwatch, case, device, quiet
+from raf.validation.case import Check, Curve, Stopwatch, case, device, fit_damped_cosine, quiet
 
 
 
@@ -111,9 +111,8 @@ def cantilever(length: float, thickness: float, dx: float, youngs: float, densit
     area, inertia = h * h, h**4 / 12.0
     f1 = 1.8751**2 / (2 * np.pi) * np.sqrt(youngs * inertia / (density * area * L**4))
     margin = 4 * dx  # beyond the domain walls' 3 cells
-    z0 = 0.5 + 0.0  # the beam's axis height, with room below for its swing
-    lo = [-(grip + margin), -(h / 2 + margin), 0.0]
-    lo[0] = -dx * np.ceil(-lo[0] / dx)  # a node plane at x = 0: the clamp ends there
+    z0 = 0.5  # the beam's axis height, 0.2 m above the domain's floor: room for its swing
+    lo = [-dx * np.ceil((grip + margin) / dx), -(h / 2 + margin)]  # a node plane at x = 0: the clamp ends there
     hi = [L + margin, h / 2 + margin, z0 + h / 2 + margin]
     cfg = compose([f"device={device()}", "scene=block_drop", "~scene.static.slab", f"scene.fps={fps}",
                    f"scene.duration={periods / f1}", f"accuracy.dx={dx}",
@@ -142,28 +141,15 @@ def cantilever(length: float, thickness: float, dx: float, youngs: float, densit
             t.append(w.time)
             z.append(float((by_id(mpm.x.numpy()[:, 2].astype(np.float64))[tip] - x0[tip, 2]).mean()))
     t, z = np.array(t), np.array(z)
-    z_eq, omega = swing(t, z)
+    z_eq, _, _, omega, _ = fit_damped_cosine(t, z)
     # the momentum the beam has against what gravity, the walls and the clamp gave it (it starts at rest)
     m = mpm.mass.numpy().astype(np.float64)
     ledger = w.ledger()
     residual = (m[:, None] * mpm.v.numpy().astype(np.float64)).sum(0) - sum(ledger.values())
-    return {"t": t, "z": z, "deflection": -z_eq, "expected": expected, "frequency": omega / (2 * np.pi),
+    return {"t": t, "z": z, "deflection": -z_eq, "expected": expected, "frequency": abs(omega) / (2 * np.pi),
             "expected_frequency": f1, "particles": len(x0), "wall_s": sw.s, "substeps": w.substeps,
             "momentum_residual": float(np.linalg.norm(residual) / np.linalg.norm(ledger["gravity"])),
             "clamp_impulse": ledger["clamps"]}
-
-
-def swing(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
-    """(z_eq, w) of z(t) = z_eq + a exp(-g t) cos(w t + phi), fitted to the whole record."""
-    from scipy.optimize import curve_fit
-
-    def model(t, z_eq, a, g, w, phi):
-        return z_eq + a * np.exp(-g * t) * np.cos(w * t + phi)
-
-    crossings = np.flatnonzero(np.diff(np.sign(z - z.mean())))
-    w0 = np.pi / max(np.diff(t[crossings]).mean(), 1e-6) if len(crossings) > 1 else 2 * np.pi / t[-1]
-    p, _ = curve_fit(model, t, z, p0=[z.mean(), -z.mean(), 0.0, w0, 0.0], maxfev=20000)
-    return float(p[0]), float(abs(p[3]))
 
 
 @case("mpm_cantilever")
