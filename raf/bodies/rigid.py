@@ -449,6 +449,13 @@ class RigidBodies(Solver):
         (``begin_step``; Newton holds them there through its solve, so it resolves contacts against
         the pose the colliders show), the wrench of the last substep's particle contacts on the
         dynamic ones, Newton's contacts and step. Device launches only."""
+        self.before_solve(dt)
+        self.pipeline.collide(self.state0, self.contacts)
+        self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
+        self.after_solve(dt)
+
+    def before_solve(self, dt: float) -> None:
+        """The kinematic bodies' frames and the particles' pending impulses into Newton's state."""
         if self._kinematic:
             wp.launch(_kinematic_into_newton, dim=len(self._kinematic),
                       inputs=[self._substep, *self._schedule, self._kinematic_newton, len(self._kinematic),
@@ -458,8 +465,9 @@ class RigidBodies(Solver):
         wp.copy(self.qd_before, self.state0.body_qd)
         wp.launch(_as_force, dim=len(self.pending), inputs=[self.pending, 1.0 / dt, self.state0.body_f, self.applied],
                   device=self.device)
-        self.pipeline.collide(self.state0, self.contacts)
-        self.solver.step(self.state0, self.state1, self.control, self.contacts, dt)
+
+    def after_solve(self, dt: float) -> None:
+        """Newton's result back into the state every substep reads, and the contact impulses it implies."""
         # copied back rather than swapped, so that every substep reads and writes the same arrays
         # (a captured graph holds their addresses)
         wp.copy(self.state0.body_q, self.state1.body_q)

@@ -18,9 +18,10 @@ WATER_DEPTH = 0.10  # m
 BOX = (0.08, 0.046, 0.08)  # m: spans the slab with 2 mm to each side wall
 
 
-def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
-                 viscosity: float = 0.1, fps: float = 100.0) -> dict:
-    """The box (``density`` kg/m^3) dropped into the slab of water at particle ``spacing``."""
+def floating_box_world(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
+                       viscosity: float = 0.1, fps: float = 100.0, dev: str | None = None):
+    """The World of the case: the box (``density`` kg/m^3) just above the slab of water at
+    particle ``spacing``, on ``dev`` (the validation's device by default)."""
     from omegaconf import OmegaConf, open_dict
 
     from raf.config import BodyConfig, compose
@@ -29,8 +30,8 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
     L, W = TANK
     H = WATER_DEPTH
     # the dam_break scene's tank with its right wall moved in to x = L
-    cfg = compose([f"device={device()}", "scene=dam_break", f"scene.fps={fps}", f"scene.duration={duration}", f"accuracy.dx={2 * spacing}",
-                   f"accuracy.sph_variant={variant}", f"scene.dynamic.water.size=[{L},{W},{H}]",
+    cfg = compose([f"device={dev or device()}", "scene=dam_break", f"scene.fps={fps}", f"scene.duration={duration}",
+                   f"accuracy.dx={2 * spacing}", f"accuracy.sph_variant={variant}", f"scene.dynamic.water.size=[{L},{W},{H}]",
                    f"scene.dynamic.water.transform.position=[{L / 2},{W / 2},{H / 2}]",
                    f"scene.dynamic.water.material.viscosity={viscosity}",
                    f"scene.static.wall_right.transform.position=[{L + 0.02},{W / 2},0.2]",
@@ -39,7 +40,16 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
         cfg.scene.bodies = {"box": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
             kind="rigid", shape="box", size=list(BOX), density=density,
             transform={"position": [L / 2, W / 2, H + BOX[2] / 2 + 0.001]}))}
-    w = build_world(cfg, log=quiet)
+    return build_world(cfg, log=quiet)
+
+
+def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
+                 viscosity: float = 0.1, fps: float = 100.0) -> dict:
+    """The box (``density`` kg/m^3) dropped into the slab of water at particle ``spacing``."""
+    L, W = TANK
+    H = WATER_DEPTH
+    w = floating_box_world(spacing, density, duration, variant, viscosity, fps)
+    cfg = w.cfg
     sph, rigid = w.solvers["sph"], w.solvers["rigid"]
     volume = sph.n_active * spacing**3
     draft = density / float(cfg.scene.dynamic.water.material.density) * BOX[2]
