@@ -16,15 +16,21 @@ from raf.validation.case import Check, Curve, Stopwatch, case, device, fit_dampe
 TANK = (0.24, 0.05)  # m: inner length and depth of the slab
 WATER_DEPTH = 0.10  # m
 BOX = (0.08, 0.046, 0.08)  # m: spans the slab with 2 mm to each side wall
+# how far above the water each kind of box starts: a soft box's particles reach up to 3 mm past
+# its faces (the overlap check refused 2 mm)
+START_GAP = {"rigid": 0.001, "mpm": 0.004}
+# the soft box: stiff enough that its weight strains it by 0.4 % (rho g H / E)
+MPM_BOX_MATERIAL = {"model": "fixed_corotated", "youngs_modulus": 1.0e5, "poisson_ratio": 0.3}
 
 
 def floating_box_world(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
-                       viscosity: float = 0.1, fps: float = 100.0, dev: str | None = None):
+                       viscosity: float = 0.1, fps: float = 100.0, dev: str | None = None, body: str = "rigid"):
     """The World of the case: the box (``density`` kg/m^3) just above the slab of water at
-    particle ``spacing``, on ``dev`` (the validation's device by default)."""
+    particle ``spacing``, on ``dev`` (the validation's device by default); ``body`` rigid (Newton)
+    or mpm (a soft MPM box, MPM_BOX_MATERIAL, coupled through the grid exchange)."""
     from omegaconf import OmegaConf, open_dict
 
-    from raf.config import BodyConfig, compose
+    from raf.config import BodyConfig, DynamicAssetConfig, compose
     from raf.engine.build import build_world
 
     L, W = TANK
@@ -36,35 +42,49 @@ def floating_box_world(spacing: float, density: float = 500.0, duration: float =
                    f"scene.dynamic.water.material.viscosity={viscosity}",
                    f"scene.static.wall_right.transform.position=[{L + 0.02},{W / 2},0.2]",
                    f"scene.domain_upper=[{L + 0.08},0.13,0.45]"])
+    at = {"position": [L / 2, W / 2, H + BOX[2] / 2 + START_GAP[body]]}
     with open_dict(cfg):
-        cfg.scene.bodies = {"box": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
-            kind="rigid", shape="box", size=list(BOX), density=density,
-            transform={"position": [L / 2, W / 2, H + BOX[2] / 2 + 0.001]}))}
+        if body == "rigid":
+            cfg.scene.bodies = {"box": OmegaConf.merge(OmegaConf.structured(BodyConfig), dict(
+                kind="rigid", shape="box", size=list(BOX), density=density, transform=at))}
+        else:
+            cfg.scene.dynamic["box"] = OmegaConf.merge(OmegaConf.structured(DynamicAssetConfig), dict(
+                kind="box", size=list(BOX), solver="mpm", transform=at, material=dict(MPM_BOX_MATERIAL, density=density)))
     return build_world(cfg, log=quiet)
 
 
 def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
-                 viscosity: float = 0.1, fps: float = 100.0) -> dict:
-    """The box (``density`` kg/m^3) dropped into the slab of water at particle ``spacing``."""
+                 viscosity: float = 0.1, fps: float = 100.0, body: str = "rigid") -> dict:
+    """The box (``density`` kg/m^3, ``body`` rigid or mpm) dropped into the slab of water at
+    particle ``spacing``: its bottom's height over time, and the equilibrium of its heave."""
     L, W = TANK
-    H = WATER_DEPTH
-    w = floating_box_world(spacing, density, duration, variant, viscosity, fps)
+    w = floating_box_world(spacing, density, duration, variant, viscosity, fps, body=body)
     cfg = w.cfg
-    sph, rigid = w.solvers["sph"], w.solvers["rigid"]
+    sph = w.solvers["sph"]
+    if body == "rigid":
+        centre = lambda: float(w.solvers["rigid"].frames()[1][0][2])
+    else:  # the soft box's centre of mass (a uniform box's centre)
+        centre = lambda: float(w.solvers["mpm"].x.numpy()[:, 2].astype(np.float64).mean())
     volume = sph.n_active * spacing**3
     draft = density / float(cfg.scene.dynamic.water.material.density) * BOX[2]
     expected = (volume + draft * BOX[0] * BOX[1]) / (L * W) - draft
-    t, bottom = [0.0], [H + 0.001]
+    t, bottom = [0.0], [centre() - BOX[2] / 2]
     with Stopwatch() as sw:
         for _ in range(w.n_steps):
             w.step()
             t.append(w.time)
-            bottom.append(float(rigid.frames()[1][0][2]) - BOX[2] / 2)
+            bottom.append(centre() - BOX[2] / 2)
     t, bottom = np.array(t), np.array(bottom)
-    z_eq, heave = equilibrium(t, bottom)
+    late = t >= 0.75 * t[-1]
+    sinking = -float(np.polyfit(t[late], bottom[late], 1)[0])  # m/s over the last quarter
+    if body == "rigid":
+        z_eq, heave = equilibrium(t, bottom)
+    else:  # the soft box does not heave (docs/validation.md): where it is over the last quarter
+        z_eq, heave = float(bottom[late].mean()), float(np.ptp(bottom[late]) / 2)
     level = expected + draft  # the water level the measured bottom is compared against
     return {"t": t, "bottom": bottom, "equilibrium": z_eq, "expected_bottom": expected, "draft": draft,
-            "measured_draft": level - z_eq, "heave": heave, "particles": sph.n_active, "wall_s": sw.s}
+            "measured_draft": level - z_eq, "heave": heave, "sinking": sinking, "particles": sph.n_active,
+            "wall_s": sw.s}
 
 
 def equilibrium(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
@@ -92,3 +112,24 @@ def archimedes_case(size: str) -> list[Check]:
     out[0].curve = Curve("time (s)", "height of the box's bottom (m)", series,
                          reference=("Archimedes' equilibrium", ts.tolist(), [r["expected_bottom"]] * len(ts)))
     return out
+
+
+@case("archimedes_mpm")
+def archimedes_mpm_case(size: str) -> list[Check]:
+    """The same box as a soft MPM body, coupled to the water by the grid exchange (S6.3)."""
+    s = 0.01
+    r = floating_box(s, duration=0.8 if size == "ci" else 2.0, body="mpm")
+    err = (r["measured_draft"] - r["draft"]) / r["draft"]
+    m = MPM_BOX_MATERIAL
+    check = Check("archimedes_mpm", "sph+mpm", "draft of a floating soft box (its place over the last quarter)",
+                  "Archimedes: d = (rho_b / rho_f) H", r["measured_draft"], r["draft"], err, 0.05,
+                  resolution=f"s = {s * 1000:g} mm ({r['particles']} particles), MPM dx = {2 * s * 1000:g} mm",
+                  wall_s=r["wall_s"],
+                  note=f"rho_b = 500 kg/m^3, {m['model'].replace('_', ' ')}, E = {m['youngs_modulus']:g} Pa, "
+                       f"nu = {m['poisson_ratio']}; sinking {r['sinking'] * 1000:.2f} mm/s at the end"
+                       + ("; it rests on the water (docs/validation.md)" if abs(err) > 0.05 else ""))
+    ts = np.linspace(0.0, float(r["t"][-1]), 50)
+    check.curve = Curve("time (s)", "height of the box's bottom (m)",
+                        {f"RAF, WCSPH + MPM, s = {s * 1000:g} mm": (r["t"].tolist(), r["bottom"].tolist())},
+                        reference=("Archimedes' equilibrium", ts.tolist(), [r["expected_bottom"]] * len(ts)))
+    return [check]
