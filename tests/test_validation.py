@@ -105,3 +105,15 @@ def test_raf_validate_rejects_an_unknown_case(capsys):
     with pytest.raises(SystemExit):
         main(["--cases", "no_such_case"])
     assert "unknown case" in capsys.readouterr().err
+
+
+def test_the_table_names_the_rows_no_gpu_has_measured(tmp_path):
+    from raf.validation.suite import COLUMNS, write_table
+
+    def row(case, resolution, device):
+        return dict.fromkeys(COLUMNS, "") | {"case": case, "resolution": resolution, "device": device}
+
+    table = [row("a", "fine", "CPU (x)"), row("a", "fine", "NVIDIA H200"), row("b", "coarse", "CPU (x)")]
+    write_table(tmp_path, table, "full")
+    last = (tmp_path / "validation.md").read_text().strip().splitlines()[-1]
+    assert last.startswith("Not measured on a GPU: b (coarse).") and "--cases b`" in last

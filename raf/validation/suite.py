@@ -45,6 +45,13 @@ def rows(checks: list[Check], device: str, commit: str, date: str) -> list[dict]
     return out
 
 
+def not_on_a_gpu(table: list[dict]) -> list[tuple[str, str]]:
+    """(case, resolution) of the rows measured on the CPU that have no row from a GPU."""
+    gpu = {(r["case"], r["resolution"]) for r in table if not r["device"].startswith("CPU")}
+    cpu = dict.fromkeys((r["case"], r["resolution"]) for r in table if r["device"].startswith("CPU"))
+    return [k for k in cpu if k not in gpu]
+
+
 def write_table(out: Path, table: list[dict], size: str) -> None:
     lines = ["# Validation", "",
              f"RAF against analytic solutions, conservation laws and published experiments ({size} size). "
@@ -53,6 +60,11 @@ def write_table(out: Path, table: list[dict], size: str) -> None:
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for r in table:
         lines.append("| " + " | ".join(_fmt(r[k]).replace("|", "/") for k in COLUMNS) + " |")
+    missing = not_on_a_gpu(table)
+    if missing:
+        cases = ",".join(dict.fromkeys(c for c, _ in missing))
+        lines += ["", "Not measured on a GPU: " + "; ".join(f"{c} ({res})" for c, res in missing)
+                  + f". `raf-validate --size {size} --device cuda:0 --cases {cases}` measures them."]
     with atomic_path(out / "validation.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     with atomic_path(out / "validation.csv") as tmp, open(tmp, "w", newline="") as f:
