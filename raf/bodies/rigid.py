@@ -184,6 +184,8 @@ class RigidBodies(Solver):
         # to the tank's floor (draft +108 %; +3.2 % with eager launches, measured on an H200) and
         # fruits_in_basket's bodies ended 14 mm from where eager launches put them in 20 steps,
         # so on CUDA the substeps of scenes with Newton bodies are launched one by one
+        # (scripts/probe_graphs.py replays each piece of ``step`` eagerly in turn to find which
+        # launch the capture gets wrong)
         return not wp.get_device(self.device).is_cuda
 
     @classmethod
