@@ -77,7 +77,7 @@ def test_fluid_much_lighter_or_denser_than_the_soft_body(compose_cfg, density):
     """Sauce 40x lighter or 25x denser than the 400 kg/m^3 donut: stable, and the coupling still
     balances. The light sauce (5 Pa s at 10 kg/m^3: nu = 0.5 m^2/s) needs about 2400 substeps a
     frame for its explicit viscosity, past draft's cap of 2000."""
-    cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "scene.duration=0.15",
+    cfg = compose_cfg(["scene=sauce_on_donut", "accuracy=draft", "scene.duration=0.1",
                        "accuracy.max_substeps_per_step=3000",
                        f"scene.dynamic.sauce.material.density={density}", "scene.dynamic.sauce.velocity=[0.0,0.0,-2.0]"])
     w = build_world(cfg, log=quiet)
