@@ -5,7 +5,8 @@
 Runs the ``archimedes`` validation case's box (WCSPH + Newton, s = 10 mm) eagerly (twice: on CUDA
 atomics make two eager runs differ a little) and with every substep replayed as graphs, the rigid
 stage whole or with one piece of RigidBodies.step launched eagerly between graph segments
-(``graph-B``: Newton's collision pipeline eager; ``hybrid``: the whole rigid stage eager), and
+(``graph-B``: Newton's collision pipeline eager; ``hybrid``: every piece of it eager, the
+rest of the rigid stage and the other solvers still in graphs), and
 prints where the box's centre goes. On the CPU every run must agree bit for bit; on CUDA the
 whole-graph run sank the box to the tank's floor (RigidBodies.graph_safe), and the pieces say
 which launch the capture gets wrong."""
@@ -98,7 +99,7 @@ def run(device, duration, mode):
     if mode == "eager":
         w.substep_graphs = False
         EAGER_CHUNKS = set()
-    elif mode == "hybrid":  # everything in graphs but the rigid stage
+    elif mode == "hybrid":  # every piece of RigidBodies.step eager, the rest in graphs
         EAGER_CHUNKS = {"A", "B", "C", "D"}
     else:  # "graph" or "graph-X...": X launched eagerly
         EAGER_CHUNKS = set(mode.split("-")[1]) if "-" in mode else set()
