@@ -4,6 +4,7 @@ results/validation/, docs/validation.md)."""
 from __future__ import annotations
 
 import csv
+import math
 
 import pytest
 
@@ -91,8 +92,19 @@ def test_a_box_half_as_dense_as_water_floats_at_half_its_height():
 
 
 def test_raf_validate_writes_the_table_and_plots(tmp_path):
+    from raf.validation.suite import COLUMNS, _LATER_COLUMNS
+
+    # a table written before its later columns existed: its other cases' rows stay
+    old = [c for c in COLUMNS if c not in _LATER_COLUMNS]
+    with open(tmp_path / "validation.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, old)
+        w.writeheader()
+        w.writerow(dict.fromkeys(old, "") | {"case": "kept_case", "quantity": "kept", "device": "CPU (x)",
+                                              "error": "+1.00%", "tolerance": "5.00%", "value": "1"})
     rc = main(["--cases", "rigid_contact", "--size", "ci", "--out", str(tmp_path)])
     rows = list(csv.DictReader(open(tmp_path / "validation.csv")))
+    assert [r["quantity"] for r in rows if r["case"] == "kept_case"] == ["kept"]
+    rows = [r for r in rows if r["case"] == "rigid_contact"]
     assert {r["quantity"] for r in rows} == {"bounce apex heights (first three)", "sliding distance"}
     assert all(r["holds"] == "yes" and r["device"].startswith("CPU") and r["commit"] for r in rows)
     assert rc == 0
@@ -117,3 +129,35 @@ def test_the_table_names_the_rows_no_gpu_has_measured(tmp_path):
     write_table(tmp_path, table, "full")
     last = (tmp_path / "validation.md").read_text().strip().splitlines()[-1]
     assert last.startswith("Not measured on a GPU: b (coarse).") and "--cases b`" in last
+
+
+def test_the_observed_order_is_the_slope_of_the_error_in_log_log():
+    from raf.validation.suite import observed_order
+
+    h = [0.02, 0.01, 0.005]
+    # errors exactly C h^p: the fit returns p
+    assert observed_order(h, [3.0 * x ** 2 for x in h]) == pytest.approx(2.0, abs=1e-9)
+    assert observed_order(h, [-0.5 * x for x in h]) == pytest.approx(1.0, abs=1e-9)
+    # a line that crosses its reference, or meets a bound exactly, has no order
+    assert math.isnan(observed_order(h, [0.01, -0.002, 0.001]))
+    assert math.isnan(observed_order(h, [0.01, 0.0, 0.001]))
+
+
+def test_the_table_ends_with_the_convergence_of_each_series(tmp_path):
+    from raf.validation.suite import COLUMNS, convergence, plot_convergence, write_table
+
+    def row(**kw):
+        return dict.fromkeys(COLUMNS, "") | {"device": "CPU (x)", "solver": "sph", "quantity": "q",
+                                             "tolerance": "5.00%"} | kw
+
+    table = [row(case="a", spacing_m="0.02", error="+4.00%"), row(case="a", spacing_m=0.01, error="+1.00%"),
+             row(case="a", spacing_m="0.01", series="other", error="+1.00%"),  # one spacing: no line
+             row(case="b", error="+1.00%")]  # no spacing (a rigid case): none either
+    lines = convergence(table)
+    assert len(lines) == 1 and lines[0]["spacing"] == [0.02, 0.01]
+    assert lines[0]["error"] == pytest.approx([0.04, 0.01]) and lines[0]["order"] == pytest.approx(2.0)
+    write_table(tmp_path, table, "full")
+    md = (tmp_path / "validation.md").read_text()
+    assert "## Convergence" in md and "| a | sph | q |  | CPU (x) | 20, 10 | +4.00%, +1.00% | 2.00 |" in md
+    assert plot_convergence(tmp_path, table) == ["convergence.png", "convergence.svg"]
+    assert (tmp_path / "convergence.png").stat().st_size > 0

@@ -36,6 +36,11 @@ class Check:
     tolerance: float
     unit: str = "relative"  # of error and tolerance: "relative" or an SI unit
     resolution: str = ""
+    # m: the length the case refines (particle spacing, grid dx, vertex spacing); None where it
+    # has none (the rigid cases). Checks of one case, solver, quantity and ``series`` (what stays
+    # fixed while the spacing changes: a preset, a tolerance) form one convergence line.
+    spacing: float | None = None
+    series: str = ""
     wall_s: float = 0.0
     note: str = ""
     curve: Curve | None = field(default=None, repr=False)

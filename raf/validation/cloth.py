@@ -96,11 +96,12 @@ def cloth_case(size: str) -> list[Check]:
         res = f"{acc}, {h * 1000:g} mm vertex spacing ({r['vertices']} vertices)"
         out.append(Check("cloth_catenary", "pbd", "sag at mid-span (mean over the last half)",
                          "catenary: S = 2 a sinh(D / 2a), sag = a (cosh(D / 2a) - 1)", r["mean_sag"], expected,
-                         (r["mean_sag"] - expected) / expected, 0.02, resolution=res, wall_s=r["wall_s"],
+                         (r["mean_sag"] - expected) / expected, 0.02, resolution=res, spacing=h, series=acc,
+                         wall_s=r["wall_s"],
                          note=f"S = {length} m between supports D = {span} m apart; still swinging "
                               f"+-{r['swing'] * 1000:.1f} mm"))
         out.append(Check("cloth_catenary", "pbd", "largest edge strain at the end", "inextensible sheet",
-                         r["strain"], 0.0, r["strain"], 0.02, resolution=res, wall_s=r["wall_s"],
+                         r["strain"], 0.0, r["strain"], 0.02, resolution=res, spacing=h, series=acc, wall_s=r["wall_s"],
                          note="XPBD's residual stretch (stretch compliance 1e-7 m/N)"))
     out[0].curve = Curve("x along the strip (m)", "height relative to the supports (m)", series,
                          reference=("catenary, S = 2a sinh(D/2a)", xs.tolist(),

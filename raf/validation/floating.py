@@ -105,7 +105,7 @@ def archimedes_case(size: str) -> list[Check]:
         series[f"RAF, WCSPH + Newton, s = {s * 1000:g} mm"] = (r["t"].tolist(), r["bottom"].tolist())
         out.append(Check("archimedes", "sph+rigid", "draft of a floating box (its heave's equilibrium)",
                          "Archimedes: d = (rho_b / rho_f) H", r["measured_draft"], r["draft"], err, 0.05,
-                         resolution=f"s = {s * 1000:g} mm ({r['particles']} particles)", wall_s=r["wall_s"],
+                         resolution=f"s = {s * 1000:g} mm ({r['particles']} particles)", spacing=s, wall_s=r["wall_s"],
                          note=f"rho_b = 500 kg/m^3, box {BOX[0]} x {BOX[1]} x {BOX[2]} m in a {TANK[0]} x {TANK[1]} m "
                               f"slab, water {WATER_DEPTH} m deep; heaving +-{r['heave'] * 1000:.1f} mm at the end"))
     ts = np.linspace(0.0, float(r["t"][-1]), 50)
@@ -124,7 +124,7 @@ def archimedes_mpm_case(size: str) -> list[Check]:
     check = Check("archimedes_mpm", "sph+mpm", "draft of a floating soft box (its place over the last quarter)",
                   "Archimedes: d = (rho_b / rho_f) H", r["measured_draft"], r["draft"], err, 0.05,
                   resolution=f"s = {s * 1000:g} mm ({r['particles']} particles), MPM dx = {2 * s * 1000:g} mm",
-                  wall_s=r["wall_s"],
+                  spacing=s, wall_s=r["wall_s"],
                   note=f"rho_b = 500 kg/m^3, {m['model'].replace('_', ' ')}, E = {m['youngs_modulus']:g} Pa, "
                        f"nu = {m['poisson_ratio']}; sinking {r['sinking'] * 1000:.2f} mm/s at the end"
                        + ("; it rests on the water (docs/validation.md)" if abs(err) > 0.05 else ""))

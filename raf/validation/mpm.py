@@ -77,21 +77,26 @@ def bar_mode(length: float, side: float, dx: float, youngs: float = 1.0e5, densi
 
 @case("mpm_bar_wave")
 def bar_case(size: str) -> list[Check]:
-    dx = 0.02 if size == "ci" else 0.01
-    r = bar_mode(0.3, 0.04 if size == "full" else 0.06, dx)
-    curve = Curve("time (s)", "modal displacement (m)", {f"MPM, dx = {dx * 1e3:.0f} mm": (r["t"].tolist(), r["q"].tolist())},
-                  reference=("(v0 T / 2 pi) sin(2 pi t / T), T = 2 L / sqrt(E / rho)", r["t"].tolist(),
-                             (0.05 * r["expected"] / (2 * np.pi) * np.sin(2 * np.pi * r["t"] / r["expected"])).tolist()))
-    e0 = r["kinetic"][0] + r["elastic"][0]
-    total = (r["kinetic"] + r["elastic"]) / e0
-    res = f"dx = {dx * 1e3:.0f} mm, {r['particles']} particles"
-    return [Check("mpm_bar_wave", "mpm", "first axial period of a free bar", "elasticity: T = 2 L / sqrt(E / rho)",
-                  r["period"], r["expected"], r["period"] / r["expected"] - 1, 0.05,
-                  resolution=res, wall_s=r["wall_s"],
-                  note="fixed corotated, E = 100 kPa, nu = 0, rho = 1000 kg/m^3", curve=curve),
-            Check("mpm_bar_wave", "mpm", "largest rise of kinetic + elastic energy", "energy: a free oscillation only loses energy",
-                  float(total.max() - 1), 0.0, float(total.max() - 1), 0.015, resolution=res, wall_s=r["wall_s"],
-                  note=f"APIC kinetic energy with its affine part; {total[-1]:.3f} E0 after {r['t'][-1] / r['expected']:.1f} periods")]
+    side = 0.04 if size == "full" else 0.06
+    out = []
+    for dx in (0.02,) if size == "ci" else (0.02, 0.01, 0.005):  # full: its convergence
+        r = bar_mode(0.3, side, dx)
+        e0 = r["kinetic"][0] + r["elastic"][0]
+        total = (r["kinetic"] + r["elastic"]) / e0
+        at = {"resolution": f"dx = {dx * 1e3:.0f} mm, {r['particles']} particles", "spacing": dx, "wall_s": r["wall_s"]}
+        curve = None
+        if dx == (0.02 if size == "ci" else 0.01):
+            curve = Curve("time (s)", "modal displacement (m)", {f"MPM, dx = {dx * 1e3:.0f} mm": (r["t"].tolist(), r["q"].tolist())},
+                          reference=("(v0 T / 2 pi) sin(2 pi t / T), T = 2 L / sqrt(E / rho)", r["t"].tolist(),
+                                     (0.05 * r["expected"] / (2 * np.pi) * np.sin(2 * np.pi * r["t"] / r["expected"])).tolist()))
+        out += [Check("mpm_bar_wave", "mpm", "first axial period of a free bar", "elasticity: T = 2 L / sqrt(E / rho)",
+                      r["period"], r["expected"], r["period"] / r["expected"] - 1, 0.05,
+                      note="fixed corotated, E = 100 kPa, nu = 0, rho = 1000 kg/m^3", curve=curve, **at),
+                Check("mpm_bar_wave", "mpm", "largest rise of kinetic + elastic energy",
+                      "energy: a free oscillation only loses energy", float(total.max() - 1), 0.0, float(total.max() - 1),
+                      0.015, note=f"APIC kinetic energy with its affine part; {total[-1]:.3f} E0 after "
+                                  f"{r['t'][-1] / r['expected']:.1f} periods", **at)]
+    return out
 
 
 def cantilever(length: float, thickness: float, dx: float, youngs: float, density: float = 1000.0,
@@ -167,11 +172,12 @@ def cantilever_case(size: str) -> list[Check]:
         series[f"MPM, dx = {dx * 1e3:g} mm"] = (r["t"].tolist(), r["z"].tolist())
         out.append(Check("mpm_cantilever", "mpm", "static tip deflection of a clamped beam under its weight",
                          "Euler-Bernoulli: w(L) = q L^4 / (8 E I)", r["deflection"], r["expected"],
-                         r["deflection"] / r["expected"] - 1, 0.05, resolution=res, wall_s=r["wall_s"], note=note))
+                         r["deflection"] / r["expected"] - 1, 0.05, resolution=res, spacing=dx, wall_s=r["wall_s"],
+                         note=note))
         out.append(Check("mpm_cantilever", "mpm", "first bending frequency of the clamped beam",
                          "Euler-Bernoulli: f1 = (1.8751^2 / 2 pi) sqrt(E I / (rho A L^4))", r["frequency"],
                          r["expected_frequency"], r["frequency"] / r["expected_frequency"] - 1, 0.05, resolution=res,
-                         wall_s=r["wall_s"], note=note))
+                         spacing=dx, wall_s=r["wall_s"], note=note))
     out[0].curve = Curve("time (s)", "tip displacement (m)", series,
                          reference=("Euler-Bernoulli static deflection", [0.0, float(r["t"][-1])], [-r["expected"]] * 2))
     return out

@@ -83,19 +83,21 @@ def free_drop(s: float = 0.01, side: float = 0.06, drop: float = 0.05, iteration
 @case("pbf_rest")
 def rest_case(size: str) -> list[Check]:
     out = []
-    with Stopwatch() as sw:
-        r = column_at_rest(0.01 if size == "ci" else 0.005)
-    res = f"s = {10 if size == 'ci' else 5} mm, 0.1 m column, 8 iterations, dt {r['dt'] * 1e3:.2f} ms ({r['n']} particles)"
-    out.append(Check("pbf_rest", "pbf", "mean interior density / rho_0 - 1", "incompressibility",
-                     r["density"] / RHO0 - 1, 0.0, r["density"] / RHO0 - 1, 0.01, resolution=res, wall_s=sw.s,
-                     note="the solver's Poly6 estimate"))
-    out.append(Check("pbf_rest", "pbf", "mass / volume / rho_0 - 1", "incompressibility",
-                     r["volume_density"] / RHO0 - 1, 0.0, r["volume_density"] / RHO0 - 1, 0.01, resolution=res,
-                     wall_s=sw.s, note="volume from the particles' mean height; the settled, disordered packing "
-                                       "sums the kernel differently from the lattice K is normalised on "
-                                       "(docs/solvers/pbf.md)"))
-    out.append(Check("pbf_rest", "pbf", "floor load / weight", "statics: the floor carries the weight",
-                     r["load_over_weight"], 1.0, r["load_over_weight"] - 1, 0.01, resolution=res, wall_s=sw.s))
+    for s in (0.01,) if size == "ci" else (0.01, 0.005):  # full: its convergence
+        with Stopwatch() as sw:
+            r = column_at_rest(s)
+        at = {"resolution": f"s = {s * 1000:g} mm, 0.1 m column, 8 iterations, dt {r['dt'] * 1e3:.2f} ms "
+                            f"({r['n']} particles)", "spacing": s, "wall_s": sw.s}
+        out.append(Check("pbf_rest", "pbf", "mean interior density / rho_0 - 1", "incompressibility",
+                         r["density"] / RHO0 - 1, 0.0, r["density"] / RHO0 - 1, 0.01,
+                         note="the solver's Poly6 estimate", **at))
+        out.append(Check("pbf_rest", "pbf", "mass / volume / rho_0 - 1", "incompressibility",
+                         r["volume_density"] / RHO0 - 1, 0.0, r["volume_density"] / RHO0 - 1, 0.01,
+                         note="volume from the particles' mean height; the settled, disordered packing "
+                              "sums the kernel differently from the lattice K is normalised on "
+                              "(docs/solvers/pbf.md)", **at))
+        out.append(Check("pbf_rest", "pbf", "floor load / weight", "statics: the floor carries the weight",
+                         r["load_over_weight"], 1.0, r["load_over_weight"] - 1, 0.01, **at))
     return out
 
 
@@ -106,7 +108,8 @@ def free_drop_case(size: str) -> list[Check]:
     rise = energy_rise(r)
     e = r["energy"]
     return [Check("pbf_free_drop", "pbf", "largest rise of mechanical energy", "a free drop only loses energy",
-                  rise, 0.0, rise, 1e-4, resolution=f"s = 10 mm, a 6 cm cube from 5 cm, {r['n']} particles", wall_s=sw.s,
+                  rise, 0.0, rise, 1e-4, resolution=f"s = 10 mm, a 6 cm cube from 5 cm, {r['n']} particles", spacing=0.01,
+                  wall_s=sw.s,
                   note=f"energy at the end {e[-1] / e[0] - 1:+.1%} of the start",
                   curve=Curve("time (s)", "mechanical energy / initial", {"PBF": (r["t"].tolist(), (e / e[0]).tolist())}))]
 
@@ -125,12 +128,13 @@ def dam_break_case(size: str) -> list[Check]:
         series[f"PBF, {n} across"] = ((r["t"] * np.sqrt(2 * G / KO_COLUMN)).tolist(), r["front"].tolist())
         res = f"{n} particles across L ({r['n']} particles)"
         out.append(Check("pbf_dam_break", "pbf", "surge front, mean error", "Koshizuka & Oka (1996) experiment",
-                         float(np.mean(rel)), 0.0, float(np.mean(rel)), 0.1, resolution=res, wall_s=r["wall_s"],
+                         float(np.mean(rel)), 0.0, float(np.mean(rel)), 0.1, resolution=res, spacing=r["s"],
+                         wall_s=r["wall_s"],
                          note=r["blow_up"] or f"largest error {rel[np.argmax(np.abs(rel))]:+.1%}; free-slip walls"))
         rise = float("nan") if r["blow_up"] else energy_rise(r)
         out.append(Check("pbf_dam_break", "pbf", "largest rise of mechanical energy",
                          "energy conservation: a free collapse only loses energy", rise, 0.0, rise, 0.005,
-                         resolution=res, wall_s=r["wall_s"]))
+                         resolution=res, spacing=r["s"], wall_s=r["wall_s"]))
     out[0].curve = Curve("T = t sqrt(2g/L)", "surge front x / L", series,
                          reference=("Koshizuka & Oka (1996)", data[:, 0].tolist(), data[:, 1].tolist()),
                          band=((0.9 * data[:, 1]).tolist(), (1.1 * data[:, 1]).tolist()))

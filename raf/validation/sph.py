@@ -118,7 +118,7 @@ def taylor_green(n_across: int, layers: int = 4, variant: str = "wcsph", mu: flo
     fit = t_ > 0.02
     rate = -np.polyfit(t_[fit], np.log(e_[fit]), 1)[0] if np.all(e_ > 0) else float("nan")
     return {"rate": float(rate), "analytic": 4 * (mu / RHO0) * k * k, "t": t_, "energy": e_, "dt": dt,
-            "n": len(x), "wall_s": sw.s}
+            "n": len(x), "s": s, "wall_s": sw.s}
 
 
 def ko_data() -> np.ndarray | None:
@@ -186,23 +186,26 @@ def energy_rise(run: dict) -> float:
 @case("sph_hydrostatic")
 def hydrostatic_case(size: str) -> list[Check]:
     out = []
-    for variant in ("wcsph", "dfsph"):
-        with Stopwatch() as sw:
-            r = hydrostatic_column(0.01, variant, 1.0, 0.2)
-        res = "s = 10 mm, 0.2 m column"
-        curve = Curve("depth below the surface (m)", "pressure (Pa)",
-                      {variant.upper(): ((r["top"] - r["z"]).tolist(), r["p"].tolist())},
-                      reference=("rho g (h - z)", [0.0, r["top"]], [0.0, RHO0 * G * r["top"]]))
-        out.append(Check("sph_hydrostatic", variant, "floor load / (rho g h)", "hydrostatics: p = rho g h",
-                         r["floor_pressure"], r["rho_g_h"], r["floor_pressure"] / r["rho_g_h"] - 1, 0.05,
-                         resolution=res, wall_s=sw.s, curve=curve if variant == "wcsph" else None))
-        if variant == "wcsph":  # DFSPH's pressure lives in its solves' kappa, not in the EOS field p
-            out.append(Check("sph_hydrostatic", variant, "pressure slope / (-rho g)", "hydrostatics: dp/dz = -rho g",
-                             r["slope"], -RHO0 * G, r["slope"] / (-RHO0 * G) - 1, 0.25, resolution=res, wall_s=sw.s,
-                             note="SPH's pressure gradient on a disordered particle set"))
-        out.append(Check("sph_hydrostatic", variant, "mean interior density error", "incompressibility",
-                         r["density_error"], 0.0, r["density_error"], 0.01 if variant == "wcsph" else 1e-3,
-                         resolution=res, wall_s=sw.s))
+    for s in (0.01,) if size == "ci" else (0.014, 0.01, 0.007):  # full: its convergence
+        for variant in ("wcsph", "dfsph"):
+            with Stopwatch() as sw:
+                r = hydrostatic_column(s, variant, 1.0, 0.2)
+            res = f"s = {s * 1000:g} mm, 0.2 m column"
+            at = {"resolution": res, "spacing": s, "wall_s": sw.s}
+            curve = None
+            if variant == "wcsph" and s == 0.01:
+                curve = Curve("depth below the surface (m)", "pressure (Pa)",
+                              {variant.upper(): ((r["top"] - r["z"]).tolist(), r["p"].tolist())},
+                              reference=("rho g (h - z)", [0.0, r["top"]], [0.0, RHO0 * G * r["top"]]))
+            out.append(Check("sph_hydrostatic", variant, "floor load / (rho g h)", "hydrostatics: p = rho g h",
+                             r["floor_pressure"], r["rho_g_h"], r["floor_pressure"] / r["rho_g_h"] - 1, 0.05,
+                             curve=curve, **at))
+            if variant == "wcsph":  # DFSPH's pressure lives in its solves' kappa, not in the EOS field p
+                out.append(Check("sph_hydrostatic", variant, "pressure slope / (-rho g)", "hydrostatics: dp/dz = -rho g",
+                                 r["slope"], -RHO0 * G, r["slope"] / (-RHO0 * G) - 1, 0.25,
+                                 note="SPH's pressure gradient on a disordered particle set", **at))
+            out.append(Check("sph_hydrostatic", variant, "mean interior density error", "incompressibility",
+                             r["density_error"], 0.0, r["density_error"], 0.01 if variant == "wcsph" else 1e-3, **at))
     return out
 
 
@@ -224,7 +227,8 @@ def dam_break_case(size: str) -> list[Check]:
             series[f"{variant.upper()}, {n} across"] = ((r["t"] * np.sqrt(2 * G / KO_COLUMN)).tolist(), r["front"].tolist())
             out.append(Check("sph_dam_break", variant, "surge front, mean error",
                              "Koshizuka & Oka (1996) experiment", float(np.mean(rel)), 0.0, float(np.mean(rel)), 0.05,
-                             resolution=f"{n} particles across L ({r['n']} particles)", wall_s=r["wall_s"],
+                             resolution=f"{n} particles across L ({r['n']} particles)", spacing=r["s"],
+                             wall_s=r["wall_s"],
                              note=r["blow_up"] or f"largest error {rel[np.argmax(np.abs(rel))]:+.1%}; "
                                                       "free-slip walls, no floor friction"))
         out[-1].curve = Curve("T = t sqrt(2g/L)", "surge front x / L", series,
@@ -247,7 +251,8 @@ def dfsph_energy_case(size: str) -> list[Check]:
         series[f"{n} across, tolerance {tol:g}"] = (r["t"].tolist(), (r["energy"] / r["energy"][0] - 1).tolist())
         out.append(Check("dfsph_energy", "dfsph", "largest rise of mechanical energy",
                          "energy conservation: a free collapse only loses energy", rise, 0.0, rise, 0.005,
-                         resolution=f"{n} across, tolerance {tol:g}, {duration} s", wall_s=r["wall_s"],
+                         resolution=f"{n} across, tolerance {tol:g}, {duration} s", spacing=r["s"],
+                         series=f"tolerance {tol:g}", wall_s=r["wall_s"],
                          note=r["blow_up"] or ""))
     out[-1].curve = Curve("time (s)", "mechanical energy / initial - 1", series)
     return out
@@ -265,7 +270,8 @@ def taylor_green_case(size: str) -> list[Check]:
         out.append(Check("sph_taylor_green", "wcsph", "kinetic energy decay rate", "Taylor-Green: 4 nu k^2 (analytic)",
                          r["rate"], r["analytic"], err, 0.10,
                          resolution=f"{n} across, {layers} layers deep ({r['n']} particles), dt {r['dt']:.2e} s",
-                         wall_s=r["wall_s"], note="free-slip walls; Re = 1"))
+                         spacing=r["s"], series=f"{layers} layers deep", wall_s=r["wall_s"],
+                         note="free-slip walls; Re = 1"))
     t_end = max(max(x) for x, _ in series.values())
     k2nu = out[0].expected
     ts = np.linspace(0.0, t_end, 50)
