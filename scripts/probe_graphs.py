@@ -6,10 +6,16 @@ Runs the ``archimedes`` validation case's box (WCSPH + Newton, s = 10 mm) eagerl
 atomics make two eager runs differ a little) and with every substep replayed as graphs, the rigid
 stage whole or with one piece of RigidBodies.step launched eagerly between graph segments
 (``graph-B``: Newton's collision pipeline eager; ``hybrid``: every piece of it eager, the
-rest of the rigid stage and the other solvers still in graphs), and
+rest of the rigid stage and the other solvers still in graphs), or with whole stages launched
+eagerly in their place (``eager:sph``, ``eager:rigid+end_substep``: a solver's, or the
+couplings' ``begin_substep`` and ``end_substep``; ``split``: the SPH stage's moving boundary
+particles and their hash grid eager before the rest of its graph), and
 prints where the box's centre goes. On the CPU every run must agree bit for bit; on CUDA the
 whole-graph run sank the box to the tank's floor (RigidBodies.graph_safe), and the pieces say
-which launch the capture gets wrong."""
+which launch the capture gets wrong. ``--scenes fruits_in_basket,robot_arm_cube`` instead runs
+shipped scenes eagerly twice and with graphs, with the graph rules as shipped (``--force-graphs``:
+graphs wherever the solvers are graph-safe, even where World.graphs_allowed keeps them off), and
+prints how far apart they end."""
 
 from __future__ import annotations
 
@@ -21,6 +27,7 @@ import warp as wp
 
 import raf.engine.world as world_mod
 from raf.bodies.rigid import RigidBodies
+from raf.solvers.sph import SPHSolver
 from raf.validation.floating import floating_box_world
 
 EAGER_CHUNKS: set = set()
@@ -51,7 +58,9 @@ class Segments:
 
 
 def capture_launch(g):
-    if isinstance(g, Segments):
+    if callable(g) and not isinstance(g, Segments):  # a stage launched eagerly (``eager-...`` modes)
+        g()
+    elif isinstance(g, Segments):
         for p in g.parts:
             p() if callable(p) else _real_capture_launch(p)
     else:
@@ -87,17 +96,60 @@ def patched_capture(self, launches):
         finally:
             seg, _SEG = _SEG, None
         return seg
-    with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
-        launches()
+    CAPTURING[0] = True
+    try:
+        with wp.ScopedCapture(device=self.device, force_module_load=False) as capture:
+            launches()
+    finally:
+        CAPTURING[0] = False
     return capture.graph
 
 
+EAGER_STAGES: set = set()
+SPLIT_BOUNDARY = [False]
+CAPTURING = [False]  # inside World._capture
+_real_substep_graphs = world_mod.World._substep_graphs
+_real_update_boundary = SPHSolver._update_boundary
+
+
+def update_boundary(self):
+    """SPHSolver._update_boundary, or nothing where the ``split`` mode launches it eagerly before
+    the SPH stage's graph instead."""
+    if not (SPLIT_BOUNDARY[0] and CAPTURING[0]):
+        _real_update_boundary(self)
+
+
+def mixed_substep_graphs(self, n_sub, dt):
+    """World._substep_graphs, but the stages EAGER_STAGES names (a solver, ``begin_substep`` or
+    ``end_substep``) launched eagerly in their place, the others replayed."""
+    graphs = _real_substep_graphs(self, n_sub, dt)
+    if graphs is None or not (EAGER_STAGES or SPLIT_BOUNDARY[0]):
+        return graphs
+    out, phases = {}, self.phases
+    for name, g in graphs.items():
+        if SPLIT_BOUNDARY[0] and name == "sph":  # the moving boundary eager, the rest of the stage replayed
+            out["sph_boundary"] = lambda: _real_update_boundary(self.solvers["sph"])
+        if name not in EAGER_STAGES:
+            out[name] = g
+        elif name == "begin_substep":
+            out[name] = lambda: phases.begin_substep(self.time, dt)
+        elif name == "end_substep":
+            out[name] = phases.end_substep
+        else:
+            out[name] = lambda name=name: self.solvers[name].stage(dt, self.time, phases)
+    return out
+
+
 def run(device, duration, mode):
-    global EAGER_CHUNKS
+    global EAGER_CHUNKS, EAGER_STAGES
+    EAGER_STAGES = set(mode.split(":")[1].split("+")) if mode.startswith("eager:") else set()
+    SPLIT_BOUNDARY[0] = mode == "split"
     w = floating_box_world(0.01, duration=duration, dev=device)
     rigid = w.solvers["rigid"]
     if mode == "eager":
         w.substep_graphs = False
+        EAGER_CHUNKS = set()
+    elif EAGER_STAGES or SPLIT_BOUNDARY[0]:  # "eager:sph+end_substep": those stages eager, the rest replayed
         EAGER_CHUNKS = set()
     elif mode == "hybrid":  # every piece of RigidBodies.step eager, the rest in graphs
         EAGER_CHUNKS = {"A", "B", "C", "D"}
@@ -112,16 +164,58 @@ def run(device, duration, mode):
     return np.array(zs), time.perf_counter() - t0, len(w._graphs)
 
 
+def run_scene(device, scene, steps, graphs):
+    """A shipped scene for ``steps`` steps, substeps replayed as graphs or launched one by one:
+    every particle's position and every body's origin at the end (host float64)."""
+    from raf.config import compose
+    from raf.engine.build import build_world
+
+    w = build_world(compose([f"device={device}", f"scene={scene}", "accuracy=draft"]), log=lambda *_: None)
+    w.substep_graphs = graphs
+    for _ in range(steps):
+        w.step()
+    wp.synchronize()
+    x, _ = w.particle_state()
+    poses = w.bodies.poses()[1] if w.bodies is not None else np.zeros((0, 3))
+    return x.astype(np.float64), poses, len(w._graphs)
+
+
+def compare_scene(device, scene, steps):
+    """Eager twice (CUDA atomics make two eager runs differ a little) and with graphs: how far the
+    graph run ends from the first eager one, against how far the second eager one does."""
+    runs = {label: run_scene(device, scene, steps, graphs) for label, graphs in
+            (("eager", False), ("eager again", False), ("graphs", True))}
+    x0, p0, _ = runs["eager"]
+    for label, (x, p, ng) in runs.items():
+        dx = np.abs(x - x0).max() if len(x) else 0.0
+        dp = np.abs(p - p0).max() if len(p) else 0.0
+        print(f"{scene} {label:12s} after {steps} steps: particles max |x - eager| {dx:.2e} m, "
+              f"bodies max |p - eager| {dp:.2e} m, {ng} graph sets", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--duration", type=float, default=0.4)
+    ap.add_argument("--scenes", default="", help="comma-separated shipped scenes to compare eager and graphs in "
+                                                 "(draft accuracy), instead of the modes")
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--force-graphs", action="store_true",
+                    help="with --scenes: replay graphs where World.graphs_allowed would not (to see why not)")
     ap.add_argument("--modes", default="eager,eager,graph,hybrid,graph-A,graph-B,graph-C,graph-D,graph-BC")
     args = ap.parse_args(argv)
     wp.config.quiet = True
+    if args.scenes:
+        if args.force_graphs:
+            world_mod.graphs_allowed = lambda solvers, couplings, cuda: True
+        for scene in args.scenes.split(","):
+            compare_scene(args.device, scene, args.steps)
+        return 0
     RigidBodies.graph_safe = property(lambda self: True)
     RigidBodies.step = rigid_step
     world_mod.World._capture = patched_capture
+    world_mod.World._substep_graphs = mixed_substep_graphs
+    SPHSolver._update_boundary = update_boundary
     world_mod.wp.capture_launch = capture_launch  # the same module object: patched for all
     print("device:", wp.get_device(args.device).name, "mempool:",
           wp.is_mempool_enabled(args.device) if wp.get_device(args.device).is_cuda else None, flush=True)

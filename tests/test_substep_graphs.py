@@ -66,3 +66,21 @@ def test_a_nozzle_gets_a_graph_per_particle_count(compose_cfg):
     assert len(counts) > 1 and sph.n_active in counts
     # far fewer captures than substeps: each graph was replayed many times
     assert len(w._graphs) * 10 < w.substeps
+
+
+def test_cuda_graphs_replay_one_rebuilt_hash_grid_at_most(compose_cfg):
+    # Warp replays a captured HashGrid build with the descriptor of the grid the host built last,
+    # so on CUDA a substep that rebuilds two grids (an SPH fluid's and its moving boundary's)
+    # must not be replayed; on the CPU Warp's graphs rebuild each grid from its own inputs
+    from raf.engine.world import graphs_allowed
+
+    stir = build_world(compose_cfg(["scene=stir_in_bowl", "accuracy=draft"]), log=lambda *a: None)
+    pour = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=lambda *a: None)
+    assert stir.solvers["sph"].hash_grids_rebuilt == 2 and pour.solvers["sph"].hash_grids_rebuilt == 1
+    for w, on_cuda in ((stir, False), (pour, True)):
+        assert graphs_allowed(w.solvers.values(), w.coupling_objects.values(), cuda=True) is on_cuda
+        assert graphs_allowed(w.solvers.values(), w.coupling_objects.values(), cuda=False) is True
+    # a solver that is not graph-safe (DFSPH reads its error on the host) keeps graphs off anywhere
+    dfsph = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "accuracy.sph_variant=dfsph"]),
+                        log=lambda *a: None)
+    assert graphs_allowed(dfsph.solvers.values(), dfsph.coupling_objects.values(), cuda=False) is False

@@ -176,18 +176,6 @@ class RigidBodies(Solver):
     name = SolverName.RIGID
     colliders = None
 
-    @property
-    def graph_safe(self) -> bool:
-        # every substep is device work (the bodies' frames included), and on the CPU a replayed
-        # graph is bit-identical to eager launches (tests/test_substep_graphs.py). On CUDA it is
-        # not safe: with Newton's step in CUDA graphs, the archimedes validation case's box sank
-        # to the tank's floor (draft +108 %; +3.2 % with eager launches, measured on an H200) and
-        # fruits_in_basket's bodies ended 14 mm from where eager launches put them in 20 steps,
-        # so on CUDA the substeps of scenes with Newton bodies are launched one by one
-        # (scripts/probe_graphs.py replays each piece of ``step`` eagerly in turn to find which
-        # launch the capture gets wrong)
-        return not wp.get_device(self.device).is_cuda
-
     @classmethod
     def from_scene(cls, scene) -> "RigidBodies | None":
         """Newton's model of the scene's bodies when any is dynamic (rigid or articulated), against

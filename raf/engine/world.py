@@ -28,6 +28,19 @@ from raf.kinds import StaticKind
 GRAPH_CACHE = 16  # substep graphs kept per World (keyed by substep count and active particles)
 
 
+def graphs_allowed(solvers, couplings, cuda: bool) -> bool:
+    """Whether a substep may be captured as graphs and replayed: every solver and coupling is
+    ``graph_safe``, and on CUDA the substep rebuilds one wp.HashGrid at most. Warp builds a
+    grid's device descriptor from one static host struct and a CUDA graph records that struct's
+    address, not its value, so a replayed build copies in the descriptor of whichever grid the
+    host built last (on an H200, a graph rebuilding an SPH fluid's grid and its moving boundary's
+    sank the archimedes box 34 mm deeper than eager launches; scripts/probe_graphs.py)."""
+    solvers, couplings = list(solvers), list(couplings)
+    if not all(s.graph_safe for s in solvers) or not all(c.graph_safe for c in couplings):
+        return False
+    return not cuda or sum(s.hash_grids_rebuilt for s in solvers) <= 1
+
+
 class World:
     def __init__(self, cfg, scene, solvers: dict, couplings: dict, recouplers: dict, effects: list, timer):
         self.cfg = cfg
@@ -55,8 +68,7 @@ class World:
         self.order = [name for name in sc.solver_order if name in solvers]
         self._cfl = float(cfg.accuracy.cfl)
         # fixed at build: whether every solver and coupling allows a substep to be replayed as a graph
-        self._graph_safe = all(s.graph_safe for s in solvers.values()) and all(
-            c.graph_safe for c in couplings.values())
+        self._graph_safe = graphs_allowed(solvers.values(), couplings.values(), wp.get_device(self.device).is_cuda)
         self.step_index = 0
         self.time = 0.0
         self.substeps = 0

@@ -68,9 +68,13 @@ class Solver(ABC):
 
     name: ClassVar[str]
     # True when a substep depends on nothing the host changes between substeps, so that the
-    # World may capture it once as a graph and replay it (DFSPH reads its solver error on the
-    # host; Newton's bodies are not safe in CUDA graphs)
+    # World may capture it once as a graph and replay it (DFSPH reads its solver error on the host)
     graph_safe: ClassVar[bool] = True
+    # wp.HashGrids this solver rebuilds every substep. A CUDA graph replays a HashGrid build with
+    # the descriptor of whichever grid the host built last (Warp stages it in one static host
+    # struct and the graph records its address), so a World replays CUDA graphs only where a
+    # substep rebuilds one grid at most (World.graphs_allowed)
+    hash_grids_rebuilt: int = 0
     # steps between spatial sorts of the particle arrays (0: never); the builder sets it
     reorder_every: int = 0
     reordered: bool = False  # whether ``ids`` maps slots to the particles' build order

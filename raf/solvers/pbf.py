@@ -350,6 +350,7 @@ class PBFSolver(Emitting, Solver):
     """The position-based fluid particles of a scene (one fluid material) on one device."""
 
     name = SolverName.PBF
+    hash_grids_rebuilt = 1  # its particles' grid (the boundary's is built once)
     body_coupling = "body_position_correction_pbf"
     exchanges_on_grid = True
 

@@ -672,6 +672,10 @@ class SPHSolver(Emitting, Solver):
     def graph_safe(self) -> bool:  # DFSPH's solves read their error on the host
         return self.variant != SPHVariant.DFSPH
 
+    @property
+    def hash_grids_rebuilt(self) -> int:  # the fluid's grid, and the boundary's where bodies move it
+        return 1 + (self.bodies is not None and self.n_moving_boundary > 0)
+
     def attach_bodies(self, bodies, masses: np.ndarray) -> str:
         """Moving colliders (BodyColliders) with boundary particles in each body's frame, on a
         lattice of the fluid spacing to 2 s deep: they join the static ones, move with their body
