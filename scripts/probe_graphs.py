@@ -10,9 +10,11 @@ rest of the rigid stage and the other solvers still in graphs), or with whole st
 eagerly in their place (``eager:sph``, ``eager:rigid+end_substep``: a solver's, or the
 couplings' ``begin_substep`` and ``end_substep``; ``split``: the SPH stage's moving boundary
 particles and their hash grid eager before the rest of its graph), and
-prints where the box's centre goes. On the CPU every run must agree bit for bit; on CUDA the
-whole-graph run sank the box to the tank's floor (RigidBodies.graph_safe), and the pieces say
-which launch the capture gets wrong. ``--scenes fruits_in_basket,robot_arm_cube`` instead runs
+prints where the box's centre goes. On the CPU every run must agree bit for bit. On CUDA (an
+H100 and an H200) every mode with the SPH stage in a graph sank the box 34 mm deeper and
+``eager:sph`` floated it as eager launches do: the SPH stage rebuilds two hash grids (the fluid's
+and the moving boundary's), and Warp replays a captured grid build with the descriptor the host
+built last, which is why World.graphs_allowed keeps such substeps eager on CUDA. ``--scenes fruits_in_basket,robot_arm_cube`` instead runs
 shipped scenes eagerly twice and with graphs, with the graph rules as shipped (``--force-graphs``:
 graphs wherever the solvers are graph-safe, even where World.graphs_allowed keeps them off), and
 prints how far apart they end."""
@@ -211,7 +213,7 @@ def main(argv=None):
         for scene in args.scenes.split(","):
             compare_scene(args.device, scene, args.steps)
         return 0
-    RigidBodies.graph_safe = property(lambda self: True)
+    world_mod.graphs_allowed = lambda solvers, couplings, cuda: True  # the modes replay what the rule forbids
     RigidBodies.step = rigid_step
     world_mod.World._capture = patched_capture
     world_mod.World._substep_graphs = mixed_substep_graphs

@@ -158,8 +158,8 @@ class World:
         depends on nothing the host changes between substeps (``graph_safe``): kinematic bodies
         and Newton's take their frames from the step's schedule on the device (uploaded in
         ``begin_step``), a nozzle emits on the host between substeps (each new particle count gets
-        its graph), but DFSPH (its solves read their error on the host) and, on CUDA, Newton's
-        bodies (RigidBodies.graph_safe) are launched one by one. Graphs are kept per substep
+        its graph), but DFSPH (its solves read their error on the host) and, on CUDA, a substep
+        that rebuilds two hash grids (``graphs_allowed``) are launched one by one. Graphs are kept per substep
         count, which fixes dt, and per number of active particles; the first step (of a run, or
         after a resume: ``eager_until``) always runs eagerly, so every kernel is loaded before any
         capture."""
