@@ -12,9 +12,10 @@ couplings' ``begin_substep`` and ``end_substep``; ``split``: the SPH stage's mov
 particles and their hash grid eager before the rest of its graph), and
 prints where the box's centre goes. On the CPU every run must agree bit for bit. On CUDA (an
 H100 and an H200) every mode with the SPH stage in a graph sank the box 34 mm deeper and
-``eager:sph`` floated it as eager launches do: the SPH stage rebuilds two hash grids (the fluid's
-and the moving boundary's), and Warp replays a captured grid build with the descriptor the host
-built last, which is why World.graphs_allowed keeps such substeps eager on CUDA. ``--scenes fruits_in_basket,robot_arm_cube`` instead runs
+``eager:sph`` floated it as eager launches do: the SPH stage then rebuilt two hash grids (the
+fluid's and the moving boundary's), and Warp replays a captured grid build with the descriptor
+the host built last. SPH now finds the moving boundary in a grid of the body's frame built once,
+and World.graphs_allowed keeps a substep that rebuilds two grids eager on CUDA. ``--scenes fruits_in_basket,robot_arm_cube`` instead runs
 shipped scenes eagerly twice and with graphs, with the graph rules as shipped (``--force-graphs``:
 graphs wherever the solvers are graph-safe, even where World.graphs_allowed keeps them off), and
 prints how far apart they end."""

@@ -250,3 +250,41 @@ def test_taylor_green_vortex_decays_at_the_analytic_viscous_rate():
 
     r = taylor_green(30, layers=4)
     assert abs(r["rate"] / r["analytic"] - 1) < 0.10, (r["rate"], r["analytic"])
+
+
+def test_a_moving_bodys_boundary_particles_are_found_in_its_own_frame():
+    """A moving body's boundary particles are queried in the body's frame, in a grid built once
+    (so that no boundary grid is rebuilt as bodies move): a fluid beside a body turned 30 degrees
+    about z must get the densities it gets with the same particles held static where the pose
+    puts them (to float rounding: the sums visit them in another order)."""
+    from types import SimpleNamespace
+
+    import warp as wp
+
+    s = 0.02
+    lo, hi = np.full(3, -0.1), np.full(3, 0.5)
+    x = fluid_block([0.0, 0.0, 0.0], [0.2, 0.2, 0.2], s, lo)
+    local = fluid_block([-0.05, -0.05, -0.05], [0.1, 0.1, 0.1], s, np.full(3, -0.05))  # a cube, body frame
+    c, sn = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    rot = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+    pos = np.array([0.27, 0.1, 0.1])  # its nearest corner within the support of the block's side
+    config = SPHConfig(spacing=s, density=1000.0, speed_of_sound=20.0)
+
+    def densities(boundary, body=None):
+        sph = SPHSolver(x, np.zeros_like(x), boundary, config=config, domain=Domain(lower=lo, upper=hi),
+                        gravity=[0, 0, 0], device="cpu")
+        if body is not None:
+            f32 = lambda a, t: wp.array(np.asarray([a], np.float32), dtype=t, device="cpu")
+            z = lambda t: wp.zeros(1, dtype=t, device="cpu")
+            sph.attach_body_particles(SimpleNamespace(n=1, rot=f32(rot, wp.mat33), pos=f32(pos, wp.vec3), vlin=z(wp.vec3),
+                                                      wang=z(wp.vec3), impulse=z(wp.vec3), moment=z(wp.vec3),
+                                                      work=z(float)), [body])
+        sph.substep(1e-5)
+        return sph.rho.numpy().astype(np.float64)
+
+    moving = densities(np.zeros((0, 3)), local)
+    static = densities(local @ rot.T + pos)
+    alone = densities(np.zeros((0, 3)))
+    near = static > alone + 1.0  # the particles the body's boundary reaches
+    assert near.sum() > 20
+    np.testing.assert_allclose(moving, static, rtol=1e-6)

@@ -70,17 +70,19 @@ def test_a_nozzle_gets_a_graph_per_particle_count(compose_cfg):
 
 def test_cuda_graphs_replay_one_rebuilt_hash_grid_at_most(compose_cfg):
     # Warp replays a captured HashGrid build with the descriptor of the grid the host built last,
-    # so on CUDA a substep that rebuilds two grids (an SPH fluid's and its moving boundary's)
-    # must not be replayed; on the CPU Warp's graphs rebuild each grid from its own inputs
+    # so on CUDA a substep that rebuilds two grids must not be replayed; on the CPU Warp's graphs
+    # rebuild each grid from its own inputs. SPH rebuilds its fluid's grid only: a moving spoon's
+    # boundary particles are found in a grid of the spoon's own frame, built once
+    from types import SimpleNamespace
+
     from raf.engine.world import graphs_allowed
 
     stir = build_world(compose_cfg(["scene=stir_in_bowl", "accuracy=draft"]), log=lambda *a: None)
-    pour = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft"]), log=lambda *a: None)
-    assert stir.solvers["sph"].hash_grids_rebuilt == 2 and pour.solvers["sph"].hash_grids_rebuilt == 1
-    for w, on_cuda in ((stir, False), (pour, True)):
-        assert graphs_allowed(w.solvers.values(), w.coupling_objects.values(), cuda=True) is on_cuda
-        assert graphs_allowed(w.solvers.values(), w.coupling_objects.values(), cuda=False) is True
+    assert stir.solvers["sph"].n_moving_boundary > 0 and stir.solvers["sph"].hash_grids_rebuilt == 1
+    assert graphs_allowed(stir.solvers.values(), stir.coupling_objects.values(), cuda=True)
+    two = [SimpleNamespace(graph_safe=True, hash_grids_rebuilt=1) for _ in range(2)]
+    assert not graphs_allowed(two, [], cuda=True) and graphs_allowed(two, [], cuda=False)
     # a solver that is not graph-safe (DFSPH reads its error on the host) keeps graphs off anywhere
     dfsph = build_world(compose_cfg(["scene=fluid_in_bowl", "accuracy=draft", "accuracy.sph_variant=dfsph"]),
                         log=lambda *a: None)
-    assert graphs_allowed(dfsph.solvers.values(), dfsph.coupling_objects.values(), cuda=False) is False
+    assert not graphs_allowed(dfsph.solvers.values(), dfsph.coupling_objects.values(), cuda=False)

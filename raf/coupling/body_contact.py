@@ -22,7 +22,7 @@ import warp as wp
 
 from raf.bodies.kinematic import KinematicBody
 from raf.coupling.base import Coupling
-from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, mesh_distance, next_substep
+from raf.solvers.common import contact_blend, coulomb_tangent, fold_ledger, fold_scalar_ledger, mesh_distance, next_substep
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
 
@@ -115,13 +115,6 @@ def _pose_from_schedule(k: wp.array(dtype=int), rot_s: wp.array(dtype=wp.mat33),
     pos[b] = pos_s[i]
     vlin[b] = vlin_s[i]
     wang[b] = wang_s[i]
-
-
-@wp.kernel
-def _fold_work(step: wp.array(dtype=float), total: wp.array(dtype=wp.float64)):
-    b = wp.tid()
-    total[b] = total[b] + wp.float64(step[b])
-    step[b] = 0.0
 
 
 @wp.kernel
@@ -280,7 +273,7 @@ class BodyColliders:
     def fold(self) -> None:
         wp.launch(fold_ledger, dim=self.n, inputs=[self.impulse, self.impulse_total], device=self.device)
         wp.launch(fold_ledger, dim=self.n, inputs=[self.moment, self.moment_total], device=self.device)
-        wp.launch(_fold_work, dim=self.n, inputs=[self.work, self.work_total], device=self.device)
+        wp.launch(fold_scalar_ledger, dim=self.n, inputs=[self.work, self.work_total], device=self.device)
 
     def impulses(self) -> dict:
         """Per body: the impulse it gave the particles (N s) and its moment about the body origin."""

@@ -33,8 +33,9 @@ def graphs_allowed(solvers, couplings, cuda: bool) -> bool:
     ``graph_safe``, and on CUDA the substep rebuilds one wp.HashGrid at most. Warp builds a
     grid's device descriptor from one static host struct and a CUDA graph records that struct's
     address, not its value, so a replayed build copies in the descriptor of whichever grid the
-    host built last (on an H200, a graph rebuilding an SPH fluid's grid and its moving boundary's
-    sank the archimedes box 34 mm deeper than eager launches; scripts/probe_graphs.py)."""
+    host built last (on an H100 and an H200, a graph that rebuilt an SPH fluid's grid and its
+    moving boundary's sank the archimedes box 34 mm deeper than eager launches;
+    scripts/probe_graphs.py). RAF's solvers rebuild one grid each (``hash_grids_rebuilt``)."""
     solvers, couplings = list(solvers), list(couplings)
     if not all(s.graph_safe for s in solvers) or not all(c.graph_safe for c in couplings):
         return False

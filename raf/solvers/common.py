@@ -1,4 +1,4 @@
-"""Warp helpers shared by the solvers: the impulse-ledger fold, a schedule's substep counter, the
+"""Warp helpers shared by the solvers: the impulse-ledger folds, a schedule's substep counter, the
 Coulomb friction rule, the contact softness blend, the collider a solver was given and the signed
 distance to it."""
 
@@ -15,6 +15,14 @@ def fold_ledger(step: wp.array(dtype=wp.vec3), total: wp.array(dtype=wp.vec3d)):
     s = step[i]
     total[i] = total[i] + wp.vec3d(wp.float64(s[0]), wp.float64(s[1]), wp.float64(s[2]))
     step[i] = wp.vec3(0.0)
+
+
+@wp.kernel
+def fold_scalar_ledger(step: wp.array(dtype=float), total: wp.array(dtype=wp.float64)):
+    # fold_ledger for a scalar (the work bodies do on particles, J)
+    i = wp.tid()
+    total[i] = total[i] + wp.float64(step[i])
+    step[i] = 0.0
 
 
 @wp.kernel

@@ -1,11 +1,18 @@
 """The neighbour search of the particle fluids (SPH and PBF): wp.HashGrid queries within the
 support radius h, optional per-particle neighbour lists, and the one neighbour loop every pass
-after the list-building pass runs (``neighbour_sum``)."""
+after the list-building pass runs (``neighbour_sum``).
+
+Boundary particles are found in two grids built once (``Boundary``): the static ones in the
+world frame, and those of moving bodies each in its body's frame, grouped by body, queried at
+the particle's position in that frame. No boundary grid is rebuilt as bodies move, so a substep
+rebuilds one grid only, the fluid's: a CUDA graph replays a captured HashGrid build with the
+descriptor of whichever grid the host built last (raf/engine/world.py, ``graphs_allowed``)."""
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # RAF never differentiates: no adjoints to compile
@@ -20,6 +27,41 @@ FLUID_LIST = 48
 BOUNDARY_LIST = 32
 
 
+@wp.struct
+class Boundary:
+    """Where a fluid's boundary particles ``xb`` are found: the static ones (the first
+    ``first``) in ``grid``, in the world frame; those of moving bodies in ``local``, each body's
+    in its own frame (group k: body k, index m: xb[first + m]), with the bodies' poses ``rot``
+    (body to world) and ``pos`` (its origin) as the colliders hold them this substep."""
+
+    grid: wp.uint64
+    local: wp.uint64
+    bodies: int  # moving bodies with boundary particles in ``local`` (0: none)
+    first: int
+    rot: wp.array(dtype=wp.mat33)
+    pos: wp.array(dtype=wp.vec3)
+
+
+def boundary_grids(xb_static: np.ndarray, local: np.ndarray, body: np.ndarray, n_bodies: int, rot, pos, h: float,
+                   dims, device) -> tuple[Boundary, list]:
+    """A Boundary over static points ``xb_static`` (world frame) and moving points ``local`` (body
+    frame, of bodies ``body``), with the grids built once; also the grids, which must outlive it."""
+    far = np.full((1, 3), 1e6, np.float32)  # an empty grid's stand-in, beyond every query
+    static = wp.HashGrid(*dims, device=device)
+    static.build(wp.array(xb_static.astype(np.float32) if len(xb_static) else far, dtype=wp.vec3, device=device), h)
+    moving = wp.HashGrid(*dims, device=device)
+    moving.build(wp.array(local.astype(np.float32) if len(local) else far, dtype=wp.vec3, device=device), h,
+                 groups=wp.array(body.astype(np.int32) if len(local) else np.full(1, -1, np.int32), dtype=wp.int32,
+                                 device=device))
+    bd = Boundary()
+    bd.grid, bd.local = static.id, moving.id
+    bd.bodies = int(n_bodies) if len(local) else 0
+    bd.first = len(xb_static)
+    bd.rot = rot if rot is not None else wp.zeros(1, dtype=wp.mat33, device=device)
+    bd.pos = pos if pos is not None else wp.zeros(1, dtype=wp.vec3, device=device)
+    return bd, [static, moving]
+
+
 @wp.func
 def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> int:
     """How many neighbours of particle i its list holds, or -1 where the grid must be queried
@@ -30,6 +72,12 @@ def _listed(listed: int, count: wp.array(dtype=int), i: int, capacity: int) -> i
         if c > capacity:
             c = -1
     return c
+
+
+@wp.func
+def in_body_frame(bd: Boundary, k: int, x: wp.vec3) -> wp.vec3:
+    """World point x in moving body k's frame (where ``bd.local`` holds its boundary particles)."""
+    return wp.mul(wp.transpose(bd.rot[k]), x - bd.pos[k])
 
 
 def neighbour_sum(fluid_task, boundary_task):
@@ -43,7 +91,7 @@ def neighbour_sum(fluid_task, boundary_task):
 
     @wp.func
     def loop(i: int, xi: wp.vec3, x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-             bgrid: wp.uint64, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
+             bd: Boundary, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
              bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), acc: Any, args: Any):
         c = _listed(listed, nbr_count, i, nbr.shape[0])
         if c >= 0:
@@ -65,18 +113,25 @@ def neighbour_sum(fluid_task, boundary_task):
                 xib = xi - xb[b]
                 acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(wp.length_sq(xib)), args)
         else:
-            for b in wp.hash_grid_query(bgrid, xi, h):
+            for b in wp.hash_grid_query(bd.grid, xi, h):
                 xib = xi - xb[b]
                 r2 = wp.length_sq(xib)
                 if r2 < h * h:
                     acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
+            for k in range(bd.bodies):
+                for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
+                    bm = bd.first + q
+                    xib = xi - xb[bm]
+                    r2 = wp.length_sq(xib)
+                    if r2 < h * h:
+                        acc = wp.static(boundary_task)(acc, bm, xib, wp.sqrt(r2), args)
         return acc
 
     return loop
 
 
 @wp.kernel
-def find_neighbours(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+def find_neighbours(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary,
                     h: float, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
                     bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     """Each particle's fluid neighbours within h (itself left out) and boundary neighbours within
@@ -91,10 +146,17 @@ def find_neighbours(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(d
                 nbr[c, i] = j
             c += 1
     cb = int(0)
-    for b in wp.hash_grid_query(bgrid, xi, h):
+    for b in wp.hash_grid_query(bd.grid, xi, h):
         if wp.length_sq(xi - xb[b]) < h * h:
             if cb < bnbr.shape[0]:
                 bnbr[cb, i] = b
             cb += 1
+    for k in range(bd.bodies):
+        for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
+            bm = bd.first + q
+            if wp.length_sq(xi - xb[bm]) < h * h:
+                if cb < bnbr.shape[0]:
+                    bnbr[cb, i] = bm
+                cb += 1
     nbr_count[i] = c
     bnbr_count[i] = cb

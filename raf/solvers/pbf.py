@@ -48,7 +48,7 @@ from raf.kinds import SolverName
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.common import fold_ledger
 from raf.solvers.fluids import Emitting, fluid_inputs
-from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, find_neighbours, neighbour_sum
+from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, Boundary, boundary_grids, find_neighbours, neighbour_sum
 from raf.solvers.options import Domain, Walls
 from raf.solvers.pbd_particles import BodyCorrection, collide_kernel, predict
 from raf.solvers.smoothing import cubic_grad, morris_viscosity, poly6, spiky_grad
@@ -202,7 +202,7 @@ _eta_sum = neighbour_sum(_eta_fluid, _no_boundary_vorticity)
 
 
 @wp.kernel
-def _lambda(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, a: _PbfArgs,
+def _lambda(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary, a: _PbfArgs,
             eps: float, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int),
             bnbr_count: wp.array(dtype=int), rho: wp.array(dtype=float), lam: wp.array(dtype=float)):
     i = wp.hash_grid_point_id(fgrid, wp.tid())
@@ -210,7 +210,7 @@ def _lambda(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.
     acc.rho = float(0.0)
     acc.g = wp.vec3(0.0)
     acc.s2 = float(0.0)
-    acc = _density_sum(i, p[i], p, fgrid, xb, bgrid, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
+    acc = _density_sum(i, p[i], p, fgrid, xb, bd, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
     ri = a.k * (acc.rho + a.m * poly6(0.0, a.h))
     rho[i] = ri
     c = wp.max(ri / a.rho0 - 1.0, 0.0)
@@ -219,7 +219,7 @@ def _lambda(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.
 
 
 @wp.kernel
-def _delta(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, a: _PbfArgs,
+def _delta(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary, a: _PbfArgs,
            nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int),
            bnbr_count: wp.array(dtype=int), dp: wp.array(dtype=wp.vec3), pb: wp.array(dtype=wp.vec3)):
     i = wp.hash_grid_point_id(fgrid, wp.tid())
@@ -227,7 +227,7 @@ def _delta(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.v
     acc.dp = wp.vec3(0.0)
     acc.dpb = wp.vec3(0.0)
     acc.li = a.lam[i]
-    acc = _delta_sum(i, p[i], p, fgrid, xb, bgrid, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
+    acc = _delta_sum(i, p[i], p, fgrid, xb, bd, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
     dp[i] = a.omega_j * (acc.dp + acc.dpb)
     pb[i] = pb[i] + a.omega_j * acc.dpb
 
@@ -278,7 +278,7 @@ def _make_velocity(viscous: bool):
     velocity_sum = neighbour_sum(velocity_fluid, _no_boundary_velocity)
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
-    def velocity(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+    def velocity(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary,
                  a: _PbfArgs, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
                  bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), v_out: wp.array(dtype=wp.vec3)):
         """XSPH and the viscosity from the projected velocities (Jacobi: read v, write v_out)."""
@@ -288,7 +288,7 @@ def _make_velocity(viscous: bool):
         acc.a = wp.vec3(0.0)
         acc.vi = a.v[i]
         acc.ri = a.rho[i]
-        acc = velocity_sum(i, p[i], p, fgrid, xb, bgrid, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
+        acc = velocity_sum(i, p[i], p, fgrid, xb, bd, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
         v_out[i] = acc.vi + acc.dv + a.dt * acc.a
 
     return velocity
@@ -298,7 +298,7 @@ _VELOCITY: dict = {}
 
 
 @wp.kernel
-def _omega(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, a: _PbfArgs,
+def _omega(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary, a: _PbfArgs,
            nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int),
            bnbr_count: wp.array(dtype=int), omega: wp.array(dtype=wp.vec3)):
     i = wp.hash_grid_point_id(fgrid, wp.tid())
@@ -306,12 +306,12 @@ def _omega(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.v
     acc.w = wp.vec3(0.0)
     acc.vi = a.v[i]
     acc.wi = float(0.0)
-    acc = _omega_sum(i, p[i], p, fgrid, xb, bgrid, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
+    acc = _omega_sum(i, p[i], p, fgrid, xb, bd, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
     omega[i] = acc.w
 
 
 @wp.kernel
-def _confine(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, a: _PbfArgs,
+def _confine(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary, a: _PbfArgs,
              eps_w: float, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int), bnbr: wp.array2d(dtype=int),
              bnbr_count: wp.array(dtype=int), v: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3)):
     i = wp.hash_grid_point_id(fgrid, wp.tid())
@@ -319,7 +319,7 @@ def _confine(p: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp
     acc.w = wp.vec3(0.0)
     acc.vi = a.v[i]
     acc.wi = wp.length(a.omega[i])
-    acc = _eta_sum(i, p[i], p, fgrid, xb, bgrid, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
+    acc = _eta_sum(i, p[i], p, fgrid, xb, bd, a.h, 1, nbr, nbr_count, bnbr, bnbr_count, acc, a)
     le = wp.length(acc.w)
     if le > 1.0e-9:
         dv = (a.dt * eps_w) * wp.cross(acc.w / le, a.omega[i])
@@ -421,12 +421,13 @@ class PBFSolver(Emitting, Solver):
         dims = [max(1, int(math.ceil((u - l) / self.h))) for l, u in zip(domain_lower, domain_upper)]
         self.grid = wp.HashGrid(*dims, device=dev)
         self.grid.reserve(self.n)
-        self.bgrid = wp.HashGrid(*dims, device=dev)
         xb = np.asarray(boundary_x, np.float32).reshape(-1, 3)
         self.n_static_boundary = len(xb)
         self.xb = wp.array(xb if len(xb) else np.full((1, 3), 1e6, np.float32), dtype=wp.vec3, device=dev)
         self.psi = wp.full(max(len(xb), 1), self.m if len(xb) else 0.0, dtype=float, device=dev)
-        self.bgrid.build(self.xb, self.h)
+        # static boundary particles only (moving bodies meet PBF through its position correction)
+        self.boundary, self._boundary_grids = boundary_grids(xb, np.zeros((0, 3)), np.zeros(0, np.int32), 0, None, None,
+                                                             self.h, dims, dev)
         self.nbr = wp.zeros((FLUID_LIST, self.n), dtype=int, device=dev)
         self.nbr_count = wp.zeros(self.n, dtype=int, device=dev)
         self.bnbr = wp.zeros((BOUNDARY_LIST, self.n), dtype=int, device=dev)
@@ -501,7 +502,7 @@ class PBFSolver(Emitting, Solver):
         wp.launch(predict, dim=n, inputs=[self.x, self.v, self.w, wp.vec3(*self.gravity.astype(np.float32)), dt,
                                           self.p], device=dev)
         self.grid.build(self.p[:n], self.h)
-        grids = [self.p, self.grid.id, self.xb, self.bgrid.id]
+        grids = [self.p, self.grid.id, self.xb, self.boundary]
         lists = [self.nbr, self.nbr_count, self.bnbr, self.bnbr_count]
         wp.launch(find_neighbours, dim=n, inputs=grids + [self.h] + lists, device=dev)
         a = self._args(dt)

@@ -46,7 +46,7 @@ from raf.geometry import StaticWorld
 from raf.kinds import SolverName, SPHVariant
 from raf.solvers.base import BodyRule, Solver
 from raf.solvers.binning import permute_in_place
-from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, neighbour_sum
+from raf.solvers.neighbours import BOUNDARY_LIST, FLUID_LIST, Boundary, boundary_grids, in_body_frame, neighbour_sum
 from raf.solvers.smoothing import cubic_grad, cubic_w, morris_viscosity
 from raf.solvers.fluids import Emitting, fluid_inputs
 from raf.solvers.common import collider_distance, contact_blend, coulomb_tangent, fold_ledger
@@ -154,7 +154,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
     force_sum = neighbour_sum(force_fluid, force_boundary)
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
-    def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+    def density(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary,
                 psi: wp.array(dtype=float), m: float, h: float, rho0: float, stiff: float,
                 rho: wp.array(dtype=float), p: wp.array(dtype=float), listed: int,
                 nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
@@ -177,7 +177,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
                         nbr[c, i] = j
                     c += 1
         cb = int(0)
-        for b in wp.hash_grid_query(bgrid, xi, h):
+        for b in wp.hash_grid_query(bd.grid, xi, h):
             r2 = wp.length_sq(xi - xb[b])
             if r2 < h * h:
                 d += psi[b] * cubic_w(wp.sqrt(r2), h)
@@ -185,6 +185,16 @@ def _make_kernels(viscous: bool, cohesive: bool):
                     if cb < bnbr.shape[0]:
                         bnbr[cb, i] = b
                     cb += 1
+        for k in range(bd.bodies):  # moving bodies' boundary particles, found in their own frames
+            for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
+                bm = bd.first + q
+                r2 = wp.length_sq(xi - xb[bm])
+                if r2 < h * h:
+                    d += psi[bm] * cubic_w(wp.sqrt(r2), h)
+                    if listed != 0:
+                        if cb < bnbr.shape[0]:
+                            bnbr[cb, i] = bm
+                        cb += 1
         if listed != 0:
             nbr_count[i] = c
             bnbr_count[i] = cb
@@ -194,7 +204,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
 
     @wp.kernel(module="unique", module_options={"enable_backward": False})
     def forces(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64,
-               xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64, psi: wp.array(dtype=float),
+               xb: wp.array(dtype=wp.vec3), bd: Boundary, psi: wp.array(dtype=float),
                rho: wp.array(dtype=float), p: wp.array(dtype=float), m: float, h: float,
                mu: float, tension: float, gravity: wp.vec3, dt: float,
                a_out: wp.array(dtype=wp.vec3), ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
@@ -225,7 +235,7 @@ def _make_kernels(viscous: bool, cohesive: bool):
         fa.tension = tension
         fa.dt = dt
         fa.bodies = _bodies(bbody, body_pos, body_impulse, body_moment, body_vel, body_work)
-        acc = force_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, fa)
+        acc = force_sum(i, x[i], x, fgrid, xb, bd, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, fa)
         a_out[i] = acc.a
         if wp.length_sq(acc.ab) > 0.0:  # one shared address: an unconditional add serialises every thread
             wp.atomic_add(ledger, 0, m * dt * acc.ab)
@@ -374,7 +384,7 @@ _apply_sum = neighbour_sum(_apply_fluid, _apply_boundary)
 
 
 @wp.kernel
-def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bgrid: wp.uint64,
+def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3), bd: Boundary,
               psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
               count: wp.array(dtype=int), listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
               bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
@@ -389,7 +399,7 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
     da.psi = psi
     da.m = m
     da.h = h
-    acc = _alpha_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    acc = _alpha_sum(i, x[i], x, fgrid, xb, bd, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
     count[i] = acc.c
     d = wp.dot(acc.g, acc.g) + acc.s2
     alpha[i] = wp.where(d > 1.0e-9, rho[i] / d, 0.0)
@@ -397,7 +407,7 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
 
 @wp.kernel
 def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-             bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, vb: wp.array(dtype=wp.vec3),
+             bd: Boundary, psi: wp.array(dtype=float), m: float, h: float, vb: wp.array(dtype=wp.vec3),
              out: wp.array(dtype=float), listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
              bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
     # D rho / Dt = sum_j m (v_i - v_j) . grad W_ij + sum_b psi (v_i - v_b) . grad W_ib
@@ -411,7 +421,7 @@ def _df_rate(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.u
     da.psi = psi
     da.m = m
     da.h = h
-    acc = _rate_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    acc = _rate_sum(i, x[i], x, fgrid, xb, bd, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
     out[i] = acc.d
 
 
@@ -434,7 +444,7 @@ def _df_kappa(rate: wp.array(dtype=float), rho: wp.array(dtype=float), alpha: wp
 
 @wp.kernel
 def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
-              bgrid: wp.uint64, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
+              bd: Boundary, psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float),
               kappa: wp.array(dtype=float), dt: float, ledger: wp.array(dtype=wp.vec3), bbody: wp.array(dtype=int),
               body_pos: wp.array(dtype=wp.vec3), body_impulse: wp.array(dtype=wp.vec3),
               body_moment: wp.array(dtype=wp.vec3), body_vel: wp.array(dtype=wp.vec3),
@@ -456,7 +466,7 @@ def _df_apply(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), fgrid: wp.
     da.h = h
     da.dt = dt
     da.bodies = _bodies(bbody, body_pos, body_impulse, body_moment, body_vel, body_work)
-    acc = _apply_sum(i, x[i], x, fgrid, xb, bgrid, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
+    acc = _apply_sum(i, x[i], x, fgrid, xb, bd, h, listed, nbr, nbr_count, bnbr, bnbr_count, acc, da)
     v[i] = v[i] + acc.dv
     if wp.length_sq(acc.db) > 0.0:
         wp.atomic_add(ledger, 0, m * acc.db)
@@ -598,11 +608,12 @@ class SPHSolver(Emitting, Solver):
         # buffers for every particle a nozzle will emit, allocated now: a build inside a captured
         # substep graph (World._substep_graphs) must not reallocate them as the fluid grows
         self.grid.reserve(self.n)
-        self.bgrid = wp.HashGrid(*dims, device=dev)
+        self._dims = dims
         self.n_static_boundary = len(boundary_x)
         self.bodies = None
         # kernel args without bodies: positions, impulses, moments, velocities and work
         self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=dev) for _ in range(4)] + [wp.zeros(1, dtype=float, device=dev)]
+        self._local_boundary = np.zeros((0, 3))  # the moving bodies' boundary particles, each in its body's frame
         self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
@@ -666,15 +677,18 @@ class SPHSolver(Emitting, Solver):
         self.vb = wp.zeros(max(nb, 1), dtype=wp.vec3, device=dev)
         self.bbody = wp.array(pad(body.astype(np.int32), -1), dtype=int, device=dev)
         self.psi = wp.full(max(nb, 1), self.m if nb else 0.0, dtype=float, device=dev)
-        self.bgrid.build(self.xb, self.h)
+        moving = body >= 0
+        colliders = self.bodies
+        self.boundary, self._boundary_grids = boundary_grids(
+            xb[~moving], self._local_boundary, body[moving], colliders.n if colliders is not None else 0,
+            colliders.rot if colliders is not None else None, colliders.pos if colliders is not None else None,
+            self.h, self._dims, dev)
 
     @property
     def graph_safe(self) -> bool:  # DFSPH's solves read their error on the host
         return self.variant != SPHVariant.DFSPH
 
-    @property
-    def hash_grids_rebuilt(self) -> int:  # the fluid's grid, and the boundary's where bodies move it
-        return 1 + (self.bodies is not None and self.n_moving_boundary > 0)
+    hash_grids_rebuilt = 1  # the fluid's (the boundary's are built once: raf/solvers/neighbours.py)
 
     def attach_bodies(self, bodies, masses: np.ndarray) -> str:
         """Moving colliders (BodyColliders) with boundary particles in each body's frame, on a
@@ -694,6 +708,7 @@ class SPHSolver(Emitting, Solver):
         xs = np.asarray(self.xb.numpy()[:self.n_static_boundary], np.float64)
         local = np.concatenate(local_points) if local_points else np.zeros((0, 3))
         ids = np.concatenate([np.full(len(p), i, np.int32) for i, p in enumerate(local_points)] or [np.zeros(0, np.int32)])
+        self._local_boundary = local
         self._set_boundary(np.concatenate([xs, local]), np.concatenate([np.full(len(xs), -1, np.int32), ids]))
         self.local_boundary = wp.array(local.astype(np.float32), dtype=wp.vec3, device=self.device)
         self.n_moving_boundary = len(local)
@@ -710,7 +725,6 @@ class SPHSolver(Emitting, Solver):
         wp.launch(_move_boundary, dim=self.n_moving_boundary,
                   inputs=[self.local_boundary, self.bbody, b.rot, b.pos, b.vlin, b.wang, self.n_static_boundary,
                           self.xb, self.vb], device=self.device)
-        self.bgrid.build(self.xb, self.h)
 
     @property
     def effects(self) -> list[str]:
@@ -737,7 +751,7 @@ class SPHSolver(Emitting, Solver):
     def _solve(self, dt: float, density_solve: bool) -> int:
         """Jacobi-style DFSPH iterations until the mean error is below the tolerance."""
         dev = self.device
-        args = [self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h]
+        args = [self.x, self.v, self.grid.id, self.xb, self.boundary, self.psi, self.m, self.h]
         # warm start (Bender & Koschier 2017): apply half of last step's summed kappa first; kappa
         # is a pressure over density, so it carries over between steps of different size
         acc = self.kappa_div if not density_solve else self.kappa_den
@@ -765,22 +779,22 @@ class SPHSolver(Emitting, Solver):
 
     def _apply(self, dt: float, kappa) -> None:
         wp.launch(_df_apply, dim=self.n_active,
-                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h, self.rho, kappa,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.boundary, self.psi, self.m, self.h, self.rho, kappa,
                           dt, self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=self.device)
 
     def _substep_dfsph(self, dt: float) -> None:
         dev = self.device
         self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
-        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.boundary, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p]
                   + self._lists(), device=dev)
-        wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m, self.h,
+        wp.launch(_df_alpha, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.boundary, self.psi, self.m, self.h,
                                                   self.rho, self.alpha, self.count] + self._lists(), device=dev)
         self.iterations["divergence"] += self._solve(dt, density_solve=False)
         # non-pressure accelerations (gravity, viscosity, cohesion): the WCSPH force kernel with p = 0
         wp.launch(self.k_forces, dim=self.n_active,
-                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.zero_p, self.m,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.boundary, self.psi, self.rho, self.zero_p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
                           self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=dev)
         wp.launch(_kick, dim=self.n_active, inputs=[self.v, self.a, dt], device=dev)
@@ -801,11 +815,11 @@ class SPHSolver(Emitting, Solver):
         dev = self.device
         self._update_boundary()
         self.grid.build(self.x[:self.n_active], self.h)
-        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.bgrid.id, self.psi, self.m,
+        wp.launch(self.k_density, dim=self.n_active, inputs=[self.x, self.grid.id, self.xb, self.boundary, self.psi, self.m,
                                                        self.h, self.rho0, self.stiff, self.rho, self.p]
                   + self._lists(), device=dev)
         wp.launch(self.k_forces, dim=self.n_active,
-                  inputs=[self.x, self.v, self.grid.id, self.xb, self.bgrid.id, self.psi, self.rho, self.p, self.m,
+                  inputs=[self.x, self.v, self.grid.id, self.xb, self.boundary, self.psi, self.rho, self.p, self.m,
                           self.h, self.mu, self.tension, wp.vec3(*self.gravity.astype(np.float32)), dt, self.a,
                           self.ledger, self.bbody] + self._body_arrays() + self._lists(), device=dev)
         wp.launch(self.k_integrate, dim=self.n_active,
