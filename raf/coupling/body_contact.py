@@ -183,6 +183,7 @@ class BodyColliders:
         self._schedule = None  # a step's frames (schedule_step), allocated on first use
         self._substep = None  # which of them next_frame() sets
         self._step_frames = None  # (step key, its host frames): step_frames()
+        self._speeds = None  # ((t, t_next), surface speeds): read once a step (surface_speeds)
         if len(self.keyframed) == self.n:  # kinematic only
             self.set_time(0.0, 0.0)
 
@@ -204,6 +205,7 @@ class BodyColliders:
         host does between substeps then changes, so the substeps can be replayed as a graph.
         ``capacity``: the most substeps a step may take (the tables are allocated once, since a
         captured graph holds their addresses)."""
+        self._speeds = None  # the step's substeps will move the bodies
         if not self.keyframed:
             return
         f32 = lambda a: np.asarray(a, np.float32)
@@ -291,10 +293,14 @@ class BodyColliders:
     def surface_speeds(self, t: float, t_next: float) -> np.ndarray:
         """Per body, its fastest surface point (m/s): a keyframed one's over [t, t_next], from its
         keyframes, a dynamic one's now, from the driver (the solver that moves it)."""
-        speeds = self.driver.surface_speeds() if self.driver is not None else np.zeros(self.n)
-        for i in self.keyframed:
-            speeds[i] = self.bodies[i].surface_speed(t, t_next)
-        return speeds
+        # read once a step: the World's CFL rule asks, then the driver's max_speed; the step's
+        # schedule (schedule_step) forgets them, since its substeps move the bodies
+        if self._speeds is None or self._speeds[0] != (t, t_next):
+            speeds = self.driver.surface_speeds() if self.driver is not None else np.zeros(self.n)
+            for i in self.keyframed:
+                speeds[i] = self.bodies[i].surface_speed(t, t_next)
+            self._speeds = ((t, t_next), speeds)
+        return self._speeds[1].copy()
 
 
 class BodyContact(Coupling):
