@@ -90,6 +90,14 @@ def neighbour_sum(fluid_task, boundary_task):
     same order, so they give the same float sums."""
 
     @wp.func
+    def visit_boundary(acc: Any, b: int, xi: wp.vec3, xb: wp.array(dtype=wp.vec3), h: float, args: Any):
+        xib = xi - xb[b]
+        r2 = wp.length_sq(xib)
+        if r2 < h * h:
+            acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
+        return acc
+
+    @wp.func
     def loop(i: int, xi: wp.vec3, x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=wp.vec3),
              bd: Boundary, h: float, listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
              bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int), acc: Any, args: Any):
@@ -114,20 +122,24 @@ def neighbour_sum(fluid_task, boundary_task):
                 acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(wp.length_sq(xib)), args)
         else:
             for b in wp.hash_grid_query(bd.grid, xi, h):
-                xib = xi - xb[b]
-                r2 = wp.length_sq(xib)
-                if r2 < h * h:
-                    acc = wp.static(boundary_task)(acc, b, xib, wp.sqrt(r2), args)
+                acc = visit_boundary(acc, b, xi, xb, h, args)
             for k in range(bd.bodies):
                 for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
-                    bm = bd.first + q
-                    xib = xi - xb[bm]
-                    r2 = wp.length_sq(xib)
-                    if r2 < h * h:
-                        acc = wp.static(boundary_task)(acc, bm, xib, wp.sqrt(r2), args)
+                    acc = visit_boundary(acc, bd.first + q, xi, xb, h, args)
         return acc
 
     return loop
+
+
+@wp.func
+def _list_boundary(i: int, xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), h: float, bnbr: wp.array2d(dtype=int),
+                   cb: int) -> int:
+    """Boundary particle b into particle i's list if within h; the count so far, plus it."""
+    if wp.length_sq(xi - xb[b]) < h * h:
+        if cb < bnbr.shape[0]:
+            bnbr[cb, i] = b
+        cb += 1
+    return cb
 
 
 @wp.kernel
@@ -147,16 +159,9 @@ def find_neighbours(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(d
             c += 1
     cb = int(0)
     for b in wp.hash_grid_query(bd.grid, xi, h):
-        if wp.length_sq(xi - xb[b]) < h * h:
-            if cb < bnbr.shape[0]:
-                bnbr[cb, i] = b
-            cb += 1
+        cb = _list_boundary(i, xi, b, xb, h, bnbr, cb)
     for k in range(bd.bodies):
         for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
-            bm = bd.first + q
-            if wp.length_sq(xi - xb[bm]) < h * h:
-                if cb < bnbr.shape[0]:
-                    bnbr[cb, i] = bm
-                cb += 1
+            cb = _list_boundary(i, xi, bd.first + q, xb, h, bnbr, cb)
     nbr_count[i] = c
     bnbr_count[i] = cb

@@ -122,6 +122,20 @@ class _ForceAcc:
     pi_: float  # p_i / rho_i^2
 
 
+@wp.func
+def _boundary_density(i: int, xi: wp.vec3, b: int, xb: wp.array(dtype=wp.vec3), psi: wp.array(dtype=float), h: float,
+                      listed: int, bnbr: wp.array2d(dtype=int), d: float, cb: int):
+    """Boundary particle b's share of particle i's density d, and its place in i's list (cb so far)."""
+    r2 = wp.length_sq(xi - xb[b])
+    if r2 < h * h:
+        d += psi[b] * cubic_w(wp.sqrt(r2), h)
+        if listed != 0:
+            if cb < bnbr.shape[0]:
+                bnbr[cb, i] = b
+            cb += 1
+    return d, cb
+
+
 def _make_kernels(viscous: bool, cohesive: bool):
     @wp.func
     def fluid_term(xij: wp.vec3, r: float, vi: wp.vec3, vj: wp.vec3, ri: float, rj: float, pi_: float, pj: float,
@@ -178,23 +192,10 @@ def _make_kernels(viscous: bool, cohesive: bool):
                     c += 1
         cb = int(0)
         for b in wp.hash_grid_query(bd.grid, xi, h):
-            r2 = wp.length_sq(xi - xb[b])
-            if r2 < h * h:
-                d += psi[b] * cubic_w(wp.sqrt(r2), h)
-                if listed != 0:
-                    if cb < bnbr.shape[0]:
-                        bnbr[cb, i] = b
-                    cb += 1
+            d, cb = _boundary_density(i, xi, b, xb, psi, h, listed, bnbr, d, cb)
         for k in range(bd.bodies):  # moving bodies' boundary particles, found in their own frames
             for q in wp.hash_grid_query(bd.local, in_body_frame(bd, k, xi), h, k):
-                bm = bd.first + q
-                r2 = wp.length_sq(xi - xb[bm])
-                if r2 < h * h:
-                    d += psi[bm] * cubic_w(wp.sqrt(r2), h)
-                    if listed != 0:
-                        if cb < bnbr.shape[0]:
-                            bnbr[cb, i] = bm
-                        cb += 1
+                d, cb = _boundary_density(i, xi, bd.first + q, xb, psi, h, listed, bnbr, d, cb)
         if listed != 0:
             nbr_count[i] = c
             bnbr_count[i] = cb
