@@ -138,8 +138,10 @@ def plot_convergence(out: Path, table: list[dict]) -> list[str]:
         rows_ = math.ceil(len(cases) / cols)
         fig, axes = plt.subplots(rows_, cols, figsize=(4.2 * cols, 3.4 * rows_), dpi=150, squeeze=False)
         for ax, name in zip(axes.flat, cases):
-            for k, c in enumerate(x for x in mine if x["case"] == name):
+            spacings = set()
+            for c in (x for x in mine if x["case"] == name):
                 h = np.array(c["spacing"]) * 1000
+                spacings.update(h.tolist())
                 e = np.abs(np.array(c["error"]))
                 label = " ".join(t for t in (c["solver"], c["quantity"], c["series"]) if t)
                 if not math.isnan(c["order"]):
@@ -148,6 +150,9 @@ def plot_convergence(out: Path, table: list[dict]) -> list[str]:
                 ax.axhline(c["tolerance"], color=line.get_color(), ls="--", lw=0.8)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ticks = sorted(spacings)  # the spacings measured, labelled plainly
+            ax.set_xticks(ticks, [f"{x:.3g}" for x in ticks])
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.invert_xaxis()  # finer to the right
             ax.set_xlabel("spacing (mm)")
             ax.set_ylabel("|error| (dashed: tolerance)")
