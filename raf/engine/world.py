@@ -160,8 +160,8 @@ class World:
         and Newton's take their frames from the step's schedule on the device (uploaded in
         ``begin_step``), a nozzle emits on the host between substeps (each new particle count gets
         its graph), but DFSPH (its solves read their error on the host) and, on CUDA, a substep
-        that rebuilds two hash grids (``graphs_allowed``) are launched one by one. Graphs are kept per substep
-        count, which fixes dt, and per number of active particles; the first step (of a run, or
+        that rebuilds two hash grids (``graphs_allowed``) are launched one by one. Graphs are kept
+        per substep count, which fixes dt, and per number of active particles; the first step (of a run, or
         after a resume: ``eager_until``) always runs eagerly, so every kernel is loaded before any
         capture."""
         if not self.substep_graphs or self.step_index <= self.eager_until or not self._graph_safe:

@@ -42,24 +42,31 @@ class Boundary:
     pos: wp.array(dtype=wp.vec3)
 
 
-def boundary_grids(xb_static: np.ndarray, local: np.ndarray, body: np.ndarray, n_bodies: int, rot, pos, h: float,
-                   dims, device) -> tuple[Boundary, list]:
-    """A Boundary over static points ``xb_static`` (world frame) and moving points ``local`` (body
-    frame, of bodies ``body``), with the grids built once; also the grids, which must outlive it."""
+def boundary_grids(xb: np.ndarray, body: np.ndarray, colliders, h: float, dims, device) -> tuple[Boundary, list]:
+    """A Boundary over boundary points ``xb`` (n, 3), the static ones first, in the world frame,
+    then the moving ones in their body's frame (``body``: each point's body, -1 where static), the
+    bodies posed by ``colliders`` (BodyColliders, or None without moving bodies), with its grids
+    built once; also the grids, which must outlive it."""
+    moving = body >= 0
     far = np.full((1, 3), 1e6, np.float32)  # an empty grid's stand-in, beyond every query
-    static = wp.HashGrid(*dims, device=device)
-    static.build(wp.array(xb_static.astype(np.float32) if len(xb_static) else far, dtype=wp.vec3, device=device), h)
-    moving = wp.HashGrid(*dims, device=device)
-    moving.build(wp.array(local.astype(np.float32) if len(local) else far, dtype=wp.vec3, device=device), h,
-                 groups=wp.array(body.astype(np.int32) if len(local) else np.full(1, -1, np.int32), dtype=wp.int32,
-                                 device=device))
+
+    def grid(points, groups=None):
+        g = wp.HashGrid(*dims, device=device)
+        pts = points.astype(np.float32) if len(points) else far
+        if groups is not None:
+            groups = wp.array(groups.astype(np.int32) if len(points) else np.full(1, -1, np.int32), dtype=wp.int32,
+                              device=device)
+        g.build(wp.array(pts, dtype=wp.vec3, device=device), h, groups=groups)
+        return g
+
+    static, local = grid(xb[~moving]), grid(xb[moving], body[moving])
     bd = Boundary()
-    bd.grid, bd.local = static.id, moving.id
-    bd.bodies = int(n_bodies) if len(local) else 0
-    bd.first = len(xb_static)
-    bd.rot = rot if rot is not None else wp.zeros(1, dtype=wp.mat33, device=device)
-    bd.pos = pos if pos is not None else wp.zeros(1, dtype=wp.vec3, device=device)
-    return bd, [static, moving]
+    bd.grid, bd.local = static.id, local.id
+    bd.bodies = colliders.n if colliders is not None and moving.any() else 0
+    bd.first = int((~moving).sum())
+    bd.rot = colliders.rot if colliders is not None else wp.zeros(1, dtype=wp.mat33, device=device)
+    bd.pos = colliders.pos if colliders is not None else wp.zeros(1, dtype=wp.vec3, device=device)
+    return bd, [static, local]
 
 
 @wp.func

@@ -426,8 +426,7 @@ class PBFSolver(Emitting, Solver):
         self.xb = wp.array(xb if len(xb) else np.full((1, 3), 1e6, np.float32), dtype=wp.vec3, device=dev)
         self.psi = wp.full(max(len(xb), 1), self.m if len(xb) else 0.0, dtype=float, device=dev)
         # static boundary particles only (moving bodies meet PBF through its position correction)
-        self.boundary, self._boundary_grids = boundary_grids(xb, np.zeros((0, 3)), np.zeros(0, np.int32), 0, None, None,
-                                                             self.h, dims, dev)
+        self.boundary, self._boundary_grids = boundary_grids(xb, np.full(len(xb), -1), None, self.h, dims, dev)
         self.nbr = wp.zeros((FLUID_LIST, self.n), dtype=int, device=dev)
         self.nbr_count = wp.zeros(self.n, dtype=int, device=dev)
         self.bnbr = wp.zeros((BOUNDARY_LIST, self.n), dtype=int, device=dev)

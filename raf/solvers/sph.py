@@ -614,7 +614,6 @@ class SPHSolver(Emitting, Solver):
         self.bodies = None
         # kernel args without bodies: positions, impulses, moments, velocities and work
         self._no_bodies = [wp.zeros(1, dtype=wp.vec3, device=dev) for _ in range(4)] + [wp.zeros(1, dtype=float, device=dev)]
-        self._local_boundary = np.zeros((0, 3))  # the moving bodies' boundary particles, each in its body's frame
         self._set_boundary(np.asarray(boundary_x, np.float64).reshape(-1, 3), np.full(len(boundary_x), -1, np.int32))
         self.ledger = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3, device=dev)
         self.ledger_total = wp.zeros(len(SPH_LEDGER), dtype=wp.vec3d, device=dev)
@@ -678,12 +677,7 @@ class SPHSolver(Emitting, Solver):
         self.vb = wp.zeros(max(nb, 1), dtype=wp.vec3, device=dev)
         self.bbody = wp.array(pad(body.astype(np.int32), -1), dtype=int, device=dev)
         self.psi = wp.full(max(nb, 1), self.m if nb else 0.0, dtype=float, device=dev)
-        moving = body >= 0
-        colliders = self.bodies
-        self.boundary, self._boundary_grids = boundary_grids(
-            xb[~moving], self._local_boundary, body[moving], colliders.n if colliders is not None else 0,
-            colliders.rot if colliders is not None else None, colliders.pos if colliders is not None else None,
-            self.h, self._dims, dev)
+        self.boundary, self._boundary_grids = boundary_grids(xb, body, self.bodies, self.h, self._dims, dev)
 
     @property
     def graph_safe(self) -> bool:  # DFSPH's solves read their error on the host
@@ -709,7 +703,6 @@ class SPHSolver(Emitting, Solver):
         xs = np.asarray(self.xb.numpy()[:self.n_static_boundary], np.float64)
         local = np.concatenate(local_points) if local_points else np.zeros((0, 3))
         ids = np.concatenate([np.full(len(p), i, np.int32) for i, p in enumerate(local_points)] or [np.zeros(0, np.int32)])
-        self._local_boundary = local
         self._set_boundary(np.concatenate([xs, local]), np.concatenate([np.full(len(xs), -1, np.int32), ids]))
         self.local_boundary = wp.array(local.astype(np.float32), dtype=wp.vec3, device=self.device)
         self.n_moving_boundary = len(local)

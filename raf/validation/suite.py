@@ -258,10 +258,9 @@ def main(argv=None) -> int:
             # rows of other cases, or of these cases on another device, stay in the table
             table = [r for r in csv.DictReader(f) if set(COLUMNS) - _LATER_COLUMNS <= set(r) <= set(COLUMNS)
                      and (r.get("case") not in names or r.get("device") != device)]
-        for r in table:
+        for r in table:  # the later columns filled in, and numbers back to numbers, as the table formats them
             for k in _LATER_COLUMNS:
                 r[k] = r.get(k) or ""
-        for r in table:  # numbers back to numbers, so the table formats them as it did
             for k in ("value", "expected"):
                 try:
                     r[k] = float(r[k]) if r[k] != "" else None
