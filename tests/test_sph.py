@@ -84,6 +84,40 @@ def test_hydrostatic_column_dfsph():
     assert it["density"] < 60 * it["steps"]
 
 
+@pytest.mark.parametrize("expected", [True, False])
+def test_a_deep_dfsph_column_at_rest_gains_no_energy(expected):
+    """Water at rest in a closed tank has no work done on it, so its mechanical energy (kinetic +
+    m g z) can only fall. A column 80 particles deep (10 x 5 across, s = 3.65 mm, the dam break's
+    spacing at 40 across), DFSPH at tolerance 1e-3, stepped as World steps it (the solver's dt at
+    the fastest speed plus what gravity adds in a 1/240 s frame, at most a frame): with the CFL at
+    the scene's expected speed (free fall over the column, 2.4 m/s: 1.2 ms steps) it settles,
+    measured -1.2 % after 0.05 s and -2.1 % after 0.1 s, never above its start; with the current
+    speed alone (``expected_speed=0``) the steps grow to the frame's and the column blows up
+    (+2.7 % and 3.6 m/s by 0.04 s). Bound 0.1 %: what settling a resting lattice may leave."""
+    s = 0.146 / 40
+    kw = {} if expected else {"expected_speed": 0.0}
+    sph = fluid_in_tank([10 * s, 5 * s, 100 * s], [10 * s, 5 * s, 80 * s], s, mu=1e-3, c=20.0, variant="dfsph",
+                        tolerance=1e-3, **kw)
+
+    def energy():
+        x, v = sph.x.numpy().astype(np.float64), sph.v.numpy().astype(np.float64)
+        return sph.m * (0.5 * (v**2).sum() + 9.81 * x[:, 2].sum())
+
+    e0, rise, t, frame = energy(), 0.0, 0.0, 1 / 240
+    while t < 0.1:
+        dt = min(frame, sph.stable_dt(0.4, float(np.abs(sph.v.numpy()).max()) + 9.81 * frame))
+        sph.substep(dt)
+        t += dt
+        rise = max(rise, energy() / e0 - 1)
+        if rise > 0.01:
+            break
+    if expected:
+        assert rise <= 1e-3, rise
+        assert np.abs(sph.v.numpy()).max() < 1.0  # measured 0.36 m/s at 0.1 s: a lattice settling
+    else:
+        assert rise > 0.01, rise  # the failure the expected speed removes
+
+
 def test_dfsph_leaves_two_distant_droplets_alone():
     """Two lone particles 0.9 h apart closing at 2 m/s (a splash) have about 1 of DFSPH's 33 bulk
     neighbours and a density near zero: no pressure can act between them, so after a substep

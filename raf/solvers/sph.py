@@ -572,6 +572,10 @@ class SPHConfig:
     wall: FluidWall = FluidWall.FREE_SLIP  # how the viscosity meets the boundary particles (module docstring)
     viscous_term: ViscousTerm = ViscousTerm.PAPER  # the viscosity's discrete term (docs/solvers/sph.md)
     tolerance: float = 1.0e-4  # DFSPH: the mean relative density error its solves stop at
+    # m/s, the fastest flow the scene expects (free fall over its height, what moves at the start):
+    # DFSPH's CFL never assumes a slower fluid, so water at rest steps as the flow it is about to
+    # become allows (stable_dt); 0: the current speed alone
+    expected_speed: float = 0.0
     max_iterations: int = 100  # DFSPH: per solve
     # the passes after the density pass (WCSPH's forces; DFSPH's alpha, solves and forces) read the
     # neighbours it found instead of querying the grids again
@@ -581,8 +585,8 @@ class SPHConfig:
         object.__setattr__(self, "variant", SPHVariant(self.variant))  # ValueError names a wrong one
         object.__setattr__(self, "wall", FluidWall(self.wall))
         object.__setattr__(self, "viscous_term", ViscousTerm(self.viscous_term))
-        if self.spacing <= 0 or self.density <= 0 or self.speed_of_sound <= 0:
-            raise ValueError(f"SPHConfig: spacing, density and speed_of_sound must be > 0 ({self})")
+        if self.spacing <= 0 or self.density <= 0 or self.speed_of_sound <= 0 or self.expected_speed < 0:
+            raise ValueError(f"SPHConfig: spacing, density and speed_of_sound must be > 0, expected_speed >= 0 ({self})")
 
 
 class SPHSolver(Emitting, Solver):
@@ -608,7 +612,7 @@ class SPHSolver(Emitting, Solver):
         c = mat.speed_of_sound or 10.0 * f.v_fast
         config = SPHConfig(spacing=f.spacing, density=mat.density, speed_of_sound=c, viscosity=mat.viscosity,
                            surface_tension=mat.surface_tension, variant=acc.sph_variant, wall=sc.contact.fluid_wall,
-                           viscous_term=acc.sph_viscosity_term, tolerance=acc.sph_tolerance)
+                           viscous_term=acc.sph_viscosity_term, tolerance=acc.sph_tolerance, expected_speed=f.v_fast)
         walls = Walls.of(scene.collider_world, sc.contact, sc.contact.fluid_softness_dx * scene.dx)
         sph = cls(f.x, f.v, f.boundary, config=config, domain=Domain(lower=f.lo, upper=f.hi), gravity=scene.gravity,
                   device=scene.device, walls=walls, emission=f.emission, symmetry=f.symmetry)
@@ -805,8 +809,14 @@ class SPHSolver(Emitting, Solver):
         return 0.5 * self.s + half_thickness
 
     def stable_dt(self, cfl: float, vmax: float) -> float:
-        # DFSPH enforces incompressibility by its solves: no sound speed in its CFL
-        dt = cfl * self.h / (vmax + 1e-3) if self.variant == SPHVariant.DFSPH else cfl * self.h / (self.c + vmax)
+        if self.variant == SPHVariant.DFSPH:
+            # its solves enforce incompressibility: no sound speed in its CFL, but the speed the
+            # scene expects rather than the current one alone: from rest (vmax ~ g dt) the steps
+            # grew to the frame's, and a resting column 80 particles deep blew up within 0.05 s
+            # (docs/solvers/sph.md, "Time step")
+            dt = cfl * self.h / (max(vmax, self.config.expected_speed) + 1e-3)
+        else:
+            dt = cfl * self.h / (self.c + vmax)
         if self.mu > 0:
             # explicit viscosity: dt < 0.125 l^2 rho / mu with l the smoothing length (Morris et al.
             # 1997), half the support h here; with h itself a Taylor-Green vortex of 30 particles

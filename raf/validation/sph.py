@@ -33,7 +33,8 @@ def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
 
 def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     """An SPHSolver with a fluid block ``column`` in the corner of a tank of ``inner`` extents,
-    held by the tank's boundary particles (no SDF collider)."""
+    held by the tank's boundary particles (no SDF collider); the flow it expects (DFSPH's CFL) is
+    free fall over the column's height, as a scene's is over its domain's."""
     from raf.geometry import StaticWorld
     from raf.abstraction.lattices import boundary_particles, fluid_block
     from raf.solvers.options import Domain
@@ -44,6 +45,7 @@ def fluid_in_tank(inner, column, s, mu, c, wall=0.03, tension=0.0, **kw):
     hi = np.array([inner[0] + wall, inner[1] + wall, inner[2]])
     xb = boundary_particles(StaticWorld(tank, device()), lo, hi, s, 2 * s)
     x = fluid_block([0, 0, 0], column, s, lo)
+    kw.setdefault("expected_speed", float(np.sqrt(2 * G * column[2])))
     config = SPHConfig(spacing=s, density=RHO0, speed_of_sound=c, viscosity=mu, surface_tension=tension, **kw)
     return SPHSolver(x, np.zeros_like(x), xb, config=config, domain=Domain(lower=lo, upper=hi), gravity=[0, 0, -G],
                      device=device())
@@ -59,7 +61,7 @@ def hydrostatic_column(s: float, variant: str, settle_s: float, measure_s: float
     kw = {"variant": variant, "tolerance": 5e-4} if variant == "dfsph" else {}
     c = 10 * np.sqrt(2 * G * H) if variant == "wcsph" else 20.0  # WCSPH: 10x the free-fall speed
     sph = fluid_in_tank([0.1, 0.1, 0.3], [0.1, 0.1, H], s, mu=1.0, c=c, **kw)
-    dt = sph.stable_dt(0.4, 2.0) if variant == "wcsph" else 0.004
+    dt = sph.stable_dt(0.4, 2.0) if variant == "wcsph" else min(0.004, sph.stable_dt(0.4, 0.0))
     for _ in range(int(settle_s / dt)):
         sph.substep(dt)
     j0 = sph.ledger_numpy()["static_collider"].copy()
