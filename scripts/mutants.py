@@ -31,6 +31,8 @@ MUTANTS = {
                              ["tests/test_sph.py::test_the_viscous_terms_on_a_lattice_against_the_exact_laplacian"]),
     "sph_viscous_dt_on_support": ("raf/solvers/sph.py", "0.125 * (0.5 * self.h) ** 2", "0.125 * self.h ** 2",
                                   ["tests/test_sph.py::test_taylor_green_vortex_decays_at_the_analytic_viscous_rate"]),
+    "dfsph_cfl_current_speed_only": ("raf/solvers/sph.py", "max(vmax, self.config.expected_speed)", "vmax",
+                                     ["tests/test_sph.py::test_a_deep_dfsph_column_at_rest_gains_no_energy[True]"]),
     "sph_wall_lift": ("raf/solvers/sph.py", "self.wall_reset = (0.0, 0.0)", "self.wall_reset = (0.25 * self.s, 0.5 * self.s)",
                       ["tests/test_validation.py::test_wcsph_collapse_gains_no_mechanical_energy",
                        "tests/test_validation.py::test_dfsph_collapse_gains_no_mechanical_energy"]),
