@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import math
 
+import numpy as np
 import pytest
 
 from raf.validation import sph
@@ -89,6 +90,18 @@ def test_a_box_half_as_dense_as_water_floats_at_half_its_height():
     r = floating_box(0.01, duration=0.8)
     assert r["measured_draft"] == pytest.approx(r["draft"], rel=0.10)
     assert r["heave"] < 0.01  # it is settling, not bouncing
+
+
+def test_a_box_floats_in_dfsph_water_too():
+    """The same box in DFSPH water. Where it nears the slab's side walls, 2 mm gaps hold fluid
+    particles with 1 to 3 fluid neighbours and 25 to 31 boundary ones; with the boundary left out
+    of the Jacobi diagonal (alpha) their step was up to 26 times the bulk's, and at 0.25 s one
+    was thrown at 85 m/s and the box out of the tank. Archimedes' draft, bound 10 %; measured
+    +4.7 % over 0.8 s (+5.7 % over 2 s, results/validation/)."""
+    r = floating_box(0.01, duration=0.8, variant="dfsph")
+    assert r["measured_draft"] == pytest.approx(r["draft"], rel=0.10), r["measured_draft"]
+    assert r["heave"] < 0.01
+    assert np.all(r["bottom"] < 0.11)  # never thrown up: it starts 1 mm above the 100 mm water
 
 
 def test_raf_validate_writes_the_table_and_plots(tmp_path):

@@ -362,7 +362,7 @@ class _DfArgs:
 @wp.struct
 class _AlphaAcc:
     g: wp.vec3  # sum_j m grad W_ij + sum_b psi grad W_ib
-    s2: float  # sum_j |m grad W_ij|^2
+    s2: float  # sum_j |m grad W_ij|^2 + sum_b |psi grad W_ib|^2
     c: int  # neighbours within h
 
 
@@ -377,7 +377,9 @@ def _alpha_fluid(acc: _AlphaAcc, j: int, xij: wp.vec3, r: float, da: _DfArgs) ->
 
 @wp.func
 def _alpha_boundary(acc: _AlphaAcc, b: int, xib: wp.vec3, r: float, da: _DfArgs) -> _AlphaAcc:
-    acc.g = acc.g + da.psi[b] * cubic_grad(xib, r, da.h)
+    gb = da.psi[b] * cubic_grad(xib, r, da.h)
+    acc.g = acc.g + gb
+    acc.s2 = acc.s2 + wp.dot(gb, gb)
     acc.c = acc.c + 1
     return acc
 
@@ -434,8 +436,13 @@ def _df_alpha(x: wp.array(dtype=wp.vec3), fgrid: wp.uint64, xb: wp.array(dtype=w
               psi: wp.array(dtype=float), m: float, h: float, rho: wp.array(dtype=float), alpha: wp.array(dtype=float),
               count: wp.array(dtype=int), listed: int, nbr: wp.array2d(dtype=int), nbr_count: wp.array(dtype=int),
               bnbr: wp.array2d(dtype=int), bnbr_count: wp.array(dtype=int)):
-    # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2);
-    # count_i: fluid and boundary neighbours within h (the divergence solve skips sparse particles)
+    # alpha_i = rho_i / (|sum_j m grad W_ij + sum_b psi grad W_ib|^2 + sum_j |m grad W_ij|^2
+    #                    + sum_b |psi grad W_ib|^2): the Jacobi step of both solves. The last sum
+    # (Bender & Koschier leave it out: a wall does not move) changes no converged kappa, only how
+    # far one iteration goes: a particle squeezed into a gap between two boundaries, with 1-3
+    # fluid neighbours and 25-31 boundary ones, got 26 times the bulk's step and was thrown out
+    # at 85 m/s (a box floating in DFSPH water, docs/solvers/sph.md). count_i: fluid and boundary
+    # neighbours within h (the divergence solve skips sparse particles)
     i = wp.hash_grid_point_id(fgrid, wp.tid())  # threads in cell order, as in the kernels above
     acc = _AlphaAcc()
     acc.g = wp.vec3(0.0)

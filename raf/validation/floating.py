@@ -97,13 +97,15 @@ def equilibrium(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:
 
 @case("archimedes")
 def archimedes_case(size: str) -> list[Check]:
-    spacings = [0.01] if size == "ci" else [0.01, 0.005]
+    # WCSPH at both spacings; DFSPH at the coarser one (the finer takes the CPU ten minutes a variant)
+    runs = [("wcsph", 0.01)] if size == "ci" else [("wcsph", 0.01), ("wcsph", 0.005), ("dfsph", 0.01)]
     out, series = [], {}
-    for s in spacings:
-        r = floating_box(s, duration=0.8 if size == "ci" else 2.0)
+    for variant, s in runs:
+        r = floating_box(s, duration=0.8 if size == "ci" else 2.0, variant=variant)
         err = (r["measured_draft"] - r["draft"]) / r["draft"]
-        series[f"RAF, WCSPH + Newton, s = {s * 1000:g} mm"] = (r["t"].tolist(), r["bottom"].tolist())
-        out.append(Check("archimedes", "sph+rigid", "draft of a floating box (its heave's equilibrium)",
+        series[f"RAF, {variant.upper()} + Newton, s = {s * 1000:g} mm"] = (r["t"].tolist(), r["bottom"].tolist())
+        solver = "sph+rigid" if variant == "wcsph" else f"{variant}+rigid"
+        out.append(Check("archimedes", solver, "draft of a floating box (its heave's equilibrium)",
                          "Archimedes: d = (rho_b / rho_f) H", r["measured_draft"], r["draft"], err, 0.05,
                          resolution=f"s = {s * 1000:g} mm ({r['particles']} particles)", spacing=s, wall_s=r["wall_s"],
                          note=f"rho_b = 500 kg/m^3, box {BOX[0]} x {BOX[1]} x {BOX[2]} m in a {TANK[0]} x {TANK[1]} m "

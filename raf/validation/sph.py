@@ -326,7 +326,7 @@ def dfsph_energy_case(size: str) -> list[Check]:
     """A free-surface collapse can only lose mechanical energy: its rise above the start must stay
     under 0.5 % (time stepping and the solver tolerance leave a little) at every resolution and
     tolerance, and a tighter tolerance must not make it worse."""
-    grid = [(30, 5e-4)] if size == "ci" else [(20, 1e-3), (30, 1e-3), (30, 5e-4), (30, 1e-4), (40, 1e-3)]
+    grid = [(30, 5e-4)] if size == "ci" else [(n, tol) for n in (20, 30, 40) for tol in (1e-3, 5e-4, 1e-4)]
     duration = 0.08 if size == "ci" else 0.3
     out, series = [], {}
     for n, tol in grid:
