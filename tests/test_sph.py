@@ -93,7 +93,7 @@ def test_a_deep_dfsph_column_at_rest_gains_no_energy(expected):
     the scene's expected speed (free fall over the column, 2.4 m/s: 1.2 ms steps) it settles,
     measured -1.2 % after 0.05 s and -2.1 % after 0.1 s, never above its start; with the current
     speed alone (``expected_speed=0``) the steps grow to the frame's and the column blows up
-    (+2.7 % and 3.6 m/s by 0.04 s). Bound 0.1 %: what settling a resting lattice may leave."""
+    (+4.8 % and 4.1 m/s by 0.04 s). Bound 0.1 %: what settling a resting lattice may leave."""
     s = 0.146 / 40
     kw = {} if expected else {"expected_speed": 0.0}
     sph = fluid_in_tank([10 * s, 5 * s, 100 * s], [10 * s, 5 * s, 80 * s], s, mu=1e-3, c=20.0, variant="dfsph",
@@ -113,7 +113,7 @@ def test_a_deep_dfsph_column_at_rest_gains_no_energy(expected):
             break
     if expected:
         assert rise <= 1e-3, rise
-        assert np.abs(sph.v.numpy()).max() < 1.0  # measured 0.36 m/s at 0.1 s: a lattice settling
+        assert np.abs(sph.v.numpy()).max() < 1.0  # measured 0.40 m/s at 0.1 s: a lattice settling
     else:
         assert rise > 0.01, rise  # the failure the expected speed removes
 

@@ -11,7 +11,7 @@ import pytest
 
 from raf.validation import sph
 from raf.validation.cloth import catenary_sag, hanging_strip
-from raf.validation.floating import floating_box
+from raf.validation.floating import BOX, floating_box, floating_box_world
 from raf.validation.mpm import bar_mode, cantilever
 from raf.validation.suite import main
 
@@ -93,15 +93,23 @@ def test_a_box_half_as_dense_as_water_floats_at_half_its_height():
 
 
 def test_a_box_floats_in_dfsph_water_too():
-    """The same box in DFSPH water. Where it nears the slab's side walls, 2 mm gaps hold fluid
-    particles with 1 to 3 fluid neighbours and 25 to 31 boundary ones; with the boundary left out
-    of the Jacobi diagonal (alpha) their step was up to 26 times the bulk's, and at 0.25 s one
-    was thrown at 85 m/s and the box out of the tank. Archimedes' draft, bound 10 %; measured
-    +4.7 % over 0.8 s (+5.7 % over 2 s, results/validation/)."""
-    r = floating_box(0.01, duration=0.8, variant="dfsph")
-    assert r["measured_draft"] == pytest.approx(r["draft"], rel=0.10), r["measured_draft"]
-    assert r["heave"] < 0.01
-    assert np.all(r["bottom"] < 0.11)  # never thrown up: it starts 1 mm above the 100 mm water
+    """The same box in DFSPH water, through its first plunge (0.4 s). Where it nears the slab's
+    side walls, 2 mm gaps hold fluid particles with 1 to 3 fluid neighbours and 25 to 31 boundary
+    ones; with the boundary left out of the Jacobi diagonal (alpha) their step was up to 26 times
+    the bulk's, and at 0.25 s one was thrown at 85 m/s and the box out of the tank. Its bottom
+    starts 1 mm above the 100 mm water and plunges to 58 mm, heaving about Archimedes' 72 mm;
+    bounds: it never rises above its start, nor sinks past 45 mm. The draft is checked over 2 s
+    in results/validation/ (+5.7 %)."""
+    w = floating_box_world(0.01, duration=0.4, variant="dfsph")
+    bottom = lambda: float(w.solvers["rigid"].frames()[1][0][2]) - BOX[2] / 2
+    z = [bottom()]
+    for _ in range(w.n_steps):
+        w.step()
+        z.append(bottom())
+    z = np.array(z)
+    assert np.all(z <= z[0] + 1e-4), z.max()
+    assert z.min() > 0.045, z.min()
+    assert z[-1] < 0.08  # it went in
 
 
 def test_raf_validate_writes_the_table_and_plots(tmp_path):
