@@ -33,6 +33,8 @@ MUTANTS = {
                                   ["tests/test_sph.py::test_taylor_green_vortex_decays_at_the_analytic_viscous_rate"]),
     "dfsph_cfl_current_speed_only": ("raf/solvers/sph.py", "max(vmax, self.config.expected_speed)", "vmax",
                                      ["tests/test_sph.py::test_a_deep_dfsph_column_at_rest_gains_no_energy[True]"]),
+    "dfsph_no_warm_start": ("raf/solvers/sph.py", "w = 0.5 * total[i]", "w = 0.0 * total[i]",
+                            ["tests/test_sph.py::test_hydrostatic_column_dfsph"]),
     "dfsph_alpha_without_boundary": ("raf/solvers/sph.py", "acc.s2 = acc.s2 + wp.dot(gb, gb)", "acc.s2 = acc.s2",
                                      ["tests/test_validation.py::test_a_box_floats_in_dfsph_water_too"]),
     "sph_wall_lift": ("raf/solvers/sph.py", "self.wall_reset = (0.0, 0.0)", "self.wall_reset = (0.25 * self.s, 0.5 * self.s)",
