@@ -10,7 +10,7 @@ from raf.abstraction.lattices import fluid_block
 from raf.kinds import SPHVariant
 from raf.solvers.options import Domain, Walls
 from raf.solvers.sph import SPHConfig, SPHSolver
-from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data
+from raf.validation.sph import KO_DATA, fluid_in_tank, hydrostatic_column, ko_data, mechanical_energy
 
 G = 9.81
 
@@ -98,17 +98,12 @@ def test_a_deep_dfsph_column_at_rest_gains_no_energy(expected):
     kw = {} if expected else {"expected_speed": 0.0}
     sph = fluid_in_tank([10 * s, 5 * s, 100 * s], [10 * s, 5 * s, 80 * s], s, mu=1e-3, c=20.0, variant="dfsph",
                         tolerance=1e-3, **kw)
-
-    def energy():
-        x, v = sph.x.numpy().astype(np.float64), sph.v.numpy().astype(np.float64)
-        return sph.m * (0.5 * (v**2).sum() + 9.81 * x[:, 2].sum())
-
-    e0, rise, t, frame = energy(), 0.0, 0.0, 1 / 240
+    e0, rise, t, frame = mechanical_energy(sph), 0.0, 0.0, 1 / 240
     while t < 0.1:
         dt = min(frame, sph.stable_dt(0.4, float(np.abs(sph.v.numpy()).max()) + 9.81 * frame))
         sph.substep(dt)
         t += dt
-        rise = max(rise, energy() / e0 - 1)
+        rise = max(rise, mechanical_energy(sph) / e0 - 1)
         if rise > 0.01:
             break
     if expected:

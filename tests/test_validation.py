@@ -11,7 +11,7 @@ import pytest
 
 from raf.validation import sph
 from raf.validation.cloth import catenary_sag, hanging_strip
-from raf.validation.floating import BOX, floating_box, floating_box_world
+from raf.validation.floating import bottom_track, floating_box, floating_box_world
 from raf.validation.mpm import bar_mode, cantilever
 from raf.validation.suite import main
 
@@ -100,13 +100,7 @@ def test_a_box_floats_in_dfsph_water_too():
     starts 1 mm above the 100 mm water and plunges to 58 mm, heaving about Archimedes' 72 mm;
     bounds: it never rises above its start, nor sinks past 45 mm. The draft is checked over 2 s
     in results/validation/ (+5.7 %)."""
-    w = floating_box_world(0.01, duration=0.4, variant="dfsph")
-    bottom = lambda: float(w.solvers["rigid"].frames()[1][0][2]) - BOX[2] / 2
-    z = [bottom()]
-    for _ in range(w.n_steps):
-        w.step()
-        z.append(bottom())
-    z = np.array(z)
+    _, z, _ = bottom_track(floating_box_world(0.01, duration=0.4, variant="dfsph"))
     assert np.all(z <= z[0] + 1e-4), z.max()
     assert z.min() > 0.045, z.min()
     assert z[-1] < 0.08  # it went in

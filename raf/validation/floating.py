@@ -53,6 +53,23 @@ def floating_box_world(spacing: float, density: float = 500.0, duration: float =
     return build_world(cfg, log=quiet)
 
 
+def bottom_track(w, body: str = "rigid") -> tuple[np.ndarray, np.ndarray, float]:
+    """Step ``w`` (a floating_box_world) to its end: the times, the box bottom's height after
+    every step (the rigid box's centre, or the soft box's centre of mass, less half its height)
+    and the wall time."""
+    if body == "rigid":
+        centre = lambda: float(w.solvers["rigid"].frames()[1][0][2])
+    else:  # the soft box's centre of mass (a uniform box's centre)
+        centre = lambda: float(w.solvers["mpm"].x.numpy()[:, 2].astype(np.float64).mean())
+    t, bottom = [0.0], [centre() - BOX[2] / 2]
+    with Stopwatch() as sw:
+        for _ in range(w.n_steps):
+            w.step()
+            t.append(w.time)
+            bottom.append(centre() - BOX[2] / 2)
+    return np.array(t), np.array(bottom), sw.s
+
+
 def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, variant: str = "wcsph",
                  viscosity: float = 0.1, fps: float = 100.0, body: str = "rigid") -> dict:
     """The box (``density`` kg/m^3, ``body`` rigid or mpm) dropped into the slab of water at
@@ -61,20 +78,10 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
     w = floating_box_world(spacing, density, duration, variant, viscosity, fps, body=body)
     cfg = w.cfg
     sph = w.solvers["sph"]
-    if body == "rigid":
-        centre = lambda: float(w.solvers["rigid"].frames()[1][0][2])
-    else:  # the soft box's centre of mass (a uniform box's centre)
-        centre = lambda: float(w.solvers["mpm"].x.numpy()[:, 2].astype(np.float64).mean())
     volume = sph.n_active * spacing**3
     draft = density / float(cfg.scene.dynamic.water.material.density) * BOX[2]
     expected = (volume + draft * BOX[0] * BOX[1]) / (L * W) - draft
-    t, bottom = [0.0], [centre() - BOX[2] / 2]
-    with Stopwatch() as sw:
-        for _ in range(w.n_steps):
-            w.step()
-            t.append(w.time)
-            bottom.append(centre() - BOX[2] / 2)
-    t, bottom = np.array(t), np.array(bottom)
+    t, bottom, wall_s = bottom_track(w, body)
     late = t >= 0.75 * t[-1]
     sinking = -float(np.polyfit(t[late], bottom[late], 1)[0])  # m/s over the last quarter
     if body == "rigid":
@@ -84,7 +91,7 @@ def floating_box(spacing: float, density: float = 500.0, duration: float = 2.0, 
     level = expected + draft  # the water level the measured bottom is compared against
     return {"t": t, "bottom": bottom, "equilibrium": z_eq, "expected_bottom": expected, "draft": draft,
             "measured_draft": level - z_eq, "heave": heave, "sinking": sinking, "particles": sph.n_active,
-            "wall_s": sw.s}
+            "wall_s": wall_s}
 
 
 def equilibrium(t: np.ndarray, z: np.ndarray) -> tuple[float, float]:

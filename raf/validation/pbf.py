@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from raf.validation.case import Check, Curve, Stopwatch, case, device
-from raf.validation.sph import G, KO_COLUMN, KO_DATA, RHO0, dam_break, energy_rise, front_error, ko_data, open_box
+from raf.validation.sph import (G, KO_COLUMN, KO_DATA, RHO0, dam_break, energy_rise, front_error, ko_data,
+                                mechanical_energy, open_box)
 
 
 def pbf_in_tank(inner, block_lo, block_hi, s: float, iterations: int, viscosity: float = 0.1, wall: float = 0.03):
@@ -67,15 +68,10 @@ def free_drop(s: float = 0.01, side: float = 0.06, drop: float = 0.05, iteration
                       iterations)
     dt = pbf.stable_dt(0.4, float(np.sqrt(2 * G * drop)))
 
-    def energy():
-        x = pbf.x.numpy().astype(np.float64)
-        v = pbf.v.numpy().astype(np.float64)
-        return pbf.m * (0.5 * (v**2).sum() + G * x[:, 2].sum())
-
-    e = [energy()]
+    e = [mechanical_energy(pbf)]
     for _ in range(int(duration / dt)):
         pbf.substep(dt)
-        e.append(energy())
+        e.append(mechanical_energy(pbf))
     return {"t": np.arange(len(e)) * dt, "energy": np.array(e), "floor_energy": pbf.m * pbf.n * G * 0.5 * s,
             "n": pbf.n, "dt": dt}
 

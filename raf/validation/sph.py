@@ -21,6 +21,14 @@ KO_DATA = Path(__file__).resolve().parents[3] / "shared" / "validation" / "koshi
 
 
 
+def mechanical_energy(fluid) -> float:
+    """Kinetic plus m g z of a particle fluid's active particles (SPH or PBF, equal masses), in
+    float64."""
+    x = fluid.x.numpy()[:fluid.n_active].astype(np.float64)
+    v = fluid.v.numpy()[:fluid.n_active].astype(np.float64)
+    return fluid.m * (0.5 * (v**2).sum() + G * x[:, 2].sum())
+
+
 def open_box(inner_extents, origin_xy, wall: float) -> trimesh.Trimesh:
     """A watertight tank: a box with a box-shaped, open-topped cavity whose floor is z = 0."""
     w = np.asarray(inner_extents, float)
@@ -222,25 +230,20 @@ def dam_break(n_across: int, variant: str, tolerance: float = 1e-3, duration: fl
     w = build_world(cfg, log=quiet)
     sph = w.solvers[solver]
 
-    def energy():
-        x = sph.x.numpy()[:sph.n_active].astype(np.float64)
-        v = sph.v.numpy()[:sph.n_active].astype(np.float64)
-        return sph.m * (0.5 * (v**2).sum() + G * x[:, 2].sum())
-
     def front():
         xx = np.sort(sph.x.numpy()[:sph.n_active, 0])
         return (xx[-3] + s / 2) / KO_COLUMN
 
     from raf.errors import SimulationBlowUp
 
-    times, fronts, energies, blow_up = [0.0], [front()], [energy()], None
+    times, fronts, energies, blow_up = [0.0], [front()], [mechanical_energy(sph)], None
     with Stopwatch() as sw:
         try:
             for _ in range(int(round(duration * cfg.scene.fps))):
                 w.step()
                 times.append(w.time)
                 fronts.append(front())
-                energies.append(energy())
+                energies.append(mechanical_energy(sph))
         except SimulationBlowUp as exc:  # reported in the check's row, not hidden
             blow_up = str(exc)
     return {"t": np.array(times), "front": np.array(fronts), "energy": np.array(energies), "wall_s": sw.s,
